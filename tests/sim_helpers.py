@@ -76,6 +76,21 @@ def sim_time(c: cosysairsim.MultirotorClient, vehicle: str = "") -> float:
     return c.getMultirotorState(vehicle).timestamp / 1e9
 
 
+def stamp_ns(c: cosysairsim.MultirotorClient, vehicle: str = "") -> int:
+    """The simulator's time stamp, exactly (integer nanoseconds): compare these for order."""
+    stamp = c.getMultirotorState(vehicle).timestamp
+    assert isinstance(stamp, int), f"timestamp {stamp!r} is not an integer"
+    return stamp
+
+
+def sim_ns(sim: Simulator) -> int:
+    """The simulator's clock read in-process, in the API's integer nanoseconds."""
+    w = sim.world
+    assert w is not None
+    with w.lock:
+        return w.clock.now_ns
+
+
 def position(c: cosysairsim.MultirotorClient, vehicle: str = "") -> tuple[float, float, float]:
     p = c.getMultirotorState(vehicle).kinematics_estimated.position
     return (p.x_val, p.y_val, p.z_val)

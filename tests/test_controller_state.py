@@ -11,7 +11,7 @@ import pytest
 
 from verifly.controller.client import parse_address
 from verifly.controller.loops import Checker, MissionContext
-from verifly.controller.state import EventLog, MissionClock, MissionState
+from verifly.controller.state import STALL_WALL, EventLog, MissionClock, MissionState
 from verifly.errors import SimulatorError
 from verifly.world import Box, Grid, World
 
@@ -34,19 +34,29 @@ def state(tmp_path: Path | None = None) -> MissionState:
 
 def test_first_stop_reason_wins_and_wakes_waiters() -> None:
     s = state()
-    woke = []
+    waiting = threading.Event()
+    woke: list[bool] = []
+    timed_out: list[bool] = []
 
     def waiter() -> None:
         with s.cond:
-            woke.append(s.cond.wait_for(lambda: s.stopped, timeout=5))
+            waiting.set()  # set with the lock held: stop() can only run once we wait
+            while not s.stopped:
+                # `wait` (not `wait_for`) says whether it was woken or ran out of time:
+                # without stop()'s notify_all this runs out, and the test fails.
+                if not s.cond.wait(timeout=10):
+                    timed_out.append(True)
+                    break
+            woke.append(s.stopped)
 
     t = threading.Thread(target=waiter)
     t.start()
-    time.sleep(0.05)
+    assert waiting.wait(10)
     assert s.stop("goal", "there") is True
     assert s.stop("collision", "late") is False
-    t.join(5)
-    assert woke == [True]
+    t.join(15)
+    assert not t.is_alive()
+    assert timed_out == [] and woke == [True]
     assert (s.stop_reason, s.stop_message) == ("goal", "there")
     with pytest.raises(ValueError):
         s.stop("bored")
@@ -63,15 +73,38 @@ def test_events_are_numbered_and_logged_as_json_lines(tmp_path: Path) -> None:
     assert lines[0]["sim_t"] is None  # before take-off
 
 
-def test_clock_converts_simulated_to_wall_time() -> None:
+NS = 1_000_000_000
+
+
+def test_clock_time_is_the_simulators_newest_stamp_never_a_guess() -> None:
     c = MissionClock(25.0)
-    assert c.wall_for(50.0) == 2.0
-    c.observe(100.0)
-    c.sim_zero = 90.0
-    now = c.sim_now()
-    assert now is not None and 10.0 <= now < 12.0
+    assert c.wall_for(50.0) == 2.0  # network bounds only
+    assert c.sim_ns() is None and c.estimate_ns() is None and not c.reached(0)
+    c.observe(100 * NS)
+    c.zero_ns = 90 * NS
+    assert c.sim_ns() == 100 * NS and c.since_takeoff_ns() == 10 * NS
+    c.observe(99 * NS)  # an older reading (another thread's) never moves time back
+    assert c.sim_ns() == 100 * NS
+    assert c.reached(100 * NS) and not c.reached(100 * NS + 1)
+    c.observe(100 * NS + 1)
+    assert c.reached(100 * NS + 1)  # integers: one nanosecond decides
+    guess = c.estimate_ns()
+    assert guess is not None and guess >= c.sim_ns()  # the guess is only optimistic
     with pytest.raises(ValueError):
         MissionClock(0)
+
+
+def test_clock_stands_still_while_the_stamps_do() -> None:
+    c = MissionClock(10.0)
+    c.observe(5 * NS)
+    assert not c.stalled()
+    time.sleep(STALL_WALL * 1.5)
+    c.observe(5 * NS)  # same stamp, later: the simulator is paused
+    assert c.stalled()
+    assert c.estimate_ns() == 5 * NS  # no extrapolation while paused
+    assert c.wall_until(6 * NS, cap=0.7) == 0.7  # look again at the cap, or when woken
+    c.observe(5 * NS + 1)
+    assert not c.stalled()
 
 
 def checker_for(s: MissionState) -> Checker:

@@ -19,7 +19,8 @@ from sim_helpers import (
     ready,
     running,
     scene,
-    sim_time,
+    sim_ns,
+    stamp_ns,
     take_off,
     time_to_cover,
     travel_time,
@@ -102,32 +103,32 @@ def test_newer_command_preempts_running_move() -> None:
         c1, c2 = client(sim), client(sim)
         take_off(c1)
         far = (100.0, 0.0, -3.0)
-        returned: dict[str, float] = {}
+        returned: dict[str, int] = {}
 
         def fly_far() -> None:
             mine = client(sim)
             mine.moveToPositionAsync(*far, 5.0).join()
-            returned["wall"] = time.monotonic()
-            returned["sim"] = sim.time
+            returned["ns"] = sim_ns(sim)
 
         t = threading.Thread(target=fly_far)
         t.start()
         assert wait_until(lambda: position(c2)[0] > 5.0)
-        sent_sim = sim.time
+        sent_ns = sim_ns(sim)
         back = (0.0, 0.0, -3.0)
-        sent = time.monotonic()
         f = c2.moveToPositionAsync(*back, 5.0)
         c2.ping()  # runs the client's loop, which sends the move first
         t.join(10)
         assert not t.is_alive()
-        # The older move returned promptly, long before it could have reached x=100.
-        assert returned["wall"] - sent < 1.0
-        # ... and in simulated time exactly when the newer command started.
+        # The older move ended exactly when the newer command started, in simulated time
+        # (integer nanoseconds: rounded seconds must not be compared for order) ...
         starts = [e for e in sim.events("command") if e["command"] == "moveToPosition"]
         first_done = [e for e in sim.events("done") if e["command"] == "moveToPosition"][0]
         assert first_done["ok"] is False
-        assert first_done["t"] == starts[1]["t"]
-        assert starts[1]["t"] >= sent_sim
+        assert first_done["ns"] == starts[1]["ns"]
+        assert starts[1]["ns"] >= sent_ns
+        # ... long before it could have reached x=100 (about 20 s of flight from x=5).
+        assert first_done["ns"] <= returned["ns"]
+        assert position(c2)[0] < 50.0
         f.join()
         assert dist(position(c2), back) < 0.1
         assert max(s.pos[0] for s in sim.trajectory()) < 30.0
@@ -140,7 +141,7 @@ def test_timeout_ends_move_early() -> None:
         c.moveToPositionAsync(200.0, 0.0, -3.0, 5.0, timeout_sec=2.0).join()
         done = last_done(sim, "moveToPosition")
         assert done["ok"] is False
-        assert done["took"] == pytest.approx(2.0, abs=0.011)
+        assert done["took_ns"] == 2_000_000_000  # a whole number of physics steps
         assert position(c)[0] < 20
 
 
@@ -153,7 +154,7 @@ def test_flight_into_box_reports_collision_and_returns_early() -> None:
         speed = 5.0
         c.moveToPositionAsync(40.0, 0.0, -3.0, speed).join()
         done = last_done(sim, "moveToPosition")
-        took, t0 = done["took"], done["t"] - done["took"]
+        took = done["took"]
         assert done["ok"] is False
         info = c.simGetCollisionInfo()
         assert info.has_collided
@@ -165,7 +166,8 @@ def test_flight_into_box_reports_collision_and_returns_early() -> None:
         # Returned at the contact, not after the full 40 m flight.
         expected_contact = time_to_cover(contact_x, speed, MAX_ACCEL)
         assert abs(took - expected_contact) < 0.2, (took, expected_contact)
-        assert info.time_stamp / 1e9 - t0 == pytest.approx(took, abs=0.011)
+        # The collision's time stamp is the instant the move ended, exactly (integer ns).
+        assert isinstance(info.time_stamp, int) and info.time_stamp == done["ns"]
         assert took < travel_time(40.0, speed, MAX_ACCEL) - 2.0
         # A collided vehicle stops.
         p = position(c)
@@ -207,16 +209,18 @@ def test_commands_need_api_control() -> None:
         assert c.isApiControlEnabled() is True
 
 
-def test_sixty_simulated_seconds_take_a_few_wall_seconds() -> None:
+def test_sixty_simulated_seconds_at_clock_speed_100() -> None:
+    # How fast this runs in wall time is the benchmark's business; here: the outcome.
     with running(scene(clock_speed=100)) as sim:
         c = client(sim)
         ready(c)
-        wall0 = time.monotonic()
+        before = stamp_ns(c)
         c.moveByVelocityAsync(0.5, 0.0, -0.05, 60.0).join()
-        wall = time.monotonic() - wall0
-        assert last_done(sim, "moveByVelocity")["took"] == pytest.approx(60.0, abs=0.011)
-        assert sim.time >= 60.0
-        assert wall < 5.0
+        done = last_done(sim, "moveByVelocity")
+        step_ns = sim.world.clock.step_ns  # type: ignore[union-attr]
+        # 60 s is a whole number of steps: the command lasts exactly that, not about.
+        assert done["took_ns"] == 60 * 1_000_000_000 == step_ns * (60 * 1_000_000_000 // step_ns)
+        assert stamp_ns(c) - before >= done["took_ns"]
         assert position(c)[0] > 25.0
 
 
@@ -225,14 +229,14 @@ def test_pause_and_continue_for_time() -> None:
         c = client(sim)
         c.simPause(True)
         assert c.simIsPause() is True
-        t0 = sim_time(c)
+        t0 = stamp_ns(c)
         time.sleep(0.2)
-        assert sim_time(c) == t0
+        assert stamp_ns(c) == t0
         c.simContinueForTime(2.0)
         assert wait_until(lambda: c.simIsPause())
-        assert sim_time(c) - t0 == pytest.approx(2.0, abs=0.011)
+        assert stamp_ns(c) - t0 == 2_000_000_000
         c.simPause(False)
-        assert wait_until(lambda: sim_time(c) > t0 + 2.5)
+        assert wait_until(lambda: stamp_ns(c) > t0 + 2_500_000_000)
 
 
 def test_command_timeout_makes_vehicle_hover_after_velocity_command() -> None:

@@ -32,6 +32,13 @@ from verifly.errors import ConnectionLost, SimulatorError
 
 Vec3 = tuple[float, float, float]
 DEFAULT_PORT = 41451
+EXPIRY_POLL = 0.05  # wall s between looks at a call's `expired` condition
+NS = 1_000_000_000  # nanoseconds per second: AirSim's time stamps are integer nanoseconds
+
+
+def to_ns(seconds: float) -> int:
+    """Simulated seconds (a setting) as whole nanoseconds."""
+    return round(seconds * NS)
 
 
 def parse_address(text: str) -> tuple[str, int]:
@@ -50,14 +57,24 @@ def parse_address(text: str) -> tuple[str, int]:
 
 @dataclass(frozen=True)
 class Telemetry:
-    """One reading of the vehicle: NED position (m, from its start), velocity, collision."""
+    """One reading of the vehicle: NED position (m, from its start), velocity, collision.
 
-    sim_time: float  # seconds, from the server's time stamp
+    `stamp_ns` is the simulator's own clock, `MultirotorState.timestamp`: integer
+    nanoseconds (AirSim: since the Unix epoch, scaled by its ClockSpeed; the built-in
+    simulator: since it started). Only differences of stamps mean anything.
+    """
+
+    stamp_ns: int
     position: Vec3
     velocity: Vec3
     collided: bool
     collision_stamp: int
     collision_object: str
+
+    @property
+    def sim_time(self) -> float:
+        """The stamp in seconds, for display and the trajectory (never for order)."""
+        return self.stamp_ns / NS
 
 
 def _vec(v: Any) -> Vec3:
@@ -86,8 +103,20 @@ class AirSimClient:
 
     # -- plumbing -----------------------------------------------------------------------
 
-    def call(self, method: str, *args: Any, timeout: float | None = None) -> Any:
-        """Call `method` and wait at most `timeout` wall seconds (default `rpc_timeout`)."""
+    def call(
+        self,
+        method: str,
+        *args: Any,
+        timeout: float | None = None,
+        expired: Callable[[], bool] | None = None,
+    ) -> Any:
+        """Call `method` and wait at most `timeout` wall seconds (default `rpc_timeout`).
+
+        `expired`, if given, is asked every `EXPIRY_POLL` wall seconds while waiting; when
+        it says True the wait ends as an unanswered call (`ConnectionLost`). A move's
+        deadline is in simulated time, so the pilot passes one that reads the mission's
+        clock (`timeout` is then infinite: a paused simulator makes a move wait, not fail).
+        """
         if self._closed:
             raise ConnectionLost(f"{self._where()}: client already closed")
         limit = self.rpc_timeout if timeout is None else float(timeout)
@@ -95,15 +124,23 @@ class AirSimClient:
             future = self._rpc.call_async(method, *args)
         except (TransportError, OSError) as exc:
             raise ConnectionLost(f"{self._where()}: {method}: {exc}") from None
-        return self._wait(future, method, limit)
+        return self._wait(future, method, limit, expired)
 
-    def _wait(self, future: Any, method: str, limit: float) -> Any:
+    def _wait(
+        self, future: Any, method: str, limit: float, expired: Callable[[], bool] | None
+    ) -> Any:
         io = self._rpc._loop._ioloop
         deadline = time.monotonic() + limit
         while not future._set_flag:
             left = deadline - time.monotonic()
             if left <= 0:
                 raise ConnectionLost(f"{self._where()}: no answer to {method} within {limit:g} s")
+            if expired is not None:
+                if expired():
+                    raise ConnectionLost(
+                        f"{self._where()}: no answer to {method} by its simulated deadline"
+                    )
+                left = min(left, EXPIRY_POLL)
             handle = io.call_later(left, io.stop)
             try:
                 io.start()
@@ -157,8 +194,17 @@ class AirSimClient:
             io.remove_timeout(handle)
         return future
 
-    def move_to(self, ned: Vec3, velocity: float, timeout: float) -> bool:
-        """moveToPosition; True when the vehicle arrived, False when preempted or failed."""
+    def move_to(
+        self,
+        ned: Vec3,
+        velocity: float,
+        timeout: float,
+        expired: Callable[[], bool] | None = None,
+    ) -> bool:
+        """moveToPosition; True when the vehicle arrived, False when preempted or failed.
+
+        `timeout` bounds the wait in wall seconds, `expired` in simulated time (see `call`).
+        """
         x, y, z = (float(v) for v in ned)
         return bool(
             self.call(
@@ -174,6 +220,7 @@ class AirSimClient:
                 1,
                 self.vehicle,
                 timeout=timeout,
+                expired=expired,
             )
         )
 
@@ -196,7 +243,7 @@ class AirSimClient:
         k = state.kinematics_estimated
         c = state.collision
         return Telemetry(
-            sim_time=float(state.timestamp) / 1e9,
+            stamp_ns=int(state.timestamp),
             position=_vec(k.position),
             velocity=_vec(k.linear_velocity),
             collided=bool(c.has_collided),

@@ -39,6 +39,12 @@ scenario's `[failsafe]` section (`scenario.FailsafeSettings`, simulated seconds)
   (outcome `error`, "battery ..."), and the controller then lands the vehicle instead of
   hovering (`wants_land`).
 
+Clocks. The engine and box holds (`engine_hold`, the hold time-out, `out_of_box_hold`)
+run on the simulator's clock, read from its time stamps (`MissionClock.sim_ns`): a
+slow or paused simulator stretches them as it stretches the flight. The link timers
+(`link_land_after`, the reconnect back-off) cannot: with the link down there is no
+reading, so they count wall time at the nominal clock speed, as a network time-out must.
+
 Collisions are not here: the watcher stops the mission with `collision` at once.
 """
 
@@ -48,6 +54,7 @@ import logging
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
+from verifly.controller.client import NS, to_ns
 from verifly.errors import ConnectionLost, EngineError, VeriflyError
 from verifly.trust import verify_path
 
@@ -84,12 +91,12 @@ class Failsafe:
     trusted: set[int] = field(default_factory=set)  # path ids that passed the trust check
     unchecked_moves: int = 0
     move_failures: int = 0
-    engine_since: float | None = None  # wall time of the first engine failure in a row
+    engine_since: int | None = None  # sim stamp (ns) of the first engine failure in a row
     engine_failures: int = 0
     refused: int = 0
-    box_since: float | None = None
+    box_since: int | None = None  # sim stamp (ns) the drone was first seen outside the box
     battery_stage: str | None = None
-    engine_retry_at: float | None = None  # wall time the checker tries the engine again
+    engine_retry_at: int | None = None  # sim stamp (ns) the checker tries the engine again
     rejoin: bool = False  # the pilot should fly back to its path point (out of the box)
     return_target: Index3 | None = None  # battery: the safe landing point flown to
     wants_land: bool = False  # the mission ends with a landing where the drone is
@@ -103,8 +110,7 @@ class Failsafe:
         if loop.name == "checker":
             with self.state.cond:
                 self._pending_at_act = self.needs_recheck()
-                now = self.state.clock.wall()
-                if self.engine_retry_at is not None and now >= self.engine_retry_at:
+                if self.engine_retry_at is not None and self._reached(self.engine_retry_at):
                     self.engine_retry_at = None
 
     def after_act(self, loop: Any) -> None:
@@ -122,7 +128,7 @@ class Failsafe:
         """Extra reasons for the checker to run (lock held): a re-check, an engine retry."""
         if self.needs_recheck():
             return True
-        return self.engine_retry_at is not None and self.state.clock.wall() >= self.engine_retry_at
+        return self.engine_retry_at is not None and self._reached(self.engine_retry_at)
 
     def handle(self, loop: Any, exc: VeriflyError) -> bool:
         """A loop's round raised `exc`: True if a failsafe took it (the loop carries on)."""
@@ -174,7 +180,7 @@ class Failsafe:
                     self.recheck_pending = False
                     self.emit("link", "resume", version=s.world_version, checked_by="trust")
             else:
-                self.engine_retry_at = s.clock.wall() + self._wall(self.settings.engine_hold)
+                self.engine_retry_at = self._sim_after(self.settings.engine_hold)
             s.cond.notify_all()
         return True
 
@@ -196,7 +202,7 @@ class Failsafe:
             problems = verify_path(world, plan.path, start, world.goal_index)
         if problems:
             self.refuse(problems, start=list(start), engine=getattr(plan, "engine", ""))
-            self.engine_retry_at = s.clock.wall() + self._wall(self.settings.engine_hold)
+            self.engine_retry_at = self._sim_after(self.settings.engine_hold)
             return False
         self.trusted.add(s.path_id + 1)
         return True
@@ -234,7 +240,19 @@ class Failsafe:
     # -- helpers -------------------------------------------------------------------------
 
     def _wall(self, sim_seconds: float) -> float:
+        """Link timers only: wall seconds at the nominal speed (no readings meanwhile)."""
         return self.state.clock.wall_for(sim_seconds)
+
+    def _sim_now(self) -> int:
+        now = self.state.clock.sim_ns()
+        return 0 if now is None else now
+
+    def _sim_after(self, sim_seconds: float) -> int:
+        """The simulator stamp `sim_seconds` after the newest reading."""
+        return self._sim_now() + to_ns(sim_seconds)
+
+    def _reached(self, stamp: int) -> bool:
+        return self.state.clock.reached(stamp)
 
     def emit(self, kind: str, action: str, **data: Any) -> None:
         self.state.emit("failsafe", failsafe=kind, action=action, **data)
@@ -400,7 +418,7 @@ class Failsafe:
         with self.state.cond:
             self.engine_failures += 1
             if self.engine_since is None:
-                self.engine_since = self.state.clock.wall()
+                self.engine_since = self._sim_now()
             action = "continue" if continue_ok else "hold"
             self.emit(
                 "engine",
@@ -416,15 +434,14 @@ class Failsafe:
                 self.emit(
                     "engine",
                     "recovered",
-                    down_for=round(self.state.clock.wall() - self.engine_since, 4),
+                    down_for=round((self._sim_now() - self.engine_since) / NS, 4),
                 )
                 self.engine_since = None
 
     def engine_given_up(self) -> bool:
         """Whether the engine has failed for longer than the hold time-out (lock held)."""
-        return (
-            self.engine_since is not None
-            and self.state.clock.wall() - self.engine_since >= self._wall(self.hold_timeout)
+        return self.engine_since is not None and self._reached(
+            self.engine_since + to_ns(self.hold_timeout)
         )
 
     def refuse(self, problems: list[str], **data: Any) -> None:
@@ -447,7 +464,7 @@ class Failsafe:
                 min(a, b) - slack <= p <= max(a, b) + slack
                 for p, a, b in zip(tel.position, lo, hi, strict=True)
             )
-            now = s.clock.wall()
+            now = self._sim_now()
             if inside:
                 if self.box_since is not None:
                     self.box_since = None
@@ -460,7 +477,7 @@ class Failsafe:
                 self.emit("box", "hold", position=[round(v, 3) for v in tel.position])
                 s.cond.notify_all()
                 return
-            if now - self.box_since >= self._wall(self.settings.out_of_box_hold):
+            if now - self.box_since >= to_ns(self.settings.out_of_box_hold):
                 if self.settings.out_of_box_action == "land":
                     self.emit("box", "land", position=[round(v, 3) for v in tel.position])
                     s.stop("error", "the drone left the box of operation: landing")

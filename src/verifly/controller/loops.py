@@ -48,7 +48,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from verifly.controller.client import AirSimClient, ClientFactory, Telemetry
+from verifly.controller.client import NS, AirSimClient, ClientFactory, Telemetry, to_ns
 from verifly.controller.discovery import Change, diff
 from verifly.controller.failsafe import safe_landing
 from verifly.controller.state import MissionState
@@ -140,6 +140,38 @@ class MissionContext:
 
     def wall(self, sim_seconds: float) -> float:
         return self.state.clock.wall_for(sim_seconds)
+
+    def flight_expiry(
+        self, client: AirSimClient, sim_seconds: float, *, ours: bool = True
+    ) -> Callable[[], bool]:
+        """A move's time-out on the simulator's clock, for `AirSimClient.move_to`.
+
+        While the move runs, `client` reads the simulator's time stamp itself (so the
+        synchronous twin, with no watcher running meanwhile, is timed the same way); the
+        move has expired once `sim_seconds` of simulated time passed since it began.
+        A paused simulator therefore makes a move wait, never fail. `ours`: the reading
+        is of our drone (recorded as telemetry), else only its time stamp is noted.
+        """
+        state = self.state
+        budget = to_ns(sim_seconds)
+        with state.cond:
+            start = state.clock.sim_ns()
+
+        def expired() -> bool:
+            nonlocal start
+            if state.stopped:
+                return True
+            tel = client.telemetry()
+            if ours:
+                state.record_telemetry(tel)
+            else:
+                with state.cond:
+                    state.clock.observe(tel.stamp_ns)
+            if start is None:
+                start = tel.stamp_ns
+            return tel.stamp_ns - start >= budget
+
+        return expired
 
 
 class Loop:
@@ -317,7 +349,7 @@ class Checker(Loop):
 
     def __init__(self, ctx: MissionContext) -> None:
         super().__init__(ctx)
-        self.hold_since: float | None = None  # wall time the last search found no path
+        self.hold_since: int | None = None  # simulator stamp (ns) the last search found no path
         self.checks = 0
         self.plans = 0
 
@@ -327,17 +359,21 @@ class Checker(Loop):
         s = self.state
         return s.world_version != s.checked_version or s.replan_requests != s.requests_served
 
-    def wait_timeout(self) -> float:
+    def _hold_end(self) -> int | None:
+        """The simulator stamp at which holding without a path gives up (lock held)."""
         if self.hold_since is None:
-            return 1.0
-        left = self.hold_since + self.ctx.wall(self.ctx.hold_timeout) - self.state.clock.wall()
-        return max(0.0, min(1.0, left))
+            return None
+        return self.hold_since + to_ns(self.ctx.hold_timeout)
+
+    def wait_timeout(self) -> float:
+        end = self._hold_end()
+        return 1.0 if end is None else self.state.clock.wall_until(end)
 
     def idle(self) -> None:
-        if self.hold_since is None:
+        end = self._hold_end()
+        if end is None:
             return
-        waited = self.state.clock.wall() - self.hold_since
-        if waited >= self.ctx.wall(self.ctx.hold_timeout):
+        if self.state.clock.reached(end):  # on the simulator's clock: a pause holds on
             where = self.state.commit
             self.state.stop(
                 "unreachable",
@@ -479,9 +515,11 @@ class Checker(Loop):
         s = self.state
         if s.step_clock is None:
             return s.time_step
-        now = s.clock.sim_stamp_now() or s.step_clock.t0
+        now = s.clock.sim_ns()
+        if now is None:
+            now = s.step_clock.t0
         lead = self.ctx.plan_wall * s.clock.clock_speed * 2.0 / self.ctx.step_duration
-        return max(s.time_step, math.ceil(s.step_clock.step_at(now))) + 1 + math.ceil(lead)
+        return max(s.time_step, s.step_clock.next_step(now)) + 1 + math.ceil(lead)
 
     def _new_plan(self, snap: Any, start: Index3) -> tuple[Any, dict[str, Any]]:
         """A new plan from `start`: the path model, or the mission's own planner."""
@@ -543,7 +581,8 @@ class Checker(Loop):
                 return
             if not plan.reachable:
                 if self.hold_since is None:
-                    self.hold_since = s.clock.wall()
+                    now = s.clock.sim_ns()
+                    self.hold_since = 0 if now is None else now
                 s.emit("hold", message=plan.message or "no path to the goal", **common)
                 return
             if not all(s.world.is_free(p) for p in plan.path):
@@ -581,7 +620,7 @@ class Pilot(Loop):
         self.progress = 0  # the probabilistic drone's progress, as last observed
         self.other: Index3 | None = None  # its grid point, as last observed
         self.move_step = 0  # the time step the running move started in
-        self.late = 0.0  # simulated seconds the running move started after its time
+        self.late = 0.0  # simulated seconds the running move started after its time (display)
 
     def _connect(self) -> None:
         # The pilot's link may carry the injected gusts (see timing.GustClient).
@@ -600,24 +639,27 @@ class Pilot(Loop):
             # first path move supersedes it. It is sent so the simulator (and AirSim's
             # own state machine) know the flight began.
             c.takeoff_async()
-        s.clock.sim_zero = tel.sim_time
+        s.clock.zero_ns = tel.stamp_ns
         self.took_off = True
         s.emit("takeoff", position=list(tel.position), sim_stamp=tel.sim_time)
         if self.ctx.mode != "path":
             # Timed flight starts on its clock at the start point: no 3 m climb meanwhile.
             start = s.world.grid_to_ned(s.path[0])
-            c.move_to(start, self.ctx.velocity, timeout=self.ctx.wall(10.0) + self.ctx.rpc_timeout)
+            c.move_to(
+                start, self.ctx.velocity, math.inf, expired=self.ctx.flight_expiry(c, 10.0)
+            )
             tel = c.telemetry()
             s.record_telemetry(tel)
             self.position = tel.position
             with s.cond:
-                s.step_clock = StepClock(
-                    tel.sim_time + self.ctx.step_duration, self.ctx.step_duration
-                )
+                step_ns = to_ns(self.ctx.step_duration)
+                s.step_clock = StepClock(tel.stamp_ns + step_ns, step_ns)
                 s.pilot_point = s.world.ned_to_grid(tel.position)
                 s.emit(
                     "steps",
-                    t0=s.step_clock.t0,
+                    t0=s.step_clock.t0 / NS,
+                    t0_ns=s.step_clock.t0,
+                    step_ns=step_ns,
                     step_duration=self.ctx.step_duration,
                     mode=self.ctx.mode,
                 )
@@ -627,17 +669,18 @@ class Pilot(Loop):
 
     GUARD = 0.15  # policies: observe and command this fraction of a step early
 
-    def due_stamp(self) -> float | None:
-        """When the next move may start (lock held); None: now."""
+    def due_stamp(self) -> int | None:
+        """The simulator stamp (ns) at which the next move may start (lock held); None: now,
+        -1: never (the steps have not been set up)."""
         s, clock = self.state, self.state.step_clock
         if self.ctx.mode == "path" or self._returning():
             return None
         if clock is None:
-            return math.inf
+            return -1
         if self.ctx.mode == "policy":
             if isinstance(s.plan, PolicyPlan) and not s.plan.route:
                 return None  # nothing else shares the clock (wind only): move at once
-            return clock.stamp(s.time_step) - self.GUARD * clock.duration
+            return clock.stamp(s.time_step) - round(self.GUARD * clock.duration)
         plan = s.plan
         i = 0 if s.path_id != s.pilot_path_id else s.pilot_index
         if not isinstance(plan, MissionPlan) or i >= len(plan.times) - 1:
@@ -646,16 +689,20 @@ class Pilot(Loop):
             return None  # rejoining: at once
         return clock.stamp(plan.times[i] + plan.waits[i])
 
-    def _time_left(self) -> float:
-        due, now = self.due_stamp(), self.state.clock.sim_stamp_now()
+    def _time_left(self) -> int:
+        """Nanoseconds until the next move is due, by the estimate (> 0: not yet)."""
+        due, now = self.due_stamp(), self.state.clock.estimate_ns()
+        if due == -1:
+            return 1  # no steps yet
         if due is None or now is None:
-            return 0.0
+            return 0
         return due - now
 
     def wait_timeout(self) -> float:
-        if self.ctx.mode == "path":
+        due = self.due_stamp() if self.ctx.mode != "path" else None
+        if due is None or due == -1:
             return 1.0
-        return max(0.0, min(1.0, self.ctx.wall(self._time_left())))
+        return self.state.clock.wall_until(due)
 
     def _returning(self) -> bool:
         """The battery failsafe sent the drone to its safe landing (lock held)."""
@@ -760,11 +807,13 @@ class Pilot(Loop):
             due = self.due_stamp()
         if due is None:
             return True
+        if due == -1:
+            return False
         tel = self.client.telemetry()
         s.record_telemetry(tel)  # corrects the estimate if it ran ahead
-        if tel.sim_time < due - 0.02 * self.ctx.step_duration:
-            return False
-        self.late = tel.sim_time - due
+        if tel.stamp_ns < due:
+            return False  # the simulator is not there yet (slow, or paused): wait on
+        self.late = (tel.stamp_ns - due) / NS
         plan = s.plan
         if isinstance(plan, PolicyPlan) and plan.route:
             other = self._other_spec()
@@ -880,18 +929,22 @@ class Pilot(Loop):
         s = self.state
         ned = s.world.grid_to_ned(target)  # the grid never changes: no lock needed
         distance = _dist(self.position, ned)
-        limit = self.ctx.wall(3.0 * distance / self.ctx.velocity + 10.0) + self.ctx.rpc_timeout
+        limit = 3.0 * distance / self.ctx.velocity + 10.0  # simulated seconds
+        expired = self.ctx.flight_expiry(self.client, limit)
         try:
-            ok = self.client.move_to(ned, self.ctx.velocity, timeout=limit)
+            ok = self.client.move_to(ned, self.ctx.velocity, math.inf, expired=expired)
         except ConnectionLost:
-            # The client's own per-call deadline (rpc_timeout), not a fixed 2 s: a slow
-            # link answers within it, and a dead one raises ConnectionLost from here.
+            # The move's time-out is on the simulator's clock; a reading on the way that
+            # got no answer (rpc_timeout) raised ConnectionLost from here as well.
+            if s.stopped:
+                return
             if not self.client.ping():
                 raise
             fs = self.ctx.failsafe
-            if fs is None or not fs.move_unanswered(target, f"no answer within {limit:.1f} s"):
+            what = f"within {limit:.1f} s (simulated)"
+            if fs is None or not fs.move_unanswered(target, f"no answer {what}"):
                 raise SimulatorError(  # the link is fine: the drone could not get there
-                    f"the drone did not reach grid point {target} within {limit:.1f} s"
+                    f"the drone did not reach grid point {target} {what}"
                 ) from None
             ok = False  # re-read where the drone is; rejoin after a re-check
         tel = self.client.telemetry()

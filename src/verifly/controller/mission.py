@@ -36,7 +36,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from verifly.controller.client import ClientFactory
+from verifly.controller.client import NS, ClientFactory, to_ns
 from verifly.controller.discovery import (
     GROUND_NAME,
     SceneSource,
@@ -358,7 +358,15 @@ def run_mission(
                     Traffic(ctx, d, seed=opts.traffic_seed + i)
                     for i, d in enumerate(scenario.other_drones)
                 ]
-            deadline = clock.wall() + clock.wall_for(mission_timeout)
+            # The mission's time-out is simulated time, read from the simulator's stamps:
+            # a slow simulator gets longer in wall time, a paused one holds the mission.
+            with state.cond:
+                deadline = (clock.sim_ns() or 0) + to_ns(mission_timeout)
+
+            def timed_out() -> bool:
+                with state.cond:
+                    return clock.reached(deadline)
+
             if opts.threaded:
                 threads = [
                     threading.Thread(target=lp.run, name=f"verifly-{lp.name}", daemon=True)
@@ -370,13 +378,13 @@ def run_mission(
                     with state.cond:
                         state.cond.wait_for(
                             lambda: state.stopped or len(state.events) > seen,
-                            timeout=max(0.0, min(0.5, deadline - clock.wall())),
+                            timeout=min(0.5, clock.wall_until(deadline)),
                         )
                         done = state.stopped
                     show_new()
                     if done:
                         break
-                    if clock.wall() >= deadline:
+                    if timed_out():
                         state.stop(
                             "timeout",
                             f"mission did not end within {mission_timeout:g} s (simulated)",
@@ -385,7 +393,7 @@ def run_mission(
 
                 def on_round() -> None:
                     show_new()
-                    if clock.wall() >= deadline:
+                    if timed_out():
                         state.stop(
                             "timeout",
                             f"mission did not end within {mission_timeout:g} s (simulated)",
@@ -478,8 +486,8 @@ def _report(
     first = next((e for e in events if e["kind"] == "plan"), {})
     cap = ctx.battery_capacity if ctx is not None else None
     gusts = getattr(ctx.pilot_factory, "gusts", None) if ctx is not None else None
-    zero = state.clock.sim_zero
-    sim_time = samples[-1][0] - zero if samples and zero is not None else None
+    zero_ns = state.clock.zero_ns
+    sim_time = samples[-1][0] - zero_ns / NS if samples and zero_ns is not None else None
     result = MissionResult(
         outcome=reason,
         message=state.stop_message,

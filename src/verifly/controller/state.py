@@ -30,13 +30,14 @@ loop thread.
 from __future__ import annotations
 
 import json
+import math
 import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
 
-from verifly.controller.client import Telemetry
+from verifly.controller.client import NS, Telemetry, to_ns
 from verifly.world import Index3, World
 
 # Why a mission stopped, and the exit code each maps to (see verifly.errors.ExitCode).
@@ -52,7 +53,7 @@ OUTCOMES = (
 )
 
 
-RESERVED_EVENT_KEYS = frozenset({"seq", "t", "sim_t", "kind"})
+RESERVED_EVENT_KEYS = frozenset({"seq", "t", "sim_t", "sim_ns", "kind"})
 
 
 @dataclass(frozen=True)
@@ -61,25 +62,38 @@ class Event:
 
     seq: int
     t: float  # wall seconds since the mission started
-    sim_t: float | None  # simulated seconds since take-off (estimated from telemetry)
+    sim_t: float | None  # simulated seconds since take-off (at the newest reading)
     kind: str
     data: dict[str, Any] = field(default_factory=dict)
+    sim_ns: int | None = None  # the same, in the simulator's integer nanoseconds
 
     def to_dict(self) -> dict[str, Any]:
         return {
             "seq": self.seq,
             "t": round(self.t, 4),
             "sim_t": None if self.sim_t is None else round(self.sim_t, 3),
+            "sim_ns": self.sim_ns,
             "kind": self.kind,
             **self.data,
         }
 
 
-class MissionClock:
-    """Wall time, and simulated time estimated from the vehicle's time stamps.
+STALL_WALL = 0.05  # wall s a time stamp may stay unchanged before the simulator counts as stopped
+MIN_WAIT_WALL = 0.002  # wall s: the shortest wait for the simulator, so nobody spins
 
-    `clock_speed` is simulated seconds per wall second (the built-in simulator's
-    setting); durations given in simulated seconds become wall waits through `wall_for`.
+
+class MissionClock:
+    """The simulator's clock as the controller sees it: its time stamps, read, never guessed.
+
+    Time is the simulator's integer nanosecond `timestamp` (AirSim's `getMultirotorState`)
+    at the newest reading (`observe`); every timed step, hold and flight time-out compares
+    readings with deadlines in the same nanoseconds. The simulator may run slower than
+    its nominal `clock_speed` (a loaded host, AirSim's own lag) or stop (`simPause`), and
+    then so does every schedule here. `clock_speed` is used only to guess how long to
+    wait (in wall seconds) before reading again (`wall_until`, `estimate_ns`): the guess is
+    optimistic (never later than the simulator at nominal speed), and whoever acts on it
+    first reads the simulator again. While the stamps stand still (paused) the estimate
+    stands still too.
     """
 
     def __init__(self, clock_speed: float = 1.0) -> None:
@@ -87,34 +101,71 @@ class MissionClock:
             raise ValueError("clock_speed must be positive")
         self.clock_speed = float(clock_speed)
         self._t0 = time.monotonic()
-        self._sim_ref: tuple[float, float] | None = None  # (sim time stamp, wall) at a reading
-        self.sim_zero: float | None = None  # sim time stamp of take-off
-        self._first: float | None = None
+        self._stamp: int | None = None  # newest reading (ns)
+        self._read_at = 0.0  # wall time of that reading
+        self._changed_at = 0.0  # wall time the stamp took its current value
+        self.zero_ns: int | None = None  # the simulator's stamp at take-off
+        self.first_ns: int | None = None  # the first reading of the mission
 
     def wall(self) -> float:
         return time.monotonic() - self._t0
 
     def wall_for(self, sim_seconds: float) -> float:
+        """Wall seconds `sim_seconds` take at the nominal speed (network bounds only)."""
         return sim_seconds / self.clock_speed
 
-    def observe(self, sim_stamp: float) -> None:
-        self._sim_ref = (sim_stamp, self.wall())
-        if self._first is None:
-            self._first = sim_stamp
+    def observe(self, stamp_ns: int) -> None:
+        """A reading of the simulator's time stamp; older readings never move time back."""
+        stamp = int(stamp_ns)
+        now = self.wall()
+        if self.first_ns is None:
+            self.first_ns = stamp
+        if self._stamp is None or stamp > self._stamp:
+            self._stamp, self._changed_at = stamp, now
+        self._read_at = now
 
-    def sim_stamp_now(self) -> float | None:
-        """The simulator's time stamp now, extrapolated from the last reading."""
-        if self._sim_ref is None:
+    def sim_ns(self) -> int | None:
+        """The simulator's time stamp at the newest reading (None before any)."""
+        return self._stamp
+
+    def stalled(self) -> bool:
+        """The stamps stood still for `STALL_WALL` wall seconds of readings (paused)."""
+        return self._stamp is not None and self._read_at - self._changed_at >= STALL_WALL
+
+    def reading_age(self) -> float:
+        """Wall seconds since the newest reading (a stale clock means a silent link)."""
+        return self.wall() - self._read_at if self._stamp is not None else math.inf
+
+    def estimate_ns(self) -> int | None:
+        """A guess of the simulator's stamp now, for deciding when to look again."""
+        if self._stamp is None:
             return None
-        stamp, at = self._sim_ref
-        return stamp + (self.wall() - at) * self.clock_speed
+        if self.stalled():
+            return self._stamp
+        return self._stamp + to_ns((self.wall() - self._read_at) * self.clock_speed)
+
+    def wall_until(self, target_ns: int, cap: float = 1.0) -> float:
+        """Wall seconds to wait before reading again for `target_ns` (at most `cap`)."""
+        guess = self.estimate_ns()
+        if guess is None or self.stalled():
+            return cap
+        left = (target_ns - guess) / NS / self.clock_speed
+        return min(cap, max(MIN_WAIT_WALL, left))
+
+    def reached(self, target_ns: int) -> bool:
+        """The newest reading is at or past `target_ns` (a fact, not a guess)."""
+        return self._stamp is not None and self._stamp >= target_ns
+
+    def since_takeoff_ns(self) -> int | None:
+        """Simulated nanoseconds from take-off to the newest reading."""
+        if self._stamp is None or self.zero_ns is None:
+            return None
+        return self._stamp - self.zero_ns
 
     def sim_now(self) -> float | None:
-        """Simulated seconds since take-off (None before take-off)."""
-        now = self.sim_stamp_now()
-        if now is None or self.sim_zero is None:
-            return None
-        return now - self.sim_zero
+        """Simulated seconds since take-off at the newest reading (None before take-off)."""
+        ns = self.since_takeoff_ns()
+        return None if ns is None else ns / NS
 
 
 class EventLog:
@@ -213,7 +264,11 @@ class MissionState:
         if clash:  # they would overwrite the event's own fields in events.jsonl
             raise ValueError(f"event {kind!r} data may not use {sorted(clash)}")
         with self.cond:
-            event = Event(len(self.events), self.clock.wall(), self.clock.sim_now(), kind, data)
+            clock = self.clock
+            event = Event(
+                len(self.events), clock.wall(), clock.sim_now(), kind, data,
+                clock.since_takeoff_ns(),
+            )  # fmt: skip
             self.events.append(event)
             self._log.write(event)
             self.cond.notify_all()
@@ -222,9 +277,9 @@ class MissionState:
     def record_telemetry(self, tel: Telemetry) -> None:
         """Keep a reading for the trajectory and the progress display."""
         with self.cond:
-            if self.telemetry is not None and tel.sim_time < self.telemetry.sim_time:
+            self.clock.observe(tel.stamp_ns)
+            if self.telemetry is not None and tel.stamp_ns < self.telemetry.stamp_ns:
                 return  # another loop recorded a newer reading meanwhile
-            self.clock.observe(tel.sim_time)
             self.telemetry = tel
             if not self.samples or self.samples[-1][0] < tel.sim_time:
                 self.samples.append((tel.sim_time, tel.position, tel.velocity))

@@ -5,7 +5,8 @@ step, for our drone and every other drone alike. In flight a rest-to-rest grid m
 takes a variable simulated time, so a step is given a fixed duration `step_duration`
 no shorter than one move (`default_step_duration`: the rest-to-rest time of one grid
 spacing at the simulator's speed and acceleration limits, with a margin). Step `k`
-begins at simulated time stamp `t0 + k * step_duration` (`StepClock`); the pilot starts
+begins at simulated time stamp `t0 + k * step_duration` (`StepClock`, integer
+nanoseconds of the simulator's own `timestamp`, read, never estimated); the pilot starts
 the moves of a timed plan there and simply does nothing (hovers) for its waits, and the
 other drones' loop (`verifly.controller.traffic`) moves them on the same boundaries, so
 both are at rest on their grid points at every boundary, as the model assumes.
@@ -58,17 +59,21 @@ def default_step_duration(
 
 @dataclass(frozen=True)
 class StepClock:
-    """Step k begins at simulator time stamp `t0 + k * duration`."""
+    """Step k begins at simulator time stamp `t0 + k * duration` (integer nanoseconds)."""
 
-    t0: float
-    duration: float
+    t0: int
+    duration: int
 
-    def stamp(self, step: float) -> float:
+    def __post_init__(self) -> None:
+        if self.duration <= 0:
+            raise ValueError("a time step must last a positive number of nanoseconds")
+
+    def stamp(self, step: int) -> int:
         return self.t0 + step * self.duration
 
-    def step_at(self, stamp: float) -> float:
-        """The (fractional) step a time stamp falls in."""
-        return (stamp - self.t0) / self.duration
+    def next_step(self, stamp: int) -> int:
+        """The first step that begins at or after `stamp` (integer ceiling division)."""
+        return -((self.t0 - stamp) // self.duration)
 
 
 def nearest_point(world: World, ned: Vec3) -> Index3:
@@ -129,14 +134,20 @@ class GustClient(AirSimClient):
 
     gusts: Gusts
 
-    def move_to(self, ned: Vec3, velocity: float, timeout: float) -> bool:
+    def move_to(
+        self,
+        ned: Vec3,
+        velocity: float,
+        timeout: float,
+        expired: Callable[[], bool] | None = None,
+    ) -> bool:
         world = self.gusts.world
         here = world.ned_to_grid(self.telemetry().position)
         intended = world.ned_to_grid(ned)
         actual = self.gusts.deflect(here, intended)
         if actual != intended:
             ned = world.grid_to_ned(actual)
-        return super().move_to(ned, velocity, timeout)
+        return super().move_to(ned, velocity, timeout, expired)
 
 
 def gusty_factory(

@@ -12,13 +12,13 @@ on their grid points. On real AirSim the other vehicles are flown by someone els
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
+from verifly.controller.client import NS
 from verifly.controller.loops import Loop, MissionContext
 from verifly.controller.timing import DroneChain
 from verifly.world import Index3, Vec3
-
-ON_TIME = 0.02  # fraction of a step by which the simulator's clock may lag the estimate
 
 
 class Traffic(Loop):
@@ -51,21 +51,19 @@ class Traffic(Loop):
         with self.state.cond:
             self.state.others[self.spec.name] = {"step": 0, "point": self.at, "progress": 0}
 
-    def _due(self) -> float | None:
+    def _due(self) -> int | None:
         clock = self.state.step_clock
         done = self.spec.mode == "known" and self.chain.progress >= len(self.chain.route) - 1
         return None if clock is None or done else clock.stamp(self.next_step)
 
     def ready(self) -> bool:
         due = self._due()
-        now = self.state.clock.sim_stamp_now()
+        now = self.state.clock.estimate_ns()
         return due is not None and now is not None and now >= due
 
     def wait_timeout(self) -> float:
-        due, now = self._due(), self.state.clock.sim_stamp_now()
-        if due is None or now is None:
-            return 1.0
-        return max(0.0, min(1.0, self.ctx.wall(due - now)))
+        due = self._due()
+        return 1.0 if due is None else self.state.clock.wall_until(due)
 
     def act(self) -> None:
         assert self.client is not None
@@ -73,16 +71,17 @@ class Traffic(Loop):
         due = self._due()
         assert due is not None and s.step_clock is not None
         tel = self.client.telemetry()
-        if tel.sim_time < due - ON_TIME * s.step_clock.duration:
-            with s.cond:
-                s.clock.observe(tel.sim_time)  # the estimate ran ahead: wait on
-            return
+        with s.cond:
+            s.clock.observe(tel.stamp_ns)
+        if tel.stamp_ns < due:
+            return  # the simulator is not there yet (slow, or paused): wait on
         step = self.next_step
         progress, point = self.chain.step()
         if point != self.at:
             target = _local(self.state.world.grid_to_ned(point), self.origin)
-            limit = self.ctx.wall(s.step_clock.duration * 3.0) + self.ctx.rpc_timeout
-            self.client.move_to(target, self.ctx.velocity, timeout=limit)
+            limit = 3.0 * s.step_clock.duration / NS  # simulated seconds
+            expired = self.ctx.flight_expiry(self.client, limit, ours=False)
+            self.client.move_to(target, self.ctx.velocity, math.inf, expired=expired)
         self.at = point
         self.next_step = step + 1
         with s.cond:
@@ -93,7 +92,9 @@ class Traffic(Loop):
                 step=step + 1,
                 point=list(point),
                 progress=progress,
-                late=round(tel.sim_time - due, 3),
+                late=round((tel.stamp_ns - due) / NS, 3),
+                due_ns=due,
+                read_ns=tel.stamp_ns,
             )
 
 

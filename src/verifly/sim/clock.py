@@ -6,6 +6,10 @@ clock_speed=100 flies a 60 s mission in well under a second of CPU-bound wall ti
 host cannot keep up, the pacer drops the backlog instead of spiralling: the simulation then
 runs slower than asked, never faster, and `lag_events` counts how often that happened.
 Pausing (`simPause`) and `simContinueForTime` are handled here as well.
+
+The `sim_speed` fault (`Faults.set(sim_speed=0.3)`, `verifly sim --fault-sim-speed`)
+scales the pacer's speed below nominal, as a host that cannot keep up would, so the
+controller's clock handling can be tested on purpose rather than by luck.
 """
 
 from __future__ import annotations
@@ -22,6 +26,9 @@ class SimClock:
         if not step > 0:
             raise ValueError("physics step must be positive")
         self.step = step
+        self.step_ns = round(step * 1e9)  # the time stamps are whole multiples of this
+        if self.step_ns <= 0:
+            raise ValueError("physics step must be at least a nanosecond")
         self.steps = 0
         self.paused = False
         self._run_until: int | None = None  # step count at which to pause again
@@ -32,8 +39,9 @@ class SimClock:
 
     @property
     def now_ns(self) -> int:
-        """AirSim's time stamps: integer nanoseconds (here: since simulator start)."""
-        return int(round(self.steps * self.step * 1e9))
+        """AirSim's time stamps: integer nanoseconds (here: since simulator start), exact:
+        a whole number of steps of `step_ns`, never a rounded float."""
+        return self.steps * self.step_ns
 
     def steps_for(self, seconds: float) -> int:
         return max(0, int(math.ceil(seconds / self.step - 1e-9)))

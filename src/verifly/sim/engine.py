@@ -93,11 +93,13 @@ class SimWorld:
             raise SimulatorError(
                 f"Vehicle '{v.name}' cannot be controlled: enableApiControl(True) was not called"
             )
-        t0 = self.clock.now
+        t0 = self.clock.steps
 
         def finished(ok: bool) -> None:
             self.completions += 1
-            self._note(v, "done", command=what, ok=ok, took=round(self.clock.now - t0, 6))
+            steps = self.clock.steps - t0
+            took = round(steps * self.clock.step, 6)
+            self._note(v, "done", command=what, ok=ok, took=took, took_ns=steps * self.clock.step_ns)
             if done is not None:
                 done(ok)
 
@@ -186,7 +188,9 @@ class SimWorld:
             self.objects.remove(name)
         elif box is not None:
             self.objects.put(SceneBox(name, box.center, box.size))
-        self.recorder.event(self.clock.now, "scene", action=action, name=name)
+        self.recorder.event(
+            self.clock.now, "scene", ns=self.clock.now_ns, action=action, name=name
+        )
         for fn in self.listeners:
             fn("scene", {"action": action, "name": name})
 
@@ -275,7 +279,7 @@ class SimWorld:
         if periodic and self._last_sampled.get(v.name) == state:
             return  # a vehicle at rest is not re-recorded every interval
         self._last_sampled[v.name] = state
-        self.recorder.sample(self.clock.now, v.name, v.local(v.pos), v.vel)
+        self.recorder.sample(self.clock.now, v.name, v.local(v.pos), v.vel, self.clock.now_ns)
 
     def _sample_all(self) -> None:
         for v in self.vehicles.values():
@@ -283,7 +287,7 @@ class SimWorld:
 
     def _note(self, v: Vehicle, kind: str, **data: object) -> None:
         self._sample(v)
-        self.recorder.event(self.clock.now, kind, vehicle=v.name, **data)
+        self.recorder.event(self.clock.now, kind, ns=self.clock.now_ns, vehicle=v.name, **data)
         for fn in self.listeners:
             fn(kind, {"vehicle": v.name, **data})
 

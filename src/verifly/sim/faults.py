@@ -12,6 +12,10 @@ like a bad link or a hung server:
   ones as they arrive for `refuse_for` wall seconds (`math.inf`: for good).
 * `freeze(seconds)`: the server thread stops for `seconds` (no replies, no physics), like
   a process that hangs.
+* `set(sim_speed=0.3)`: the simulation runs at this fraction of its nominal clock speed
+  (0 < sim_speed <= 1), as a host that cannot keep up makes it, or real AirSim under
+  load; its time stamps say so, its nominal `clock_speed` does not. Pausing is
+  AirSim's own `simPause` (served by the API, no fault needed).
 * `set(link_hover_after=1.0, link_land_after=10.0)`: the vehicle side of a lost link, as
   PX4 does on offboard loss (COM_OF_LOSS_T): when no request at all has arrived for
   `link_hover_after` simulated seconds, vehicles under API control drop their command and
@@ -60,6 +64,7 @@ class Faults:
         self.delay_share = 1.0
         self.link_hover_after: float | None = None
         self.link_land_after: float | None = None
+        self.sim_speed = 1.0  # fraction of the nominal clock speed the simulation runs at
         self._refuse_until = 0.0
         self._last_request: float | None = None  # simulated time of the last request
         self._acted: set[tuple[str, str]] = set()  # (vehicle, action) since that request
@@ -79,6 +84,7 @@ class Faults:
         seed: int | None = None,
         link_hover_after: float | None = None,
         link_land_after: float | None = None,
+        sim_speed: float | None = None,
     ) -> Faults:
         """Change some settings (None keeps a setting); returns self."""
         for name, value, lo, hi in (
@@ -94,6 +100,10 @@ class Faults:
         ):
             if value is not None and not (isinstance(value, int | float) and value > 0):
                 raise ValueError(f"{name} must be positive, got {value!r}")
+        if sim_speed is not None and not (
+            isinstance(sim_speed, int | float) and 0 < sim_speed <= 1
+        ):
+            raise ValueError(f"sim_speed must be a fraction in (0, 1], got {sim_speed!r}")
         with self._lock:
             if reply_drop is not None:
                 self.reply_drop = float(reply_drop)
@@ -107,6 +117,8 @@ class Faults:
                 self.link_hover_after = float(link_hover_after)
             if link_land_after is not None:
                 self.link_land_after = float(link_land_after)
+            if sim_speed is not None:
+                self.sim_speed = float(sim_speed)
         return self
 
     def clear(self) -> None:

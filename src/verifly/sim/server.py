@@ -382,6 +382,7 @@ class Simulator:
 
             def tick() -> None:
                 with world.lock:
+                    pacer.clock_speed = world.config.clock_speed * self.faults.sim_speed
                     due = pacer.due()
                     if world.clock.paused:
                         pacer.hold()

@@ -2,9 +2,11 @@
 
 Format: JSON lines, one object per sample, in simulated-time order:
 
-    {"t": 12.35, "vehicle": "SimpleFlight", "pos": [x, y, z], "vel": [vx, vy, vz]}
+    {"t": 12.35, "ns": 12350000000, "vehicle": "SimpleFlight", "pos": [x, y, z], "vel": [...]}
 
-`t` is simulated seconds since the simulator started; `pos` and `vel` are metres and m/s
+`t` is simulated seconds since the simulator started (rounded, for reading), `ns` the
+same instant exactly, in the integer nanoseconds of the API's time stamps (compare
+those, never `t`, for order); `pos` and `vel` are metres and m/s
 in the vehicle's API frame (NED, relative to its own start, as `getMultirotorState`
 reports them). A sample is written every `record_interval` of simulated time and whenever
 a command starts, ends or a collision happens, so the turning points are exact. Lines with
@@ -30,6 +32,7 @@ class TrajectorySample:
     vehicle: str
     pos: Vec3
     vel: Vec3
+    ns: int | None = None  # the exact instant, in the API's integer nanoseconds
 
 
 class TrajectoryRecorder:
@@ -45,14 +48,19 @@ class TrajectoryRecorder:
         self.samples: dict[str, list[TrajectorySample]] = {}
         self.events: list[dict[str, Any]] = []
 
-    def sample(self, t: float, vehicle: str, pos: Vec3, vel: Vec3) -> None:
-        s = TrajectorySample(round(t, 6), vehicle, _r(pos), _r(vel))
+    def sample(
+        self, t: float, vehicle: str, pos: Vec3, vel: Vec3, ns: int | None = None
+    ) -> None:
+        s = TrajectorySample(round(t, 6), vehicle, _r(pos), _r(vel), ns)
         if self._keep:
             self.samples.setdefault(vehicle, []).append(s)
-        self._write({"t": s.t, "vehicle": vehicle, "pos": list(s.pos), "vel": list(s.vel)})
+        obj: dict[str, Any] = {"t": s.t}
+        if ns is not None:
+            obj["ns"] = ns
+        self._write({**obj, "vehicle": vehicle, "pos": list(s.pos), "vel": list(s.vel)})
 
-    def event(self, t: float, kind: str, **data: Any) -> None:
-        obj = {"t": round(t, 6), "event": kind, **data}
+    def event(self, t: float, kind: str, ns: int | None = None, **data: Any) -> None:
+        obj = {"t": round(t, 6), **({} if ns is None else {"ns": ns}), "event": kind, **data}
         if self._keep:
             self.events.append(obj)
         self._write(obj)
@@ -86,8 +94,13 @@ def read_trajectory(path: str | Path) -> dict[str, list[TrajectorySample]]:
             obj = json.loads(line)
             if "pos" not in obj:
                 continue
+            ns = obj.get("ns")
             s = TrajectorySample(
-                float(obj["t"]), str(obj["vehicle"]), tuple(obj["pos"]), tuple(obj["vel"])
+                float(obj["t"]),
+                str(obj["vehicle"]),
+                tuple(obj["pos"]),
+                tuple(obj["vel"]),
+                None if ns is None else int(ns),
             )
             out.setdefault(s.vehicle, []).append(s)
     return out
