@@ -645,9 +645,7 @@ class Pilot(Loop):
         if self.ctx.mode != "path":
             # Timed flight starts on its clock at the start point: no 3 m climb meanwhile.
             start = s.world.grid_to_ned(s.path[0])
-            c.move_to(
-                start, self.ctx.velocity, math.inf, expired=self.ctx.flight_expiry(c, 10.0)
-            )
+            c.move_to(start, self.ctx.velocity, math.inf, expired=self.ctx.flight_expiry(c, 10.0))
             tel = c.telemetry()
             s.record_telemetry(tel)
             self.position = tel.position

@@ -99,7 +99,9 @@ class SimWorld:
             self.completions += 1
             steps = self.clock.steps - t0
             took = round(steps * self.clock.step, 6)
-            self._note(v, "done", command=what, ok=ok, took=took, took_ns=steps * self.clock.step_ns)
+            self._note(
+                v, "done", command=what, ok=ok, took=took, took_ns=steps * self.clock.step_ns
+            )
             if done is not None:
                 done(ok)
 
@@ -188,9 +190,7 @@ class SimWorld:
             self.objects.remove(name)
         elif box is not None:
             self.objects.put(SceneBox(name, box.center, box.size))
-        self.recorder.event(
-            self.clock.now, "scene", ns=self.clock.now_ns, action=action, name=name
-        )
+        self.recorder.event(self.clock.now, "scene", ns=self.clock.now_ns, action=action, name=name)
         for fn in self.listeners:
             fn("scene", {"action": action, "name": name})
 

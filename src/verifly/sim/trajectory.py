@@ -48,9 +48,7 @@ class TrajectoryRecorder:
         self.samples: dict[str, list[TrajectorySample]] = {}
         self.events: list[dict[str, Any]] = []
 
-    def sample(
-        self, t: float, vehicle: str, pos: Vec3, vel: Vec3, ns: int | None = None
-    ) -> None:
+    def sample(self, t: float, vehicle: str, pos: Vec3, vel: Vec3, ns: int | None = None) -> None:
         s = TrajectorySample(round(t, 6), vehicle, _r(pos), _r(vel), ns)
         if self._keep:
             self.samples.setdefault(vehicle, []).append(s)
