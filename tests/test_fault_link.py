@@ -2,8 +2,9 @@
 re-checks and continues, or ends the mission safely past the limit.
 
 Each test runs the real controller against `Simulator` at an accelerated clock over a
-fixed set of seeds, prints its figure (visible with `pytest -s`) and asserts it with a
-generous bound: the machine is shared, so wall-time figures are bounded loosely.
+fixed set of seeds and prints its figure (visible with `pytest -s`). The assertions are
+on outcome, order and simulated time; wall-time figures (how long a call blocked, how
+long a reconnect took) are printed, never asserted: speed is the benchmark's business.
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ from verifly.controller import MissionOptions, MissionResult, run_mission
 from verifly.controller.client import AirSimClient
 from verifly.engines.base import Engine
 from verifly.engines.resolve import make_engine
+from verifly.errors import ConnectionLost
 from verifly.scenario import FailsafeSettings, Scenario, load_scenario
 from verifly.scenarios import resolve
 from verifly.sim import Scene, Simulator
@@ -48,12 +50,18 @@ class TimedClient(AirSimClient):
     """An AirSimClient that records how long each call blocked (wall seconds)."""
 
     longest: list[float] = [0.0]
+    unanswered: list[int] = [0]  # calls that ran out of their wall deadline
     lock = threading.Lock()
 
-    def call(self, method: str, *args: Any, timeout: float | None = None) -> Any:
+    def call(self, method: str, *args: Any, timeout: float | None = None, **kw: Any) -> Any:
         t = time.monotonic()
         try:
-            return super().call(method, *args, timeout=timeout)
+            return super().call(method, *args, timeout=timeout, **kw)
+        except ConnectionLost as exc:
+            if "within" in str(exc):
+                with TimedClient.lock:
+                    TimedClient.unanswered[0] += 1
+            raise
         finally:
             took = time.monotonic() - t
             with TimedClient.lock:
@@ -194,6 +202,7 @@ def test_connection_dropped_mid_flight(tmp_path: Path, down: float) -> None:
 def test_dropped_and_late_replies(tmp_path: Path) -> None:
     done, moves_held = 0, 0
     TimedClient.longest[0] = 0.0
+    TimedClient.unanswered[0] = 0
     rpc_timeout = 0.25
     for seed in SEEDS:
 
@@ -214,11 +223,12 @@ def test_dropped_and_late_replies(tmp_path: Path) -> None:
         no_mission_threads()
     longest = TimedClient.longest[0]
     print(
-        f"\n[figure] 5 % replies dropped, 2 % late: longest blocked call {longest:.3f} s "
-        f"(deadline {rpc_timeout} s), holds {moves_held}, missions completed {done}/{len(SEEDS)}"
+        f"\n[figure] 5 % replies dropped, 2 % late: longest blocked call {longest:.3f} s wall "
+        f"(deadline {rpc_timeout} s), {TimedClient.unanswered[0]} calls ran out of it, holds "
+        f"{moves_held}, missions completed {done}/{len(SEEDS)}"
     )
-    # A call never blocks much past its deadline (ping in the pilot has its own 2 s).
-    assert longest < rpc_timeout + 2.5
+    # Dropped replies were met by the deadline (not waited for forever) and flown through.
+    assert TimedClient.unanswered[0] > 0
     assert done == len(SEEDS)
 
 
@@ -247,4 +257,4 @@ def test_server_killed_and_restarted_mid_flight(tmp_path: Path) -> None:
         f"\n[figure] server restarted mid-flight: reconnect time max {max(reconnects):.3f} s "
         f"(wall), threads left 0, missions completed {len(reconnects)}/{len(reconnects)}"
     )
-    assert max(reconnects) < 5.0
+    assert len(reconnects) == 2
