@@ -7,22 +7,30 @@ and a Storm engine that can be switched to fail. World changes go through the wa
 own `_apply`. Faults: the engine failing (and recovering), calls to the vehicle lost
 (before or after a move took effect).
 
+Time is the fake vehicle's: its stamp (integer nanoseconds) advances 10 ms per call, so
+the failsafes' holds (on the simulator's clock) end after a fixed number of calls, the
+same on every machine, whatever the load.
+
 Invariants, after every step:
 
 * the drone is never inside a box: its grid point is free in the controller's world
   (world changes are only made where they would not cover the drone itself: a box
   dropped on the drone is a collision, not a planning error);
 * the pilot never flies a plan that was not checked: every move is on a path id that
-  passed `trust.verify_path` against the world at the moment it was published;
+  passed this test's own check (`oracle_problems`: unit moves, inside the grid, ending
+  at the goal, no point in a box the test placed, by the box rule written out here, not
+  `trust.verify_path`, which the failsafe itself admits plans with) against the world
+  at the moment it was published;
 * the failsafe counted no unchecked moves; at teardown every loop's client is closed
   and no thread is left.
 """
 
 from __future__ import annotations
 
+import math
 import tempfile
 import threading
-import time
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -38,7 +46,7 @@ from hypothesis.stateful import (
 )
 
 from verifly.controller.client import Telemetry
-from verifly.controller.discovery import Change, mission_world
+from verifly.controller.discovery import Change, mission_margin, mission_world
 from verifly.controller.failsafe import Failsafe
 from verifly.controller.loops import Checker, MissionContext, Pilot, Watcher
 from verifly.controller.state import MissionClock, MissionState
@@ -47,12 +55,12 @@ from verifly.engines.storm import StormEngine
 from verifly.errors import ConnectionLost
 from verifly.planner import plan_path
 from verifly.scenario import FailsafeSettings, scenario_from_dict
-from verifly.trust import verify_path
 from verifly.world import Box, Index3
 
 pytestmark = pytest.mark.timeout(120)
 
-CLOCK = 100.0  # simulated seconds per wall second: failsafe waits become milliseconds
+CLOCK = 100.0  # nominal simulated seconds per wall second (only guesses waits)
+CALL_NS = 10_000_000  # the fake simulator's clock advances 10 ms per call
 STORM = StormEngine(isolate=False)  # in-process: milliseconds per call on this grid
 FIGURES = {"sequences": 0, "steps": 0, "moves": 0, "violations": 0, "replans": 0, "faults": 0}
 KINDS: dict[str, int] = {}
@@ -63,6 +71,32 @@ SCENARIO = scenario_from_dict({
     "start_x": 0, "start_y": 400, "start_z": 0,
     "goal_x": 900, "goal_y": 400, "goal_z": 0,
 })  # fmt: skip
+ALPHA = 100.0  # cm between grid points, the grid's origin at (0, 0, 0)
+SHAPE = (10, 9, 2)
+GOAL = (9, 4, 0)
+
+
+def oracle_problems(path: Sequence[Sequence[int]], boxes: Sequence[Box]) -> list[str]:
+    """Why a published path must not be flown, computed here from the boxes the test
+    placed: each inflated by the mission's margin and blocking the grid points from
+    floor((min - origin) / alpha) to ceil((max - origin) / alpha) on every axis."""
+    margin = mission_margin(SCENARIO)
+    bad = []
+    pts = [tuple(int(c) for c in p) for p in path]
+    if not pts or pts[-1] != GOAL:
+        bad.append(f"does not end at the goal {GOAL}")
+    for a, b in zip(pts, pts[1:], strict=False):
+        if sum(abs(i - j) for i, j in zip(a, b, strict=True)) != 1:
+            bad.append(f"{a} to {b} is not a unit move")
+    for p in pts:
+        if not all(0 <= c < n for c, n in zip(p, SHAPE, strict=True)):
+            bad.append(f"{p} outside the grid")
+        for box in boxes:
+            lo = [math.floor((v - margin) / ALPHA) for v in box.min]
+            hi = [math.ceil((v + margin) / ALPHA) for v in box.max]
+            if all(lo[k] <= p[k] <= hi[k] for k in range(3)):
+                bad.append(f"{p} inside {box}")
+    return bad
 
 
 class FakeVehicle:
@@ -70,7 +104,7 @@ class FakeVehicle:
 
     def __init__(self) -> None:
         self.position = (0.0, 0.0, 0.0)
-        self.sim_time = 0.0
+        self.stamp_ns = 0
         self.drop = 0  # the next `drop` calls raise ConnectionLost
         self.drop_after_move = False  # the next move happens but its answer is lost
         self.moves: list[tuple[Index3, int]] = []  # (target, the pilot's path id)
@@ -91,7 +125,7 @@ class FakeClient:
     def _call(self) -> None:
         if self.closed:
             raise ConnectionLost("fake: client closed")
-        self.v.sim_time += 0.01
+        self.v.stamp_ns += CALL_NS
         if self.v.drop > 0:
             self.v.drop -= 1
             raise ConnectionLost("fake: call lost (fault injected)")
@@ -116,7 +150,7 @@ class FakeClient:
         self._call()
         return True
 
-    def move_to(self, ned: Any, velocity: float, timeout: float) -> bool:
+    def move_to(self, ned: Any, velocity: float, timeout: float, expired: Any = None) -> bool:
         self._call()
         s = self.v.state
         assert s is not None
@@ -130,7 +164,7 @@ class FakeClient:
 
     def telemetry(self, vehicle: str | None = None) -> Telemetry:
         self._call()
-        return Telemetry(self.v.sim_time, self.v.position, (0.0, 0.0, 0.0), False, 0, "")
+        return Telemetry(self.v.stamp_ns, self.v.position, (0.0, 0.0, 0.0), False, 0, "")
 
     def close(self) -> None:
         self.closed = True
@@ -164,12 +198,16 @@ class ControllerMachine(RuleBasedStateMachine):
             rpc_timeout=1.0,
             engine_timeout=30.0,
         )
-        cfg = FailsafeSettings(reconnect_backoff=(0.001, 0.002), link_land_after=3600.0)
+        cfg = FailsafeSettings(
+            reconnect_backoff=(0.001, 0.002), link_land_after=3600.0, engine_hold=0.05
+        )
         ctx.failsafe = Failsafe(state, cfg, ctx.factory, hold_timeout=1e6)
         self.fs = ctx.failsafe
         self.fs.admit_first(plan)
         self.checked: set[int] = set()
-        if not verify_path(world, plan.path, world.start_index, world.goal_index):
+        assert tuple(plan.path[0]) == world.start_index == (0, 4, 0)
+        assert world.goal_index == GOAL and world.shape == SHAPE
+        if not oracle_problems(plan.path, []):
             self.checked.add(0)
         self.seen_path_id = 0
         self.watcher, self.checker, self.pilot = Watcher(ctx), Checker(ctx), Pilot(ctx)
@@ -269,7 +307,7 @@ class ControllerMachine(RuleBasedStateMachine):
         if s.path_id != self.seen_path_id:
             # Published since the last step; the world has not changed since.
             assert s.path_id == self.seen_path_id + 1
-            problems = verify_path(s.world, s.path, s.path[0], s.world.goal_index)
+            problems = oracle_problems(s.path, list(self.names.values()))
             if not problems:
                 self.checked.add(s.path_id)
             self.seen_path_id = s.path_id
@@ -305,7 +343,6 @@ class ControllerMachine(RuleBasedStateMachine):
 
 
 def test_random_sequences_keep_the_invariants() -> None:
-    t0 = time.monotonic()
     run_state_machine_as_test(
         ControllerMachine,
         settings=settings(
@@ -316,14 +353,22 @@ def test_random_sequences_keep_the_invariants() -> None:
             database=None,
         ),
     )
-    wall = time.monotonic() - t0
     print(
         f"FIGURE stateful: {FIGURES['sequences']} sequences explored, {FIGURES['steps']} loop "
         f"rounds, {FIGURES['moves']} moves, {FIGURES['replans']} replans, "
         f"{FIGURES.get('goals', 0)} goals reached, "
-        f"{FIGURES['faults']} faults injected, violations {FIGURES['violations']}, "
-        f"{wall:.1f} s"
+        f"{FIGURES['faults']} faults injected, violations {FIGURES['violations']}"
     )
     print(f"FIGURE stateful events: {dict(sorted(KINDS.items()))}")
     assert FIGURES["violations"] == 0
-    assert wall < 60
+    assert FIGURES["goals"] > 0 and FIGURES["replans"] > 0  # the sequences went somewhere
+
+
+def test_the_oracle_rejects_what_it_must() -> None:
+    straight = [(x, 4, 0) for x in range(10)]
+    assert oracle_problems(straight, []) == []
+    wall = Box((490.0, 0.0, -10.0), (510.0, 900.0, 110.0))  # across the box at x = 5
+    assert any("inside" in p for p in oracle_problems(straight, [wall]))
+    assert any("unit move" in p for p in oracle_problems(straight[:3] + straight[4:], []))
+    assert any("goal" in p for p in oracle_problems(straight[:-1], []))
+    assert any("outside" in p for p in oracle_problems([(-1, 4, 0), *straight], []))
