@@ -1,8 +1,9 @@
 """Stress: the world updater fed hundreds of scene changes per second while the drone flies.
 
 The test changes the simulator's scene directly (spawn, move, destroy of up to ten
-cubes, never within a few metres of the drone, its start or its goal) as fast as it can
-for a bounded time, then clears them. The mission must still end at the goal, leave no
+cubes, never within a few metres of the drone, its start or its goal) as fast as it can,
+a fixed number of changes (not for a wall time: a loaded machine makes fewer in it),
+then clears them. The mission must still end at the goal, leave no
 thread behind, and log every change it saw: replaying the logged world events gives
 exactly the world it ended with.
 """
@@ -26,6 +27,7 @@ from verifly.sim import Scene, SceneBox, Simulator
 pytestmark = pytest.mark.timeout(90)
 
 CLOCK = 8.0
+CHANGES = 300  # scene changes the stressor makes while the drone flies
 START = (500.0, 1000.0, 200.0)
 GOAL = (2500.0, 1000.0, 200.0)
 
@@ -49,7 +51,7 @@ def test_many_changes_per_second_while_flying(tmp_path: Path) -> None:
     sc = small_scenario()
     rng = random.Random(11)
     stop = threading.Event()
-    made = {"changes": 0}
+    made: dict[str, int] = {"changes": 0}
     names = [f"Cube_s{i}" for i in range(10)]
     keep_clear = [ned(START), ned(GOAL)]
 
@@ -57,8 +59,7 @@ def test_many_changes_per_second_while_flying(tmp_path: Path) -> None:
         # Start once the drone has a command, i.e. flies.
         while not stop.is_set() and not sim.state().moving_command:
             time.sleep(0.001)
-        end = time.monotonic() + 2.0
-        while not stop.is_set() and time.monotonic() < end:
+        while not stop.is_set() and made["changes"] < CHANGES:
             drone = sim.state().position
             name = rng.choice(names)
             centre = (rng.uniform(-4, 24), rng.uniform(-5, 5), rng.uniform(-6, 0))
@@ -77,13 +78,12 @@ def test_many_changes_per_second_while_flying(tmp_path: Path) -> None:
         with sim.world.lock:  # clear the way so the mission can end at the goal
             for n in names:
                 sim.world.destroy(n)
-        made["cleared_at"] = time.monotonic()
+            made["cleared_ns"] = sim.world.clock.now_ns
 
     with Simulator(Scene.from_scenario(sc), port=0, clock_speed=CLOCK, out_dir=tmp_path) as sim:
         worker = threading.Thread(target=stressor, args=(sim,), name="test-stressor")
         worker.start()
         try:
-            t0 = time.monotonic()
             result = run_mission(
                 sc,
                 client_factory=client_factory("127.0.0.1", sim.port),
@@ -96,21 +96,18 @@ def test_many_changes_per_second_while_flying(tmp_path: Path) -> None:
                     mission_timeout=1200.0,
                 ),
             )
-            ended = time.monotonic()
-            wall = ended - t0
         finally:
             stop.set()
             worker.join(10)
     assert not worker.is_alive()
     assert result.outcome == "goal", result.message
-    assert wall < 60
     left = [t.name for t in threading.enumerate() if t.name.startswith("verifly-")]
     assert left == [], left
 
     events = [json.loads(line) for line in (tmp_path / "events.jsonl").read_text().splitlines()]
     assert [e["seq"] for e in events] == list(range(len(events))) and len(events) == result.events
     world = [e for e in events if e["kind"] == "world"]
-    assert made["changes"] > 200  # it really was stressed ...
+    assert made["changes"] == CHANGES  # it really was stressed ...
     assert len(world) > 20  # ... and the watcher saw many of the changes (polling coalesces)
     # Every change the world took is in the log: one version per change, and replaying
     # the logged changes gives the world the mission ended with.
@@ -126,10 +123,11 @@ def test_many_changes_per_second_while_flying(tmp_path: Path) -> None:
             live.add(e["name"])
     assert sorted(live) == result.objects
     # If the scene was cleared well before the drone arrived (when the watcher stops), the
-    # watcher must have seen it. Event times count from the mission's start, which is
-    # after t0, so this comparison only errs towards skipping the check.
-    arrived = next(e for e in events if e["kind"] == "arrival")["t"]
-    if made.get("cleared_at", math.inf) - t0 < arrived - 0.5:
+    # watcher must have seen it: a second of simulated time is 20 of its polls or more.
+    # Simulator time stamps (integer ns): the take-off's stamp plus the arrival's sim_ns.
+    takeoff = next(e for e in events if e["kind"] == "takeoff")
+    arrived_ns = takeoff["stamp_ns"] + next(e for e in events if e["kind"] == "arrival")["sim_ns"]
+    if "cleared_ns" in made and made["cleared_ns"] + 1_000_000_000 <= arrived_ns:
         assert result.objects == ["ground"]
     assert result.replans >= 1  # some changes did cut the path
     # Each check and re-plan in the log names a model that exists.

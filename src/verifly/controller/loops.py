@@ -641,7 +641,9 @@ class Pilot(Loop):
             c.takeoff_async()
         s.clock.zero_ns = tel.stamp_ns
         self.took_off = True
-        s.emit("takeoff", position=list(tel.position), sim_stamp=tel.sim_time)
+        s.emit(
+            "takeoff", position=list(tel.position), sim_stamp=tel.sim_time, stamp_ns=tel.stamp_ns
+        )
         if self.ctx.mode != "path":
             # Timed flight starts on its clock at the start point: no 3 m climb meanwhile.
             start = s.world.grid_to_ned(s.path[0])
