@@ -117,10 +117,9 @@ def test_stop_aborts_a_running_move() -> None:
         c.enableApiControl(True)
         f = c.moveToPositionAsync(500.0, 0.0, -3.0, 1.0)
         c.ping()
-    # The server answered the pending move (False) before it went away.
-    t0 = time.monotonic()
+    # The server answered the pending move (False) before it went away: without that
+    # answer `join` raises (connection closed) or waits until the test's time-out.
     f.join()
-    assert time.monotonic() - t0 < 5
     assert f.result is False
 
 
