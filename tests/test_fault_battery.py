@@ -168,13 +168,21 @@ def test_safe_landing_is_straight_down_to_the_lowest_free_layer() -> None:
     assert safe_landing(bare, (6, 2, 2)) == (6, 2, 2)  # blocked right below: stay
 
 
-def _push_out(sim: Simulator, where: tuple[float, float, float], hold_for: float) -> None:
-    """Once the drone flies, hold it outside the box for `hold_for` wall seconds."""
+def _now_ns(sim: Simulator) -> int:
+    with sim.world.lock:  # type: ignore[union-attr]
+        return sim.world.clock.now_ns  # type: ignore[union-attr]
+
+
+def _push_out(sim: Simulator, where: tuple[float, float, float], hold_ns: int) -> None:
+    """Once the drone flies, hold it outside the box for `hold_ns` simulated nanoseconds
+    (simulated, like the failsafe's `out_of_box_hold`: the machine's load cannot change
+    which of the two is longer). The 20 s wall limits only bound this helper thread."""
     end = time.monotonic() + 20
     while time.monotonic() < end and not sim.state().moving_command:
         time.sleep(0.005)
-    stop = time.monotonic() + hold_for
-    while time.monotonic() < stop:
+    stop = _now_ns(sim) + hold_ns
+    end = time.monotonic() + 20
+    while _now_ns(sim) < stop and time.monotonic() < end:
         with sim.world.lock:  # the simulator's own state: as if a gust blew it there
             v = sim.world.vehicle("")
             v.pos = v.world(where)
@@ -193,8 +201,8 @@ def test_out_of_box(tmp_path: Path, action: str) -> None:
     # 3 m beyond the box's low-y side (NED y is Unreal y / 100 from the start at y = 4 m).
     outside = (1.0, -7.0, 0.0)
     t = time.monotonic()
-    hold_for = 0.5 if action == "hold" else 2.0
-    result = fly(tmp_path, sc, on_sim=lambda sim: _push_out(sim, outside, hold_for))
+    hold_ns = 3_000_000_000  # 3 s simulated: past out_of_box_hold (1 s), then let go
+    result = fly(tmp_path, sc, on_sim=lambda sim: _push_out(sim, outside, hold_ns))
     wall = time.monotonic() - t
     story = [a for a, _ in failsafe_story(result, "box")]
     assert story[0] == "hold"
@@ -202,7 +210,7 @@ def test_out_of_box(tmp_path: Path, action: str) -> None:
         assert "land" in story
         assert result.outcome == "error" and "left the box" in result.message
     else:
-        assert "back_inside" in story or "replan" in story
+        assert "replan" in story  # held out past out_of_box_hold: re-plan back in
         assert result.outcome == "goal", result.message
     assert result.threads_left == []
     print(f"FIGURE out-of-box ({action}): {story} -> outcome {result.outcome}; {wall:.1f} s wall")
