@@ -136,6 +136,8 @@ def test_cli_serves_until_interrupted(tmp_path: Path) -> None:
             "0",
             "--clock-speed",
             "20",
+            "--fault-sim-speed",
+            "0.5",
             "--out",
             str(tmp_path),
         ],
@@ -160,6 +162,8 @@ def test_cli_serves_until_interrupted(tmp_path: Path) -> None:
         assert c.ping()
         c.enableApiControl(True)
         assert "TemplateCube_Rounded_0" in c.simListSceneObjects()
+        stamps = [c.getMultirotorState().timestamp for _ in range(2)]
+        assert all(isinstance(t, int) for t in stamps) and stamps[0] <= stamps[1]
         proc.send_signal(signal.SIGINT)
         _, err = proc.communicate(timeout=10)
         assert proc.returncode == 0, err

@@ -94,6 +94,12 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
         "(keys: fail_after, recover_after, fail_rate, slow, no_scheduler_rate, seed, kinds; "
         "see verifly.engines.faulty)",
     )
+    p.add_argument(
+        "--fault-sim-speed",
+        type=float,
+        metavar="FRACTION",
+        help="built-in simulator only: run it at this fraction (0..1] of its clock speed",
+    )
     p.add_argument("--json", action="store_true", help="print the result as one JSON object")
     p.set_defaults(run=run)
     return p
@@ -304,6 +310,10 @@ def fly(args: argparse.Namespace, progress: Any = None) -> MissionResult:
 
     speed = args.clock_speed or scenario.sim.clock_speed
     sim = Simulator(Scene.from_scenario(scenario), port=0, clock_speed=speed, out_dir=folder)
+    try:  # the controller is still told `speed`: it must read the simulator's clock
+        sim.faults.set(sim_speed=getattr(args, "fault_sim_speed", None))
+    except ValueError as exc:
+        raise InputError(f"--fault-sim-speed: {exc}") from None
     sim.start()
     try:
         opts = MissionOptions(clock_speed=speed, trajectory_from_sim=True, **common)

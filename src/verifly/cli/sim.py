@@ -71,6 +71,13 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     )
     faults.add_argument("--fault-seed", type=int, default=None, help="seed of the reply faults")
     faults.add_argument(
+        "--fault-sim-speed",
+        type=float,
+        default=None,
+        metavar="FRACTION",
+        help="run the simulation at this fraction (0..1] of --clock-speed (a slow host)",
+    )
+    faults.add_argument(
         "--link-hover-after",
         type=float,
         default=None,
@@ -129,6 +136,7 @@ def run(args: argparse.Namespace) -> int:
             seed=args.fault_seed,
             link_hover_after=args.link_hover_after,
             link_land_after=args.link_land_after,
+            sim_speed=args.fault_sim_speed,
         )
     except ValueError as exc:
         raise SimulatorError(f"fault options: {exc}") from None
