@@ -120,7 +120,7 @@ def test_obstacle_inserted_on_the_current_path(tmp_path: Path) -> None:
                 w = sim.world
                 assert w is not None
                 with w.lock:
-                    box["t"] = w.clock.now
+                    box["ns"] = w.clock.now_ns
                     w.spawn("Cube_inserted", SceneBox("Cube_inserted", ahead, (1.0, 1.0, 1.0)))
 
         # A reaction-time test: a slower clock keeps a scheduling hiccup of the loaded
@@ -132,7 +132,8 @@ def test_obstacle_inserted_on_the_current_path(tmp_path: Path) -> None:
         collisions += bool(sim.events("collision"))
         assert result.outcome == "goal", result.message
         if box and blocked:
-            hold_times.append(takeoff["sim_stamp"] + blocked[0]["sim_t"] - box["t"])
+            held_ns = takeoff["stamp_ns"] + blocked[0]["sim_ns"] - box["ns"]
+            hold_times.append(held_ns / 1e9)  # the figure in seconds; ns are exact
         if result.min_clearance_m is not None:
             clearances.append(result.min_clearance_m)
         no_mission_threads()

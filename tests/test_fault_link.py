@@ -142,23 +142,30 @@ def fly(
     return result, sim
 
 
-def sim_drift(sim: Simulator, t0: float, t1: float) -> float:
-    """Largest distance (m) the vehicle moved from where it was at sim time t0, to t1."""
+def sim_drift(sim: Simulator, t0: int, t1: int) -> float:
+    """Largest distance (m) the vehicle moved from where it was at sim instant t0 (ns), to t1."""
     samples = sim.trajectory()
-    base = next((s for s in reversed(samples) if s.t <= t0), samples[0])
-    return max((math.dist(s.pos, base.pos) for s in samples if t0 <= s.t <= t1), default=0.0)
+    base = next((s for s in reversed(samples) if s.ns <= t0), samples[0])  # type: ignore[operator]
+    return max(
+        (math.dist(s.pos, base.pos) for s in samples if t0 <= s.ns <= t1),  # type: ignore[operator]
+        default=0.0,
+    )
+
+
+def now_ns(sim: Simulator) -> int:
+    with sim.world.lock:  # type: ignore[union-attr]
+        return sim.world.clock.now_ns  # type: ignore[union-attr]
 
 
 @pytest.mark.parametrize("down", [0.5, 5.0, math.inf], ids=["0.5s", "5s", "for-good"])
 def test_connection_dropped_mid_flight(tmp_path: Path, down: float) -> None:
     latencies, drifts, safe = [], [], 0
     for seed in SEEDS[:2] if math.isfinite(down) else SEEDS[:1]:
-        marks: dict[str, float] = {}
+        marks: dict[str, Any] = {}
 
         def drop(sim: Simulator, e: dict[str, Any], seed: int = seed, marks: dict = marks) -> None:
             if e.get("index") == 3 + 2 * seed and "drop" not in marks:
-                marks["drop"] = sim.time
-                marks["wall"] = time.monotonic()
+                marks["drop"] = now_ns(sim)
                 sim.faults.drop_connections(refuse_for=down / LINK_CLOCK)
 
         out = tmp_path / f"s{seed}"
@@ -167,11 +174,13 @@ def test_connection_dropped_mid_flight(tmp_path: Path, down: float) -> None:
         takeoff = next(e for e in evs if e["kind"] == "takeoff")
         fs = [e for e in evs if e["kind"] == "failsafe"]
         hold = next(e for e in fs if e["action"] == "hold")
-        hold_sim = takeoff["sim_stamp"] + (hold["sim_t"] or 0.0)
-        latencies.append(max(0.0, hold_sim - marks["drop"]))
+        # Event instants are the newest reading of the simulator's clock (ns); during an
+        # outage there is none, so the hold reads at most the instant of the drop.
+        zero = takeoff["stamp_ns"]
+        latencies.append(max(0, zero + hold["sim_ns"] - marks["drop"]) / 1e9)
         end = next((e for e in fs if e["action"] in ("resume", "land")), None)
-        end_sim = takeoff["sim_stamp"] + (end["sim_t"] if end else hold["sim_t"] + down)
-        drifts.append(sim_drift(sim, marks["drop"], end_sim))
+        end_ns = zero + (end["sim_ns"] if end else hold["sim_ns"] + int(min(down, 3600) * 1e9))
+        drifts.append(sim_drift(sim, marks["drop"], end_ns))
         collided = bool(sim.events("collision"))
         if math.isfinite(down):
             assert result.outcome == "goal", result.message

@@ -67,12 +67,12 @@ def clearance(sc: Scenario, out: Path) -> float:
     """Smallest distance from the flown trajectory to any box present at the time (m)."""
     traj = out / "trajectory.jsonl"
     samples = read_trajectory(traj)["SimpleFlight"]
-    spawned: dict[str, float] = {}
+    spawned: dict[str, int] = {}  # simulator instants, integer ns
     for line in traj.read_text().splitlines():
         obj = json.loads(line)
         if obj.get("event") == "scene" and obj["action"] == "spawn":
-            spawned[obj["name"]] = obj["t"]
-    boxes = [(o.box, 0.0) for o in sc.objects]
+            spawned[obj["name"]] = obj["ns"]
+    boxes = [(o.box, 0) for o in sc.objects]
     for e in sc.events:
         assert e.action == "spawn" and e.min is not None and e.max is not None
         boxes.append((Box(e.min, e.max), spawned[e.name]))  # each event must have fired
@@ -80,7 +80,7 @@ def clearance(sc: Scenario, out: Path) -> float:
     for box, since in boxes:
         lo, hi = ned_box(box, sc.start)
         for s in samples:
-            if s.t >= since:
+            if s.ns >= since:  # type: ignore[operator]
                 best = min(best, box_distance(s.pos, lo, hi))
     return best
 

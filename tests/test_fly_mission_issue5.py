@@ -55,13 +55,14 @@ def grid_ned(sc: Scenario, p: tuple[int, int, int], vehicle_start_cm: tuple[floa
     return unreal_to_ned(sc.grid.point(p), tuple(vehicle_start_cm))  # type: ignore[arg-type]
 
 
-def position_at(samples: list[TrajectorySample], t: float) -> tuple[float, float, float]:
-    """Linear interpolation between recorded samples (held before and after)."""
-    if t <= samples[0].t:
+def position_at(samples: list[TrajectorySample], t: int) -> tuple[float, float, float]:
+    """Linear interpolation between recorded samples (held before and after); `t` and the
+    samples' instants are the simulator's integer nanoseconds, compared exactly."""
+    if t <= samples[0].ns:  # type: ignore[operator]
         return samples[0].pos
     for a, b in zip(samples, samples[1:], strict=False):
-        if a.t <= t <= b.t:
-            f = 0.0 if b.t == a.t else (t - a.t) / (b.t - a.t)
+        if a.ns <= t <= b.ns:  # type: ignore[operator]
+            f = 0.0 if b.ns == a.ns else (t - a.ns) / (b.ns - a.ns)  # type: ignore[operator]
             return tuple(p + f * (q - p) for p, q in zip(a.pos, b.pos, strict=True))  # type: ignore[return-value]
     return samples[-1].pos
 
@@ -74,7 +75,7 @@ def test_battery_and_cost_area_hover_and_battery_left(tmp_path: Path) -> None:
     evs = events(tmp_path)
     plan = next(e for e in evs if e["kind"] == "plan")
     steps_event = next(e for e in evs if e["kind"] == "steps")
-    t0, dt = steps_event["t0"], steps_event["step_duration"]
+    t0, dt = steps_event["t0_ns"], steps_event["step_ns"]  # integer ns
     capacity = sc.battery.capacity  # type: ignore[union-attr]
 
     # Moves flown, from the simulator's record (the first command is the hold at the start).
@@ -91,7 +92,7 @@ def test_battery_and_cost_area_hover_and_battery_left(tmp_path: Path) -> None:
         if r.get("event") == "done" and r.get("command") == "moveToPosition" and r["ok"]
     ]
     assert len(moves) == plan["length"] == result.steps
-    steps_flown = math.ceil((dones[-1]["t"] - t0) / dt - 1e-6)  # arrival's time step
+    steps_flown = -((t0 - dones[-1]["ns"]) // dt)  # arrival's time step (ceiling, integers)
     assert steps_flown == result.time_steps == plan["time_steps"]
     assert result.battery_left == capacity - steps_flown == plan["battery_left"]
     summary = json.loads((tmp_path / "summary.json").read_text())
@@ -108,14 +109,14 @@ def test_battery_and_cost_area_hover_and_battery_left(tmp_path: Path) -> None:
         if w == 0:
             continue
         target = grid_ned(sc, tuple(p), sc.start)
-        near = [s.t for s in samples if math.dist(s.pos, target) <= 0.1]
-        dwell = max(near) - min(near)
-        hovered.append((tuple(p), w, dwell))
-        assert w * dt <= dwell <= (w + 1) * dt + 0.3, (p, w, dwell, dt)
+        near = [s.ns for s in samples if math.dist(s.pos, target) <= 0.1]
+        dwell = max(near) - min(near)  # type: ignore[type-var, operator]
+        hovered.append((tuple(p), w, dwell / 1e9))
+        assert w * dt <= dwell <= (w + 1) * dt + 300_000_000, (p, w, dwell, dt)
     assert hovered and result.waits == sum(waits)
     print(
         f"\nbattery_costs: capacity {capacity}, {result.steps} moves + {result.waits} waits "
-        f"= {steps_flown} steps, battery left {result.battery_left}; step {dt:.3f} s; "
+        f"= {steps_flown} steps, battery left {result.battery_left}; step {dt / 1e9:.3f} s; "
         f"hovered {[(p, w, round(d, 2)) for p, w, d in hovered]} (point, waits, seconds)"
     )
 
@@ -135,8 +136,8 @@ def test_known_drone_flown_on_the_same_clock_keeps_the_safety_distance(tmp_path:
     end = grid_ned(sc, tuple(other.grid_path[-1]), sc.grid.point(tuple(other.grid_path[0])))
     assert math.dist(theirs[-1].pos, end) <= 0.1
     offset = unreal_to_ned(sc.grid.point(tuple(other.grid_path[0])), sc.start)
-    times = sorted({s.t for s in ours} | {s.t for s in theirs})
-    t_end = ours[-1].t
+    times = sorted({s.ns for s in ours} | {s.ns for s in theirs})  # type: ignore[type-var]
+    t_end = ours[-1].ns
     sep, when = min(
         (
             math.dist(
@@ -146,11 +147,11 @@ def test_known_drone_flown_on_the_same_clock_keeps_the_safety_distance(tmp_path:
             t,
         )
         for t in times
-        if t <= t_end
+        if t <= t_end  # type: ignore[operator]
     )
     safety_m = other.safety_distance * sc.discretization_factor / 100.0
     print(
-        f"\nknown_drone: min separation {sep:.3f} m at t={when:.2f} s, safety distance "
+        f"\nknown_drone: min separation {sep:.3f} m at t={when / 1e9:.2f} s, safety distance "
         f"{safety_m:.1f} m; {result.steps} moves, {result.waits} waits"
     )
     assert sep > safety_m

@@ -55,7 +55,7 @@ def closest_approach(sc: Scenario, out: Path) -> tuple[float, float, Any]:
     best = (math.inf, math.inf, None)
     j = 0
     for s in ours:
-        while j + 1 < len(theirs) and abs(theirs[j + 1].t - s.t) <= abs(theirs[j].t - s.t):
+        while j + 1 < len(theirs) and abs(theirs[j + 1].ns - s.ns) <= abs(theirs[j].ns - s.ns):  # type: ignore[operator]
             j += 1
         o = tuple(a + b for a, b in zip(theirs[j].pos, offset, strict=True))
         cheb = max(abs(a - b) for a, b in zip(s.pos, o, strict=True)) / alpha

@@ -274,8 +274,8 @@ def test_trajectory_file_records_the_flight(tmp_path) -> None:  # type: ignore[n
         take_off(c)
         c.moveToPositionAsync(10.0, 0.0, -3.0, 5.0).join()
     samples = read_trajectory(tmp_path / "trajectory.jsonl")["SimpleFlight"]
-    ts = [s.t for s in samples]
-    assert ts == sorted(ts)
+    ts = [s.ns for s in samples]
+    assert all(isinstance(t, int) for t in ts) and ts == sorted(ts)  # type: ignore[type-var]
     assert samples[0].pos == (0.0, 0.0, 0.0)
     assert dist(samples[-1].pos, (10.0, 0.0, -3.0)) < 0.1
     assert max(abs(s.vel[0]) for s in samples) > 4.0
