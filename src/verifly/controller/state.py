@@ -79,6 +79,7 @@ class Event:
 
 
 STALL_WALL = 0.05  # wall s a time stamp may stay unchanged before the simulator counts as stopped
+STALL_SIM = 0.1  # ... and at least this many simulated s at the nominal speed (slow clocks)
 MIN_WAIT_WALL = 0.002  # wall s: the shortest wait for the simulator, so nobody spins
 
 
@@ -129,8 +130,12 @@ class MissionClock:
         return self._stamp
 
     def stalled(self) -> bool:
-        """The stamps stood still for `STALL_WALL` wall seconds of readings (paused)."""
-        return self._stamp is not None and self._read_at - self._changed_at >= STALL_WALL
+        """The stamps stood still over readings `STALL_WALL` wall seconds (and `STALL_SIM`
+        nominal simulated seconds) apart: the simulator is paused, or as good as."""
+        if self._stamp is None:
+            return False
+        still = self._read_at - self._changed_at
+        return still >= max(STALL_WALL, STALL_SIM / self.clock_speed)
 
     def reading_age(self) -> float:
         """Wall seconds since the newest reading (a stale clock means a silent link)."""
