@@ -19,6 +19,7 @@ from verifly.sim import (
     SceneEvent,
     SimConfig,
     Simulator,
+    TrajectorySample,
     VehicleParams,
     VehicleStart,
 )
@@ -81,6 +82,20 @@ def stamp_ns(c: cosysairsim.MultirotorClient, vehicle: str = "") -> int:
     stamp = c.getMultirotorState(vehicle).timestamp
     assert isinstance(stamp, int), f"timestamp {stamp!r} is not an integer"
     return stamp
+
+
+def position_at(samples: list[TrajectorySample], ns: int) -> tuple[float, float, float]:
+    """The recorded position at simulator instant `ns` (integer nanoseconds, compared
+    exactly): linear between the samples around it, held before the first and after the
+    last."""
+    assert all(s.ns is not None for s in samples), "a trajectory without ns instants"
+    if ns <= samples[0].ns:  # type: ignore[operator]
+        return samples[0].pos
+    for a, b in zip(samples, samples[1:], strict=False):
+        if a.ns <= ns <= b.ns:  # type: ignore[operator]
+            f = 0.0 if b.ns == a.ns else (ns - a.ns) / (b.ns - a.ns)  # type: ignore[operator]
+            return tuple(p + f * (q - p) for p, q in zip(a.pos, b.pos, strict=True))  # type: ignore[return-value]
+    return samples[-1].pos
 
 
 def sim_ns(sim: Simulator) -> int:

@@ -17,11 +17,12 @@ from typing import Any
 
 import pytest
 
+from sim_helpers import position_at
 from verifly.controller import MissionOptions, MissionResult, client_factory, run_mission
 from verifly.engines.resolve import make_engine
 from verifly.scenario import Scenario, load_scenario
 from verifly.scenarios import resolve
-from verifly.sim import Scene, Simulator, TrajectorySample, read_trajectory
+from verifly.sim import Scene, Simulator, read_trajectory
 from verifly.world import unreal_to_ned
 
 pytestmark = pytest.mark.timeout(60)
@@ -53,18 +54,6 @@ def sim_records(out: Path) -> list[dict[str, Any]]:
 def grid_ned(sc: Scenario, p: tuple[int, int, int], vehicle_start_cm: tuple[float, ...]) -> tuple:
     """A grid point in a vehicle's own NED frame (metres from its start)."""
     return unreal_to_ned(sc.grid.point(p), tuple(vehicle_start_cm))  # type: ignore[arg-type]
-
-
-def position_at(samples: list[TrajectorySample], t: int) -> tuple[float, float, float]:
-    """Linear interpolation between recorded samples (held before and after); `t` and the
-    samples' instants are the simulator's integer nanoseconds, compared exactly."""
-    if t <= samples[0].ns:  # type: ignore[operator]
-        return samples[0].pos
-    for a, b in zip(samples, samples[1:], strict=False):
-        if a.ns <= t <= b.ns:  # type: ignore[operator]
-            f = 0.0 if b.ns == a.ns else (t - a.ns) / (b.ns - a.ns)  # type: ignore[operator]
-            return tuple(p + f * (q - p) for p, q in zip(a.pos, b.pos, strict=True))  # type: ignore[return-value]
-    return samples[-1].pos
 
 
 def test_battery_and_cost_area_hover_and_battery_left(tmp_path: Path) -> None:

@@ -23,12 +23,13 @@ from typing import Any
 
 import pytest
 
+from sim_helpers import position_at
 from verifly.controller import MissionOptions, MissionResult, client_factory, run_mission
 from verifly.controller.client import AirSimClient
 from verifly.engines.resolve import make_engine
 from verifly.scenario import Scenario, load_scenario, scenario_from_dict
 from verifly.scenarios import resolve
-from verifly.sim import Scene, Simulator, TrajectorySample, read_trajectory
+from verifly.sim import Scene, Simulator, read_trajectory
 from verifly.sim.faults import Faults
 from verifly.world import unreal_to_ned
 
@@ -64,18 +65,6 @@ def fly(
 
 def events(out: Path) -> list[dict[str, Any]]:
     return [json.loads(line) for line in (out / "events.jsonl").read_text().splitlines()]
-
-
-def position_at(samples: list[TrajectorySample], ns: int) -> tuple[float, float, float]:
-    """The recorded position at simulator instant `ns` (linear between samples)."""
-    assert all(s.ns is not None for s in samples)
-    if ns <= samples[0].ns:  # type: ignore[operator]
-        return samples[0].pos
-    for a, b in zip(samples, samples[1:], strict=False):
-        if a.ns <= ns <= b.ns:  # type: ignore[operator]
-            f = 0.0 if b.ns == a.ns else (ns - a.ns) / (b.ns - a.ns)  # type: ignore[operator]
-            return tuple(p + f * (q - p) for p, q in zip(a.pos, b.pos, strict=True))  # type: ignore[return-value]
-    return samples[-1].pos
 
 
 def grid_ned(sc: Scenario, p: Any, start_cm: Any) -> tuple[float, float, float]:
