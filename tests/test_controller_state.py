@@ -12,6 +12,7 @@ import pytest
 from verifly.controller.client import parse_address
 from verifly.controller.loops import Checker, MissionContext
 from verifly.controller.state import STALL_WALL, EventLog, MissionClock, MissionState
+from verifly.controller.timing import StepClock
 from verifly.errors import SimulatorError
 from verifly.world import Box, Grid, World
 
@@ -139,3 +140,22 @@ def test_parse_address() -> None:
     assert parse_address(":5000") == ("127.0.0.1", 5000)
     with pytest.raises(SimulatorError):
         parse_address("host:port")
+
+
+def test_steps_on_airsim_sized_stamps_are_exact() -> None:
+    # Real AirSim stamps nanoseconds since the Unix epoch (about 1.8e18): as float seconds
+    # a nanosecond (even a microsecond's fraction) is lost; as integers nothing is.
+    epoch = 1_765_800_000_123_456_789
+    assert float(epoch + 1) / 1e9 == float(epoch) / 1e9  # what a float clock would see
+    clock = StepClock(epoch, 1_500_000_001)
+    assert clock.stamp(3) == epoch + 4_500_000_003
+    assert clock.next_step(clock.stamp(3)) == 3  # a boundary belongs to its own step
+    assert clock.next_step(clock.stamp(3) + 1) == 4  # one nanosecond later: the next
+    assert clock.next_step(epoch - 10) == 0
+    c = MissionClock(1.0)
+    c.observe(clock.stamp(3) - 1)
+    assert not c.reached(clock.stamp(3))
+    c.observe(clock.stamp(3))
+    assert c.reached(clock.stamp(3))
+    with pytest.raises(ValueError):
+        StepClock(epoch, 0)
