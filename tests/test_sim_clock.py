@@ -274,3 +274,27 @@ def _demo_with(event: dict[str, Any]) -> Scenario:
         "name": "demo_fly_caged",
     }
     return scenario_from_dict(data)
+
+
+def test_timed_flight_at_clock_speed_one(tmp_path: Path) -> None:
+    # AirSim's own speed: the estimate is one simulated second per wall second, and the
+    # readings still decide. A short timed (battery) mission keeps this a few seconds.
+    sc = scenario_from_dict({
+        "name": "short_battery", "discretization_factor": 100,
+        "x_0": 0, "y_0": 0, "z_0": 0, "x_max": 400, "y_max": 100, "z_max": 100,
+        "start_x": 0, "start_y": 0, "start_z": 0, "goal_x": 300, "goal_y": 0, "goal_z": 0,
+        "battery": {"capacity": 8},
+    })  # fmt: skip
+    with Simulator(Scene.from_scenario(sc), port=0, clock_speed=1.0, out_dir=tmp_path) as sim:
+        result = run_mission(
+            sc,
+            client_factory=client_factory("127.0.0.1", sim.port),
+            engine=make_engine("storm"),
+            out_dir=tmp_path,
+            options=MissionOptions(clock_speed=1.0, trajectory_from_sim=True, figure=False),
+        )
+    assert result.outcome == "goal", result.message
+    assert result.mode == "timed"
+    figures = check_schedule(sc, tmp_path, result)
+    assert figures["battery_left"] == 8 - 3
+    print(f"\n[figure] clock speed 1: {figures}")
