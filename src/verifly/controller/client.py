@@ -32,7 +32,7 @@ from verifly.errors import ConnectionLost, SimulatorError
 
 Vec3 = tuple[float, float, float]
 DEFAULT_PORT = 41451
-EXPIRY_POLL = 0.05  # wall s between looks at a call's `expired` condition
+EXPIRY_POLL = 0.1  # wall s between looks at a call's `expired` condition
 NS = 1_000_000_000  # nanoseconds per second: AirSim's time stamps are integer nanoseconds
 
 

@@ -74,6 +74,7 @@ log = logging.getLogger("verifly.controller")
 
 ARRIVE_TOLERANCE = 0.25  # m: within this of a grid point, the drone is at it
 MIN_POLL_WALL = 0.005  # s: never poll the scene faster than this, whatever the clock speed
+READ_RETRIES = 2  # unanswered clock readings in a row a running move tolerates
 
 
 def reason_for(exc: BaseException) -> str:
@@ -149,19 +150,29 @@ class MissionContext:
         While the move runs, `client` reads the simulator's time stamp itself (so the
         synchronous twin, with no watcher running meanwhile, is timed the same way); the
         move has expired once `sim_seconds` of simulated time passed since it began.
-        A paused simulator therefore makes a move wait, never fail. `ours`: the reading
-        is of our drone (recorded as telemetry), else only its time stamp is noted.
+        A paused simulator therefore makes a move wait, never fail. A reading that gets
+        no answer is tolerated `READ_RETRIES` times in a row (a dropped reply; the move
+        itself is still under way), then raises `ConnectionLost` (a hung server). `ours`:
+        the reading is of our drone (recorded as telemetry), else only its stamp is noted.
         """
         state = self.state
         budget = to_ns(sim_seconds)
         with state.cond:
             start = state.clock.sim_ns()
+        failed = 0
 
         def expired() -> bool:
-            nonlocal start
+            nonlocal start, failed
             if state.stopped:
                 return True
-            tel = client.telemetry()
+            try:
+                tel = client.telemetry()
+            except ConnectionLost:
+                failed += 1
+                if failed > READ_RETRIES:
+                    raise
+                return False
+            failed = 0
             if ours:
                 state.record_telemetry(tel)
             else:
