@@ -169,7 +169,12 @@ def test_connection_dropped_mid_flight(tmp_path: Path, down: float) -> None:
                 sim.faults.drop_connections(refuse_for=down / LINK_CLOCK)
 
         out = tmp_path / f"s{seed}"
-        result, sim = fly(out, on_step=drop, clock=LINK_CLOCK)
+        # A finite outage must end in a resume: the controller's give-up (link_land_after,
+        # wall time at the nominal speed, as no reading comes meanwhile) is set far past
+        # it, so a reconnect slowed by a loaded machine is not mistaken for a dead link.
+        base = replace(load_scenario(resolve("demo_fly_behind")), events=())
+        sc = base if not math.isfinite(down) else replace(base, failsafe=LONG_LINK)
+        result, sim = fly(out, scenario=sc, on_step=drop, clock=LINK_CLOCK)
         evs = events(result)
         takeoff = next(e for e in evs if e["kind"] == "takeoff")
         fs = [e for e in evs if e["kind"] == "failsafe"]

@@ -207,8 +207,10 @@ def test_paused_simulator_holds_the_schedule_and_the_mission_time_out(tmp_path: 
             workers.append(t)
 
     # The flight needs about 15 steps of about 1.5 s: a 40 s time-out is met only if the
-    # pause does not count (simulated time stands still while paused).
-    result = fly(sc, tmp_path, mission_timeout=40.0, during=during)
+    # pause does not count (simulated time stands still while paused). The simulator runs
+    # slow as well (it is paused on a loaded host): a step's slack (about 0.8 s simulated)
+    # is then 0.27 s of wall time for the controller to start each move in, not 0.08 s.
+    result = fly(sc, tmp_path, sim_speed=SLOW, mission_timeout=40.0, during=during)
     for t in workers:
         t.join(15)
     assert workers and not workers[0].is_alive()

@@ -30,7 +30,6 @@ loop thread.
 from __future__ import annotations
 
 import json
-import math
 import threading
 import time
 from dataclasses import dataclass, field
@@ -106,7 +105,6 @@ class MissionClock:
         self._read_at = 0.0  # wall time of that reading
         self._changed_at = 0.0  # wall time the stamp took its current value
         self.zero_ns: int | None = None  # the simulator's stamp at take-off
-        self.first_ns: int | None = None  # the first reading of the mission
 
     def wall(self) -> float:
         return time.monotonic() - self._t0
@@ -119,8 +117,6 @@ class MissionClock:
         """A reading of the simulator's time stamp; older readings never move time back."""
         stamp = int(stamp_ns)
         now = self.wall()
-        if self.first_ns is None:
-            self.first_ns = stamp
         if self._stamp is None or stamp > self._stamp:
             self._stamp, self._changed_at = stamp, now
         self._read_at = now
@@ -137,17 +133,14 @@ class MissionClock:
         still = self._read_at - self._changed_at
         return still >= max(STALL_WALL, STALL_SIM / self.clock_speed)
 
-    def reading_age(self) -> float:
-        """Wall seconds since the newest reading (a stale clock means a silent link)."""
-        return self.wall() - self._read_at if self._stamp is not None else math.inf
-
     def estimate_ns(self) -> int | None:
         """A guess of the simulator's stamp now, for deciding when to look again."""
         if self._stamp is None:
             return None
         if self.stalled():
             return self._stamp
-        return self._stamp + to_ns((self.wall() - self._read_at) * self.clock_speed)
+        # From when the stamp took its value: optimistic, so nobody acts late on it.
+        return self._stamp + to_ns((self.wall() - self._changed_at) * self.clock_speed)
 
     def wall_until(self, target_ns: int, cap: float = 1.0) -> float:
         """Wall seconds to wait before reading again for `target_ns` (at most `cap`)."""

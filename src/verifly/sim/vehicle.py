@@ -262,6 +262,11 @@ class Vehicle:
         if cmd is not None:
             if cmd.landing:
                 if self.pos[2] >= self.ground_z - 1e-9:
+                    # Touch-down: on the ground and at rest before the answer goes out, so
+                    # a state read right after it says Landed (not whether the last step
+                    # happened to end exactly on the ground, still descending).
+                    self.pos = (self.pos[0], self.pos[1], self.ground_z)
+                    self.vel = self.accel = (0.0, 0.0, 0.0)
                     cmd.finish(True)
                     self._settle(step)
                     self.hold = None
