@@ -23,7 +23,7 @@ pytestmark = pytest.mark.timeout(120)
 
 
 def wall() -> Any:
-    """demo_fly with its wall: 3 s after take-off it cuts the path, forcing a re-plan."""
+    """demo_fly with its wall: 1 s after take-off it cuts the path, forcing a re-plan."""
     return load_scenario(resolve("demo_fly"))
 
 

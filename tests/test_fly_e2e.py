@@ -174,7 +174,7 @@ def test_voxel_discovery_flies_the_demo_too(tmp_path: Path) -> None:
 
 def test_ctrl_c_lands_no_thread_and_reports(tmp_path: Path) -> None:
     def interrupt(e: Any, state: Any) -> None:
-        if e.kind == "step" and e.data["index"] == 4:
+        if e.kind == "step" and e.data["index"] >= 4:  # a segment may pass 4
             raise KeyboardInterrupt
 
     result = fly("demo_fly_behind", tmp_path, on_event=interrupt)

@@ -205,24 +205,40 @@ class AirSimClient:
 
         `timeout` bounds the wait in wall seconds, `expired` in simulated time (see `call`).
         """
+        args = self.move_to_args(ned, velocity)
+        return bool(self.call("moveToPosition", *args, timeout=timeout, expired=expired))
+
+    def send(self, method: str, *args: Any) -> None:
+        """Send a command without waiting for it to finish (a stop that preempts a move).
+
+        The cheap `ping` after it on the same connection returns only once the server
+        has taken the command (msgpack-rpc serves a connection's requests in order), so
+        the command is in force when this returns; its own answer is never awaited.
+        """
+        if self._closed:
+            raise ConnectionLost(f"{self._where()}: client already closed")
+        try:
+            self._rpc.call_async(method, *args)
+        except (TransportError, OSError) as exc:
+            raise ConnectionLost(f"{self._where()}: {method}: {exc}") from None
+        self.ping()
+
+    def move_to_args(self, ned: Vec3, velocity: float) -> tuple[Any, ...]:
+        """moveToPosition's arguments as AirSim takes them: no time-out, the drone free
+        to move in any direction (MaxDegreeOfFreedom), AirSim's own lookahead."""
         x, y, z = (float(v) for v in ned)
-        return bool(
-            self.call(
-                "moveToPosition",
-                x,
-                y,
-                z,
-                float(velocity),
-                3e38,
-                cosysairsim.DrivetrainType.MaxDegreeOfFreedom,
-                cosysairsim.YawMode(),
-                -1,
-                1,
-                self.vehicle,
-                timeout=timeout,
-                expired=expired,
-            )
-        )
+        return (
+            x, y, z, float(velocity), 3e38, cosysairsim.DrivetrainType.MaxDegreeOfFreedom,
+            cosysairsim.YawMode(), -1, 1, self.vehicle,
+        )  # fmt: skip
+
+    def stop_at(self, ned: Vec3, velocity: float) -> None:
+        """Preempt the running move with one to `ned` (it brakes to stop there)."""
+        self.send("moveToPosition", *self.move_to_args(ned, velocity))
+
+    def brake(self) -> None:
+        """Preempt the running move with a hover: brake at once, as hard as allowed."""
+        self.send("hover", self.vehicle)
 
     def hover(self, timeout: float | None = None) -> bool:
         return bool(self.call("hover", self.vehicle, timeout=timeout))

@@ -51,6 +51,7 @@ from typing import TYPE_CHECKING, Any
 from verifly.controller.client import NS, AirSimClient, ClientFactory, Telemetry, to_ns
 from verifly.controller.discovery import Change, diff
 from verifly.controller.failsafe import safe_landing
+from verifly.controller.flight import segment_end, stop_distance
 from verifly.controller.state import MissionState
 from verifly.controller.timing import StepClock
 from verifly.errors import (
@@ -127,6 +128,13 @@ class MissionContext:
     battery_capacity: int | None = None
     plan_wall: float = 0.0  # wall seconds the last engine call took (re-plan lead time)
     pilot_factory: ClientFactory | None = None  # the pilot's link, if not `factory`
+    # Issue 16: the vehicle's braking limit and a re-check's latency (simulated s) on
+    # top of the reading's age, for the braking horizon (see `Checker.braking`).
+    max_acceleration: float = 6.3
+    # Segments need a checker running while the pilot flies; the synchronous twin (one
+    # thread) flies one grid move at a time instead.
+    segments: bool = True
+    reaction: float = 0.1
     _model_seq: int = 0
     _model_lock: threading.Lock = field(default_factory=threading.Lock)
 
@@ -329,6 +337,16 @@ class Watcher(Loop):
         )
 
 
+@dataclass(frozen=True)
+class Braking:
+    """The braking horizon of a drone flying a segment (path indices on its path)."""
+
+    stop: int  # the first point it can still stop at
+    ahead: int  # the first point ahead of it
+    speed: float  # m/s at the reading
+    distance: float  # m it flies before it is at rest
+
+
 def plan_figures(plan: Any) -> dict[str, Any]:
     """What a plan promises besides its path, for the events (JSON-ready)."""
     out: dict[str, Any] = {}
@@ -413,7 +431,38 @@ class Checker(Loop):
             return i, target
         return i, None
 
-    def _block(self, k: int, version: int, first_blocked: Index3 | None) -> None:
+    def braking(self) -> Braking | None:
+        """Where a drone flying a segment can still stop (lock held); None when it is not
+        flying one (at rest, rejoining, timed plans and policies: one move at a time).
+
+        At speed v with deceleration a it flies v·t + v²/2a more (t: the age of the
+        newest reading plus `ctx.reaction`), so it is committed to every path point up
+        to the first one at least that far ahead, `stop`, the point it can stop at.
+        """
+        s = self.state
+        seg, tel = s.pilot_segment, s.telemetry
+        if seg is None or tel is None or s.pilot_target is None or s.pilot_path_id != s.path_id:
+            return None
+        i, j = seg
+        grid = s.world.grid_to_ned
+        a = grid(s.path[i])
+        end = grid(s.path[j])
+        length = _dist(a, end)
+        unit = tuple((q - p) / length for p, q in zip(a, end, strict=True))
+        along = sum((p - q) * u for p, q, u in zip(tel.position, a, unit, strict=True))
+        speed = math.sqrt(sum(v * v for v in tel.velocity))
+        now = s.clock.estimate_ns()
+        age = 0.0 if now is None else max(0.0, (now - tel.stamp_ns) / NS)
+        reach = stop_distance(speed, self.ctx.max_acceleration, age + self.ctx.reaction,
+                              self.ctx.velocity)  # fmt: skip
+        at = [_dist(a, grid(s.path[m])) for m in range(i, j + 1)]
+        stop = next((i + n for n, d in enumerate(at) if d >= along + reach), j)
+        ahead = next((i + n for n, d in enumerate(at) if d > along), j)
+        return Braking(stop=stop, ahead=ahead, speed=speed, distance=reach)
+
+    def _block(
+        self, k: int, version: int, first_blocked: Index3 | None, **more: Any
+    ) -> None:
         s = self.state
         if not s.blocked:
             s.blocked = True
@@ -422,9 +471,38 @@ class Checker(Loop):
                 at=list(s.path[k]),
                 first_blocked=None if first_blocked is None else list(first_blocked),
                 version=version,
+                **more,
             )
         s.commit = s.path[k]
         s.cond.notify_all()
+
+    def _stop_segment(self, brk: Braking, first_bad: Index3 | None, version: int) -> None:
+        """Stop a drone flying a segment (lock held, then RPC): at `brk.stop` with a newer
+        moveToPosition when the block lies beyond the braking horizon; inside it, brake
+        at once (hover) and re-plan from the last free point before the block."""
+        assert self.client is not None
+        s = self.state
+        with s.cond:
+            seg = s.pilot_segment or (brk.stop, brk.stop)
+            committed = s.path[brk.ahead : brk.stop + 1]
+            bad_in = next((p for p in committed if not s.world.is_free(p)), None)
+            figures = {"speed": round(brk.speed, 3), "braking_distance": round(brk.distance, 3)}
+            if bad_in is None:
+                k = brk.stop
+                self._block(k, version, first_bad, inside_braking_distance=False, **figures)
+            else:
+                b = s.path.index(bad_in, seg[0])
+                k = next((m for m in range(b - 1, seg[0] - 1, -1) if s.world.is_free(s.path[m])),
+                         seg[0])  # fmt: skip
+                self._block(k, version, bad_in, inside_braking_distance=True, **figures)
+            target = s.path[k]
+        if bad_in is None:
+            self.client.stop_at(s.world.grid_to_ned(target), self.ctx.velocity)
+            s.emit("preempt", target=list(target), how="stop", **figures)
+        else:
+            self.client.brake()
+            s.emit("brake", first_blocked=list(bad_in), rejoin=list(target), **figures,
+                   note="the path was blocked inside the braking distance: braking at once")  # fmt: skip
 
     def act(self) -> None:
         assert self.client is not None
@@ -446,13 +524,22 @@ class Checker(Loop):
         with s.cond:
             version = s.world_version
             snap = s.world.copy()
-            k, preempt = self.commit_point()
+            brk = None if s.blocked else self.braking()
+            if brk is not None:
+                k, preempt = brk.stop, None
+            elif s.blocked and self.ctx.mode == "path" and s.commit in s.path:
+                k, preempt = s.path.index(s.commit), None  # stopping there already
+            else:
+                k, preempt = self.commit_point()
             remaining = s.path[k:]
-            first_bad = next((p for p in remaining if not snap.is_free(p)), None)
+            first_bad = next((p for p in s.path[brk.ahead :] if not snap.is_free(p)), None) \
+                if brk is not None else next((p for p in remaining if not snap.is_free(p)), None)  # fmt: skip
             s.checked_version = version
-            if first_bad is not None:
+            if first_bad is not None and brk is None:
                 self._block(k, version, first_bad)
-            holding = s.blocked
+            holding = s.blocked or first_bad is not None
+        if brk is not None and first_bad is not None:
+            self._stop_segment(brk, first_bad, version)
         if preempt is not None and first_bad is not None:
             self.client.cancel()
             s.emit("preempt", target=list(preempt))
@@ -568,9 +655,13 @@ class Checker(Loop):
         assert self.client is not None
         s = self.state
         with s.cond:
-            if not s.blocked:  # the engine said no where the mask said yes: stop now
+            brk = None if s.blocked else self.braking()
+            if not s.blocked and brk is None:  # the engine said no where the mask said yes
                 k, _ = self.commit_point()
                 self._block(k, s.world_version, None)
+        if brk is not None:  # ... while the drone flies a segment: stop it first
+            self._stop_segment(brk, None, s.world_version)
+        with s.cond:
             start = s.commit
             assert start is not None
             version = s.world_version
@@ -779,6 +870,12 @@ class Pilot(Loop):
                 self.guard_version = s.world_version
                 return None
         self.guard_version = None
+        s.pilot_segment = None
+        if kind == "step" and self.ctx.mode == "path" and self.ctx.segments:
+            # Issue 16: the straight run of free points ahead, as one move.
+            j = segment_end(path, i, world.is_free)
+            s.pilot_segment = (i, j)
+            target = path[j]
         s.pilot_target = target
         return target, kind
 
@@ -979,8 +1076,9 @@ class Pilot(Loop):
                 self._spend()
             elif ok or _dist(tel.position, ned) <= ARRIVE_TOLERANCE:
                 if kind == "step":
-                    s.pilot_index += 1
-                    s.steps_flown += 1
+                    moves = 1 if s.pilot_segment is None else s.pilot_segment[1] - s.pilot_index
+                    s.pilot_index += moves
+                    s.steps_flown += moves
                     if self.ctx.mode == "timed":
                         s.time_step = self.move_step + 1
                 s.pilot_arrived = True
@@ -1007,9 +1105,17 @@ class Pilot(Loop):
                     self._spend()
             else:
                 s.pilot_arrived = False
+                if s.pilot_segment is not None:  # stopped part way: rejoin at the nearest point
+                    i, j = s.pilot_segment
+                    near = min(range(i, j + 1), key=lambda m: _dist(
+                        tel.position, s.world.grid_to_ned(s.path[m])))  # fmt: skip
+                    s.steps_flown += near - i
+                    s.pilot_index = near
                 s.emit(
-                    "preempted", point=list(target), position=[round(v, 3) for v in tel.position]
-                )
+                    "preempted", point=list(target), position=[round(v, 3) for v in tel.position],
+                    rejoin=list(s.path[s.pilot_index]),
+                )  # fmt: skip
+            s.pilot_segment = None
             s.cond.notify_all()
 
 

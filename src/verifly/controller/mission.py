@@ -79,6 +79,8 @@ if TYPE_CHECKING:
 
 log = logging.getLogger("verifly.controller")
 
+REACTION_WALL = 0.01  # wall s a re-check's calls take (braking horizon, issue 16)
+
 EXIT_CODES = {
     "goal": ExitCode.OK,
     "collision": ExitCode.COLLISION,
@@ -300,6 +302,11 @@ def run_mission(
         ctx.features = features
         ctx.battery_capacity = scenario.battery.capacity if scenario.battery else None
         ctx.step_duration = step_duration(scenario, opts, ctx.velocity)
+        ctx.max_acceleration = scenario.sim.max_acceleration
+        ctx.segments = opts.threaded
+        # A re-check's latency: 0.1 s simulated, plus about 10 ms of wall time for its
+        # calls, which a fast clock stretches into more flight.
+        ctx.reaction = 0.1 + REACTION_WALL * opts.clock_speed
         if opts.gust_seed is not None and scenario.wind is not None:
             gusts = Gusts(state.world, scenario.wind, opts.gust_seed)
             ctx.pilot_factory = gusty_factory(

@@ -17,7 +17,7 @@ Owners:
   `checked_version`, `plan` (the plan `path` comes from: its schedule or policy),
   `requests_served`
 * pilot (flight control): `pilot_path_id`, `pilot_index`, `pilot_target`,
-  `pilot_arrived`, `steps_flown`, `step_clock`, `time_step`, `waits_flown`,
+  `pilot_arrived`, `pilot_segment`, `steps_flown`, `step_clock`, `time_step`, `waits_flown`,
   `replan_requests`, `pilot_point`
 * traffic (one loop per other drone): `others[name]`
 * anyone, once: `stop_reason`, `stop_message`
@@ -220,6 +220,7 @@ class MissionState:
         self.pilot_path_id = -1
         self.pilot_index = 0
         self.pilot_target: Index3 | None = None
+        self.pilot_segment: tuple[int, int] | None = None  # (from, to) path indices in flight
         self.pilot_arrived = False
         self.steps_flown = 0
         # timed plans and policies (issue 5): see verifly.controller.timing

@@ -1,0 +1,86 @@
+"""Flight at the mission's speed (issue 16): straight segments, braking, the time bound.
+
+The pilot flies a plain path as straight segments (collinear grid moves merged, each one
+`moveToPosition` to its end, which AirSim's path follower flies accelerating to the
+requested speed and braking to stop at the end), not one grid move at a time from rest
+to rest. A drone at speed cannot stop at once, so the checker's commitment is the stretch
+it can no longer stop before (`stop_distance`), and the report compares the mission time
+with the fastest the flown segments allow at the vehicle's limits (`min_segment_time`).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+
+Index3 = tuple[int, int, int]
+Vec3 = tuple[float, float, float]
+
+
+def _direction(a: Sequence[float], b: Sequence[float]) -> tuple[float, ...]:
+    d = [q - p for p, q in zip(a, b, strict=True)]
+    n = math.sqrt(sum(v * v for v in d))
+    return tuple(v / n for v in d) if n else tuple(d)
+
+
+def segment_end(path: Sequence[Index3], i: int, free: Callable[[Index3], bool]) -> int:
+    """The last index j > i such that path[i..j] is one straight line of free points.
+
+    Collinear grid moves merge into one segment; a turn, or a point not free in the
+    current world, ends it (the pilot never commands a segment through a blocked point).
+    """
+    j = i + 1
+    heading = _direction(path[i], path[j])
+    while j + 1 < len(path) and free(path[j + 1]):
+        if _direction(path[j], path[j + 1]) != heading:
+            break
+        j += 1
+    return j
+
+
+def min_segment_time(length: float, v_max: float, a_max: float) -> float:
+    """The fastest rest-to-rest flight over one straight `length` (m) at the limits.
+
+    A trapezoidal velocity profile: accelerate at `a_max` to `v_max`, cruise, brake at
+    `a_max`; when `length` is too short to reach `v_max` (length < v_max²/a_max) the
+    profile is triangular, peaking at sqrt(length·a_max). No controller flying a
+    segment from rest to rest within those limits can be faster, so this is a lower
+    bound on the flight time, to measure the pilot against.
+    """
+    if length <= 0:
+        return 0.0
+    if length < v_max * v_max / a_max:
+        return 2.0 * math.sqrt(length / a_max)
+    return length / v_max + v_max / a_max
+
+
+def straight_runs(points: Sequence[Sequence[float]]) -> list[float]:
+    """Lengths of the straight runs of a polyline (collinear pieces merged)."""
+    runs: list[float] = []
+    heading: tuple[float, ...] | None = None
+    for a, b in zip(points, points[1:], strict=False):
+        n = math.dist(a, b)
+        if n == 0:
+            continue
+        d = _direction(a, b)
+        if heading is not None and all(abs(p - q) < 1e-9 for p, q in zip(d, heading, strict=True)):
+            runs[-1] += n
+        else:
+            runs.append(n)
+        heading = d
+    return runs
+
+
+def path_min_time(points: Sequence[Sequence[float]], v_max: float, a_max: float) -> float:
+    """The minimum-time bound of a path flown as straight segments, rest at every turn."""
+    return sum(min_segment_time(n, v_max, a_max) for n in straight_runs(points))
+
+
+def stop_distance(speed: float, a_max: float, reaction: float, v_max: float) -> float:
+    """How far the drone flies before it can be at rest (m).
+
+    During the `reaction` time (the age of the reading plus a re-check's latency) it
+    may still speed up toward `v_max`; then it brakes at `a_max`: v·t + v²/2a.
+    """
+    v = min(max(v_max, speed), speed + a_max * reaction) if speed < v_max else speed
+    return v * reaction + v * v / (2.0 * a_max)
