@@ -84,3 +84,45 @@ def stop_distance(speed: float, a_max: float, reaction: float, v_max: float) -> 
     """
     v = min(max(v_max, speed), speed + a_max * reaction) if speed < v_max else speed
     return v * reaction + v * v / (2.0 * a_max)
+
+
+def flown_points(events: Sequence[dict], to_ned: Callable[[Index3], Vec3]) -> list[Vec3]:
+    """The path the drone flew, from the events: the first plan's start, every point it
+    arrived at ("step"), and where a preempted move left it (it stopped there)."""
+    pts: list[Vec3] = []
+    for e in events:
+        if e["kind"] == "plan" and not pts and e.get("path"):
+            pts.append(to_ned(tuple(e["path"][0])))  # type: ignore[arg-type]
+        elif e["kind"] == "step" and pts:
+            pts.append(to_ned(tuple(e["point"])))  # type: ignore[arg-type]
+        elif e["kind"] == "preempted" and pts and e.get("position"):
+            pts.append(tuple(e["position"]))  # type: ignore[arg-type]
+    return pts
+
+
+def flight_figures(
+    events: Sequence[dict],
+    samples: Sequence[tuple[float, Vec3, Vec3]],
+    zero_s: float | None,
+    to_ned: Callable[[Index3], Vec3],
+    v_max: float,
+    a_max: float,
+) -> dict[str, float | None]:
+    """Mission time (take-off to arrival, simulated s), average speed along the flown
+    trajectory, and the minimum-time bound of the flown path at the vehicle's limits."""
+    arrival = next((e for e in events if e["kind"] == "arrival"), None)
+    out: dict[str, float | None] = {
+        "mission_time_s": None, "average_speed": None, "min_time_bound_s": None,
+        "time_ratio": None,
+    }  # fmt: skip
+    if arrival is None or arrival.get("sim_t") is None or zero_s is None:
+        return out
+    t_end = float(arrival["sim_t"])
+    flown = [p for t, p, _ in samples if 0.0 <= t - zero_s <= t_end]
+    length = sum(math.dist(a, b) for a, b in zip(flown, flown[1:], strict=False))
+    bound = path_min_time(flown_points(events, to_ned), v_max, a_max)
+    out["mission_time_s"] = round(t_end, 3)
+    out["average_speed"] = round(length / t_end, 3) if t_end > 0 else None
+    out["min_time_bound_s"] = round(bound, 3)
+    out["time_ratio"] = round(t_end / bound, 3) if bound > 0 else None
+    return out

@@ -460,9 +460,7 @@ class Checker(Loop):
         ahead = next((i + n for n, d in enumerate(at) if d > along), j)
         return Braking(stop=stop, ahead=ahead, speed=speed, distance=reach)
 
-    def _block(
-        self, k: int, version: int, first_blocked: Index3 | None, **more: Any
-    ) -> None:
+    def _block(self, k: int, version: int, first_blocked: Index3 | None, **more: Any) -> None:
         s = self.state
         if not s.blocked:
             s.blocked = True

@@ -32,7 +32,7 @@ import json
 import logging
 import threading
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -48,6 +48,7 @@ from verifly.controller.discovery import (
     populate,
 )
 from verifly.controller.failsafe import Failsafe
+from verifly.controller.flight import flight_figures
 from verifly.controller.loops import (
     Checker,
     Loop,
@@ -153,6 +154,11 @@ class MissionResult:
     expected_moves: float | None = None
     drifts: int = 0  # injected gusts that moved the drone to a neighbour
     off_policy: int = 0  # times the drone was where the policy had no move
+    # Issue 16: how fast it flew, against the fastest its flown path allows.
+    mission_time_s: float | None = None  # simulated s from take-off to arrival
+    average_speed: float | None = None  # m/s along the flown trajectory
+    min_time_bound_s: float | None = None  # rest-to-rest straight segments at the limits
+    time_ratio: float | None = None  # mission time / bound
 
     @property
     def ok(self) -> bool:
@@ -525,6 +531,13 @@ def _report(
         drifts=len(gusts.drifts) if gusts is not None else 0,
         off_policy=sum(1 for e in events if e["kind"] == "off_policy"),
     )
+    if ctx is not None:
+        speed = flight_figures(
+            events, samples, None if zero_ns is None else zero_ns / NS,
+            state.world.grid_to_ned, min(ctx.velocity, scenario.sim.max_speed),
+            ctx.max_acceleration,
+        )  # fmt: skip
+        result = replace(result, **speed)
     if opts.figure:
         try:
             outcome = {"goal": "goal reached", "collision": "COLLISION"}.get(reason, reason)
@@ -539,6 +552,12 @@ def _report(
             )
             if clearance is not None:
                 sub += f", closest approach to an obstacle {clearance:.2f} m"
+            if result.time_ratio is not None:
+                sub += (
+                    f"\nmission {result.mission_time_s:.1f} s, average {result.average_speed:.2f}"
+                    f" m/s, minimum-time bound {result.min_time_bound_s:.1f} s"
+                    f" ({result.time_ratio:.2f}x)"
+                )
             files["figure"] = str(
                 draw_figure(
                     out / "figure.png",
@@ -552,6 +571,8 @@ def _report(
                     picture=pic,
                     samples=samples,
                     story=story_from_events(events),
+                    zero_s=None if zero_ns is None else zero_ns / NS,
+                    velocity=ctx.velocity if ctx is not None else None,
                 )
             )
         except Exception as exc:  # a failed figure must not hide the mission's outcome

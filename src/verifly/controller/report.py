@@ -199,6 +199,25 @@ def _faces(lo: np.ndarray, hi: np.ndarray) -> list[list[tuple[float, float, floa
     return [[c[i] for i in f] for f in idx]
 
 
+def _speed_timeline(
+    ax: Any, samples: Sequence[Sample], zero_s: float | None, velocity: float | None
+) -> None:
+    """Speed over simulated time since take-off: segments show as plateaus, stops as dips."""
+    t0 = zero_s if zero_s is not None else (samples[0][0] if samples else 0.0)
+    ts = [t - t0 for t, _, _ in samples if t >= t0]
+    vs = [float(np.linalg.norm(v)) for t, _, v in samples if t >= t0]
+    ax.plot(ts, vs, color="black", lw=1.4, label="speed")
+    if velocity is not None:
+        ax.axhline(
+            velocity, color="#1f77b4", ls="--", lw=1.0, label=f"[fly] velocity {velocity:g} m/s"
+        )
+        ax.legend(loc="upper right", fontsize=8, frameon=False)
+    ax.set_xlabel("simulated time after take-off (s)")
+    ax.set_ylabel("speed (m/s)")
+    ax.set_title("timeline: speed", fontsize=11)
+    ax.grid(True, lw=0.3, alpha=0.5)
+
+
 def draw_figure(
     path: Path,
     *,
@@ -212,6 +231,8 @@ def draw_figure(
     picture: MissionPicture,
     samples: Sequence[Sample],
     story: Sequence[str] = (),
+    zero_s: float | None = None,
+    velocity: float | None = None,
 ) -> Path:
     """One PNG: 3D view, top view (x-y) and side view (x-z) of the mission, in metres."""
     import matplotlib
@@ -233,10 +254,14 @@ def draw_figure(
     start, goal = np.array(start_cm) / 100.0, np.array(goal_cm) / 100.0
 
     fig = plt.figure(figsize=(17, 8.5), dpi=110)
-    gs = fig.add_gridspec(2, 2, width_ratios=(1.0, 1.1), hspace=0.3, wspace=0.08)
+    gs = fig.add_gridspec(
+        3, 2, width_ratios=(1.0, 1.1), height_ratios=(1.0, 1.0, 0.45), hspace=0.45, wspace=0.08
+    )
     ax3 = fig.add_subplot(gs[:, 0], projection="3d")
     top = fig.add_subplot(gs[0, 1])
     side = fig.add_subplot(gs[1, 1])
+    timeline = fig.add_subplot(gs[2, 1])
+    _speed_timeline(timeline, samples, zero_s, velocity)
 
     def style(ob: ObstacleTrack) -> dict[str, Any]:
         if ob.appeared is not None:
