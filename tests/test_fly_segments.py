@@ -1,0 +1,116 @@
+"""Issue 16: segments at the mission's speed, the minimum-time bound, braking-aware stops.
+
+On simulator time, against the built-in simulator over loopback: the demo's mission time
+against the bound computed here independently (trapezoidal profiles over the straight
+runs of the flown grid path), and boxes dropped ahead of a drone at full speed, judged
+from the simulator's trajectory (`drop_box`).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import pytest
+
+from drop_box import CLOCK, POLL, fly_drop
+from test_fly_e2e import clearance, events, fly
+from verifly.controller.flight import min_segment_time, path_min_time, segment_end
+from verifly.controller.mission import REACTION_WALL
+from verifly.scenario import load_scenario
+from verifly.scenarios import resolve
+
+pytestmark = pytest.mark.timeout(120)
+
+DROP_SEEDS = range(8)  # the benchmark flies 50 (bench/bench_flight.py)
+REACTION = 0.1 + REACTION_WALL * CLOCK  # the controller's, as mission.py sets it
+
+
+def test_trapezoid_and_triangle_by_hand() -> None:
+    # 30 m at 5 m/s, 6.3 m/s^2: 30/5 + 5/6.3 (accelerate and brake cost v/a extra).
+    assert min_segment_time(30.0, 5.0, 6.3) == pytest.approx(6.0 + 5.0 / 6.3)
+    # 1 m never reaches 5 m/s (needs 25/6.3 m): a triangle, 2 sqrt(d/a).
+    assert min_segment_time(1.0, 5.0, 6.3) == pytest.approx(2.0 * math.sqrt(1.0 / 6.3))
+    # The two agree at the boundary d = v^2/a.
+    d = 25.0 / 6.3
+    assert min_segment_time(d, 5.0, 6.3) == pytest.approx(2.0 * math.sqrt(d / 6.3))
+    # An L-shaped path is two segments; a grid point in a straight run is no stop.
+    pts = [(float(x), 0.0, 0.0) for x in range(31)] + [(30.0, float(y), 0.0) for y in range(1, 10)]
+    assert path_min_time(pts, 5.0, 6.3) == pytest.approx(
+        min_segment_time(30.0, 5.0, 6.3) + min_segment_time(9.0, 5.0, 6.3)
+    )
+
+
+def test_segments_merge_collinear_moves_and_end_at_turns_and_blocks() -> None:
+    path = [(0, 0, 0), (1, 0, 0), (2, 0, 0), (2, 1, 0), (2, 2, 0), (3, 3, 0)]
+    assert segment_end(path, 0, lambda p: True) == 2
+    assert segment_end(path, 2, lambda p: True) == 4
+    assert segment_end(path, 0, lambda p: p != (2, 0, 0)) == 1  # never through a block
+
+
+def test_demo_flies_within_1_3_of_its_minimum_time(tmp_path: Path) -> None:
+    sc = load_scenario(resolve("demo"))
+    result = fly("demo", tmp_path)
+    assert result.outcome == "goal", result.message
+    evs = events(tmp_path)
+    path = next(e for e in evs if e["kind"] == "plan")["path"]
+    # The oracle: straight runs of the grid path, in metres (1 m grid), counted here.
+    runs, n = [], 1
+    for a, b, c in zip(path, path[1:], path[2:], strict=False):
+        if [q - p for p, q in zip(a, b, strict=True)] == [q - p for p, q in zip(b, c, strict=True)]:
+            n += 1
+        else:
+            runs.append(n)
+            n = 1
+    runs.append(n)
+    v, a = min(sc.fly.velocity, sc.sim.max_speed), sc.sim.max_acceleration
+    bound = sum(d / v + v / a if d >= v * v / a else 2 * math.sqrt(d / a) for d in runs)
+    arrival = next(e for e in evs if e["kind"] == "arrival")
+    assert result.min_time_bound_s == pytest.approx(bound, rel=1e-3)
+    assert result.mission_time_s == pytest.approx(arrival["sim_t"], abs=1e-3)
+    ratio = arrival["sim_t"] / bound
+    assert ratio <= 1.3, (arrival["sim_t"], bound)
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["time_ratio"] == pytest.approx(ratio, abs=2e-3)
+    assert summary["average_speed"] > 3.5  # rest to rest per grid move it was 1.77 m/s
+    print(f"\n[figure] demo: {arrival['sim_t']:.2f} s vs bound {bound:.2f} s ({ratio:.3f}x)")
+
+
+def test_demo_fly_stops_before_the_wall_replans_once(tmp_path: Path) -> None:
+    sc = load_scenario(resolve("demo_fly"))
+    result = fly("demo_fly", tmp_path)
+    assert result.outcome == "goal", result.message
+    assert result.replans == 1
+    evs = events(tmp_path)
+    blocked = next(e for e in evs if e["kind"] == "blocked")
+    assert blocked["inside_braking_distance"] is False
+    assert not any(e["kind"] == "brake" for e in evs)
+    # Where it stopped: at the blocked event's point, short of the wall's blocked x (49).
+    assert blocked["at"][0] < 49 and blocked["at"] == next(
+        e for e in evs if e["kind"] == "replan")["start"]  # fmt: skip
+    closest = clearance(sc, tmp_path)  # from the simulator's trajectory, boxes as they came
+    assert closest >= 0.5
+    print(f"\n[figure] demo_fly: stopped at {blocked['at']}, closest approach "
+          f"{closest:.2f} m, {result.mission_time_s} s vs bound "
+          f"{result.min_time_bound_s} s")  # fmt: skip
+
+
+@pytest.mark.parametrize("seed", DROP_SEEDS)
+def test_box_dropped_ahead_at_full_speed(tmp_path: Path, seed: int) -> None:
+    d = fly_drop(seed, tmp_path, reaction=REACTION)
+    print(f"\n[figure] drop seed {seed}: {d}")
+    assert d.speed > 4.9
+    # The simulator's record: the controller's first command after the drop is the stop.
+    assert d.reacted is not None and d.reacted <= POLL + REACTION + 0.3, d
+    if d.beyond:
+        assert not d.collided and d.stopped_before and d.outcome == "goal", d
+        assert d.inside_said is False and d.first_command == "moveToPosition", d
+        assert d.clearance > 0.3, d
+    elif d.inside:
+        assert d.inside_said is True and d.first_command == "hover", d  # brake at once
+        assert d.slowed, d
+    else:  # the grid's rounding: either answer, but the events say which
+        assert d.inside_said is not None, d
+        if not d.inside_said:
+            assert not d.collided and d.stopped_before, d
