@@ -20,6 +20,7 @@ from verifly.scenarios import resolve
 from verifly.sim import SceneBox, Simulator
 
 pytestmark = pytest.mark.timeout(120)
+AHEAD = 6.5  # m from the drone to the inserted cube's centre
 
 
 def wall() -> Any:
@@ -109,23 +110,35 @@ def test_obstacle_inserted_on_the_current_path(tmp_path: Path) -> None:
         rng = random.Random(seed)
         at = rng.randint(3, 20)
         box: dict[str, Any] = {}
+        done = threading.Event()
 
-        def drop(sim: Simulator, e: dict[str, Any], at: int = at, box: dict = box) -> None:
-            if e.get("index") == at and not box:
-                # A 1 m cube three grid points ahead on the x-run of the first path: the
-                # point after next becomes blocked, so the drone has about one move
-                # (0.6 s simulated) to see it before it would fly towards it.
-                p = e["point"]
-                ahead = (p[0] - 40 + 3, p[1] - 51, -(p[2] - 2))
-                w = sim.world
-                assert w is not None
+        def drop(sim: Simulator, at: int = at, box: dict = box, done: Any = done) -> None:
+            # When the drone is `at` m along the x-run of the first path (the simulator's
+            # own reading), a 1 m cube AHEAD m further on: beyond the braking horizon of
+            # a drone at 5 m/s (2 m, plus a poll and a re-check's reaction at this clock:
+            # 4 m), so it must stop before it (issue 16; see test_fly_segments for drops
+            # inside the horizon).
+            w = sim.world
+            assert w is not None
+            while not done.wait(0.0005):
                 with w.lock:
-                    box["ns"] = w.clock.now_ns
-                    w.spawn("Cube_inserted", SceneBox("Cube_inserted", ahead, (1.0, 1.0, 1.0)))
+                    v = w.vehicle("")
+                    x = v.pos[0] - v.start[0]
+                    if x >= at:
+                        box["ns"] = w.clock.now_ns
+                        ahead = (v.start[0] + x + AHEAD, v.start[1], v.pos[2])
+                        w.spawn("Cube_inserted", SceneBox("Cube_inserted", ahead, (1.0, 1.0, 1.0)))
+                        return
+
+        def setup(sim: Simulator, drop: Any = drop) -> None:
+            threading.Thread(target=drop, args=(sim,), name="test-drop", daemon=True).start()
 
         # A reaction-time test: a slower clock keeps a scheduling hiccup of the loaded
         # 2-core machine from eating the whole simulated reaction time.
-        result, sim = fly(tmp_path / f"s{seed}", on_step=drop, clock=10.0)
+        try:
+            result, sim = fly(tmp_path / f"s{seed}", setup=setup, clock=10.0)
+        finally:
+            done.set()
         evs = events(result)
         takeoff = next(e for e in evs if e["kind"] == "takeoff")
         blocked = [e for e in evs if e["kind"] in ("blocked", "guard", "preempt")]

@@ -119,6 +119,7 @@ class MissionOptions:
     fly_others: bool = True  # fly the scenario's other drones (built-in simulator only)
     traffic_seed: int = 0  # the probabilistic drones' random moves
     gust_seed: int | None = None  # inject the [wind] model's drifts into the pilot's moves
+    segments: bool = True  # plain paths as straight segments (False: one grid move at a time)
 
 
 @dataclass
@@ -309,7 +310,7 @@ def run_mission(
         ctx.battery_capacity = scenario.battery.capacity if scenario.battery else None
         ctx.step_duration = step_duration(scenario, opts, ctx.velocity)
         ctx.max_acceleration = scenario.sim.max_acceleration
-        ctx.segments = opts.threaded
+        ctx.segments = opts.segments and opts.threaded
         # A re-check's latency: 0.1 s simulated, plus about 10 ms of wall time for its
         # calls, which a fast clock stretches into more flight.
         ctx.reaction = 0.1 + REACTION_WALL * opts.clock_speed
