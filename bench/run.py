@@ -1,7 +1,7 @@
 """The planning benchmark: every route to a certified path, on the same worlds, in one run.
 
     python bench/run.py [--quick] [--repeat N] [--json FILE] [--worlds demo,200x200x50,400x400x60]
-                        [--methods M,...] [--limit SECONDS]
+                        [--methods M,...] [--limit SECONDS] [--flight on|off|only]
     bash run bench [same options]
 
 Worlds (`--worlds`): ``demo`` is the shipped demo scenario (the seed's tower) plus 40
@@ -451,11 +451,17 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--methods", default=None, help="comma-separated methods (default: all)")
     ap.add_argument("--limit", type=float, default=120.0, help="seconds per planning run")
     ap.add_argument("--case", nargs=2, metavar=("WORLD", "METHOD"), help=argparse.SUPPRESS)
+    ap.add_argument(
+        "--flight", choices=("on", "off", "only"), default="on",
+        help="the flight section (bench_flight.py): after planning, skipped, or alone",
+    )  # fmt: skip
     args = ap.parse_args(argv)
     repeat = args.repeat or (3 if args.quick else 5)
     if args.case:
         print(json.dumps(run_case(args.case[0], args.case[1], repeat, args.limit)))
         return 0
+    if args.flight == "only":
+        return flight_section(args.quick)
     default = "demo,demo:wall=1,200x200x50,200x200x50:wall=1,400x400x60,400x400x60:wall=1"
     worlds_arg = args.worlds or ("demo,demo:wall=1" if args.quick else default)
     worlds = [w for w in worlds_arg.split(",") if w]
@@ -489,7 +495,14 @@ def main(argv: list[str] | None = None) -> int:
     args.json.parent.mkdir(parents=True, exist_ok=True)
     args.json.write_text(json.dumps(report, indent=2), encoding="utf-8")
     print(f"\nwrote {args.json}")
-    return 0
+    return flight_section(args.quick) if args.flight == "on" else 0
+
+
+def flight_section(quick: bool) -> int:
+    """Issue 16: mission time vs the minimum-time bound (bench_flight.py, its own JSON)."""
+    from bench_flight import main as flight_main
+
+    return int(flight_main(["--repeat", "1", "--drops", "0"] if quick else []))
 
 
 if __name__ == "__main__":

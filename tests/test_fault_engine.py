@@ -20,6 +20,7 @@ from verifly.scenarios import resolve
 from verifly.sim import SceneBox, Simulator
 
 pytestmark = pytest.mark.timeout(120)
+WALL_CLOCK = 10.0  # demo_fly's wall leaves a full-speed drone about 1 s (see test_fly_e2e)
 AHEAD = 6.5  # m from the drone to the inserted cube's centre
 
 
@@ -51,7 +52,13 @@ def test_engine_fails_during_a_replan_then_recovers(tmp_path: Path) -> None:
                 t.start()
                 timers.append(t)
 
-        result, _ = fly(tmp_path / f"s{seed}", scenario=wall(), engine=engine, on_event=on_event)
+        result, _ = fly(
+            tmp_path / f"s{seed}",
+            scenario=wall(),
+            engine=engine,
+            on_event=on_event,
+            clock=WALL_CLOCK,
+        )
         for t in timers:
             t.join()
         fs = [e for e in events(result) if e["kind"] == "failsafe" and e["failsafe"] == "engine"]
@@ -67,7 +74,7 @@ def test_engine_fails_during_a_replan_then_recovers(tmp_path: Path) -> None:
 
 def test_engine_check_fails_but_the_path_is_re_checked_safe(tmp_path: Path) -> None:
     engine = FaultyEngine(storm(), fail_kinds=("check",), fail_rate=1.0)
-    result, _ = fly(tmp_path, scenario=wall(), engine=engine)
+    result, _ = fly(tmp_path, scenario=wall(), engine=engine, clock=WALL_CLOCK)
     fs = [e for e in events(result) if e["kind"] == "failsafe" and e["failsafe"] == "engine"]
     assert result.outcome == "goal", result.message
     assert fs and {e["action"] for e in fs} <= {"continue", "hold", "replanned", "recovered"}

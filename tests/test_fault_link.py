@@ -23,10 +23,11 @@ from verifly.controller import MissionOptions, MissionResult, run_mission
 from verifly.controller.client import AirSimClient
 from verifly.engines.base import Engine
 from verifly.engines.resolve import make_engine
-from verifly.errors import ConnectionLost
+from verifly.errors import ConnectionLost, SimulatorError
 from verifly.scenario import FailsafeSettings, Scenario, load_scenario
 from verifly.scenarios import resolve
 from verifly.sim import Scene, Simulator
+from verifly.world import unreal_to_ned
 
 pytestmark = pytest.mark.timeout(120)
 
@@ -106,7 +107,9 @@ def fly(
     clock: float = CLOCK,
     **kw: Any,
 ) -> tuple[MissionResult, Simulator]:
-    """Fly a bundled mission; `on_step(sim, event)` runs on every step event."""
+    """Fly a bundled mission; `on_step(sim, {"index": n})` runs each time the drone has
+    flown another metre, one grid move (the simulator's own reading, on a thread of the
+    test: the pilot flies straight segments, issue 16, so its step events are few)."""
     # Without the scripted block: it falls where the drone was at 6 s, which is where a
     # drone slowed by the faults still is.
     sc = scenario or replace(load_scenario(resolve(name)), events=())
@@ -116,9 +119,26 @@ def fly(
     if setup is not None:
         setup(sim)
 
+    stop = threading.Event()
+
+    def progress() -> None:
+        last, flown, n = None, 0.0, 0
+        while not stop.wait(0.0005):
+            try:
+                here = sim.state().position
+            except (SimulatorError, AttributeError):  # restarting
+                continue
+            if last is not None:
+                flown += math.dist(here, last)
+            last = here
+            while on_step is not None and flown >= n + 1:
+                n += 1
+                on_step(sim, {"kind": "progress", "index": n})
+
+    watch = threading.Thread(target=progress, name="test-progress", daemon=True)
+    watch.start()
+
     def seen(e: Any, state: Any) -> None:
-        if on_step is not None and e.kind == "step":
-            on_step(sim, e.to_dict())
         if on_event is not None:
             on_event(e, state)
 
@@ -138,6 +158,8 @@ def fly(
             on_event=seen,
         )
     finally:
+        stop.set()
+        watch.join(5)
         sim.stop()
     return result, sim
 
@@ -152,6 +174,23 @@ def sim_drift(sim: Simulator, t0: int, t1: int) -> float:
     )
 
 
+def off_path(sc: Scenario, path: list[Any], sim: Simulator, t0: int, t1: int) -> float:
+    """Farthest (m) the vehicle was from the checked path's polyline between two instants."""
+    pts = [unreal_to_ned(sc.grid.point(tuple(p)), sc.start) for p in path]
+
+    def to_line(q: Any) -> float:
+        best = math.inf
+        for a, b in zip(pts, pts[1:], strict=False):
+            d = [y - x for x, y in zip(a, b, strict=True)]
+            n2 = sum(v * v for v in d) or 1.0
+            u = max(0.0, min(1.0, sum((q[i] - a[i]) * d[i] for i in range(3)) / n2))
+            best = min(best, math.dist(q, [a[i] + u * d[i] for i in range(3)]))
+        return best
+
+    samples = [s for s in sim.trajectory() if t0 <= s.ns <= t1]  # type: ignore[operator]
+    return max((to_line(s.pos) for s in samples), default=0.0)
+
+
 def now_ns(sim: Simulator) -> int:
     with sim.world.lock:  # type: ignore[union-attr]
         return sim.world.clock.now_ns  # type: ignore[union-attr]
@@ -159,7 +198,7 @@ def now_ns(sim: Simulator) -> int:
 
 @pytest.mark.parametrize("down", [0.5, 5.0, math.inf], ids=["0.5s", "5s", "for-good"])
 def test_connection_dropped_mid_flight(tmp_path: Path, down: float) -> None:
-    latencies, drifts, safe = [], [], 0
+    latencies, drifts, strays, safe = [], [], [], 0
     for seed in SEEDS[:2] if math.isfinite(down) else SEEDS[:1]:
         marks: dict[str, Any] = {}
 
@@ -186,6 +225,8 @@ def test_connection_dropped_mid_flight(tmp_path: Path, down: float) -> None:
         end = next((e for e in fs if e["action"] in ("resume", "land")), None)
         end_ns = zero + (end["sim_ns"] if end else hold["sim_ns"] + int(min(down, 3600) * 1e9))
         drifts.append(sim_drift(sim, marks["drop"], end_ns))
+        plan = next(e for e in evs if e["kind"] == "plan")["path"]
+        strays.append(off_path(sc, plan, sim, marks["drop"], end_ns))
         collided = bool(sim.events("collision"))
         if math.isfinite(down):
             assert result.outcome == "goal", result.message
@@ -206,10 +247,15 @@ def test_connection_dropped_mid_flight(tmp_path: Path, down: float) -> None:
     n = len(latencies)
     print(
         f"\n[figure] link down {down:g} s (sim): detection latency max {max(latencies):.3f} s "
-        f"(sim), drift while lost max {max(drifts):.2f} m, missions ending safe {safe}/{n}"
+        f"(sim), drift while lost max {max(drifts):.2f} m (off the checked path "
+        f"{max(strays):.2f} m), missions ending safe {safe}/{n}"
     )
     assert max(latencies) < 2.0
-    assert max(drifts) < 2.5  # at most the unit move under way (1 m) plus braking
+    # The segment under way goes on (AirSim flies a command to its end on its own), so
+    # the drone drifts along it, but stays within half a grid step of the checked path
+    # (every point of which is a grid step from any box); the take-off's first
+    # half-metre climb, which the first segment flies back down from, is the most seen.
+    assert max(strays) < 0.6
     assert safe == n
 
 

@@ -31,6 +31,9 @@ CLOCK = 25.0
 # demo_fly_behind's block lands at a fixed simulated time, so a stall of the loaded
 # machine costs it clock-speed times as much flight: fly it on a slower clock.
 BEHIND_CLOCK = 10.0
+# demo_fly's wall appears about 1 s of full-speed flight (issue 16) before the drone could
+# no longer stop short of it: a stall of the loaded machine must not eat that at 25x.
+WALL_CLOCK = 10.0
 
 
 def fly(
@@ -115,7 +118,7 @@ def no_mission_threads() -> None:
 
 def test_demo_wall_forces_one_replan_over_it(tmp_path: Path) -> None:
     sc = load_scenario(resolve("demo_fly"))
-    result = fly("demo_fly", tmp_path)
+    result = fly("demo_fly", tmp_path, clock=WALL_CLOCK)
     assert result.outcome == "goal", result.message
     assert result.exit_code == 0
     assert result.replans == 1
@@ -162,7 +165,7 @@ def test_synchronous_twin_flies_the_same_mission(tmp_path: Path) -> None:
 
 
 def test_voxel_discovery_flies_the_demo_too(tmp_path: Path) -> None:
-    result = fly("demo_fly", tmp_path, discovery="voxel")
+    result = fly("demo_fly", tmp_path, clock=WALL_CLOCK, discovery="voxel")
     assert result.outcome == "goal", result.message
     assert result.replans == 1
     evs = events(tmp_path)

@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 
 from drop_box import CLOCK, POLL, fly_drop
-from test_fly_e2e import clearance, events, fly
+from test_fly_e2e import WALL_CLOCK, clearance, events, fly
 from verifly.controller.flight import min_segment_time, path_min_time, segment_end
 from verifly.controller.mission import REACTION_WALL
 from verifly.scenario import load_scenario
@@ -79,7 +79,7 @@ def test_demo_flies_within_1_3_of_its_minimum_time(tmp_path: Path) -> None:
 
 def test_demo_fly_stops_before_the_wall_replans_once(tmp_path: Path) -> None:
     sc = load_scenario(resolve("demo_fly"))
-    result = fly("demo_fly", tmp_path)
+    result = fly("demo_fly", tmp_path, clock=WALL_CLOCK)
     assert result.outcome == "goal", result.message
     assert result.replans == 1
     evs = events(tmp_path)

@@ -18,7 +18,8 @@ step-by-step run share every line of mission logic.
   from the committed point with the new-path model (5.7) and publishes it; when there is
   none, the drone holds and the checker tries again on the next change, until
   `hold_timeout` passes without a path (the goal is then unreachable).
-* `Pilot` flies the path one grid point at a time with `moveToPosition`. Before each
+* `Pilot` flies a plain path as straight segments (issue 16, `flight`): one
+  `moveToPosition` to the end of the run of collinear free points ahead. Before each
   move it checks the next point is free in the current world (its own guard, so a box
   that appears between two checker rounds is never flown into). It adopts a new path at
   its first point, which is where the drone is or is about to be, so it never flies back
@@ -32,10 +33,15 @@ observed progress) and, off the policy, asks the checker for a new plan. The che
 re-checks with `mission.check_mission` (every feature on) and re-plans with
 `mission.plan_mission` from the committed point, the battery left and the time step.
 
-The committed point: while the pilot flies from path[i] to path[i+1], it is committed to
-path[i+1] if that point is still free (a unit move between free points never crosses a
-box); otherwise to path[i], and the checker preempts the move (`cancelLastTask`) so the
-drone stops before the new box and returns to path[i].
+The committed point: while the pilot flies a segment, the drone is committed to every
+point it can no longer stop before (`Checker.braking`: v·t + v²/2a ahead); a block
+beyond those: the checker preempts the segment with a newer `moveToPosition` to the
+first point it can stop at and replans from there; a block among them: it brakes at
+once (`hover`) and says so. One move at a time (timed plans, policies, the synchronous
+twin): while the pilot flies from path[i] to path[i+1], it is committed to path[i+1] if
+that point is still free (a unit move between free points never crosses a box);
+otherwise to path[i], and the checker preempts the move (`cancelLastTask`) so the drone
+stops before the new box and returns to path[i].
 """
 
 from __future__ import annotations
@@ -708,7 +714,8 @@ class Checker(Loop):
 
 
 class Pilot(Loop):
-    """Flight control: one grid point at a time; hover while blocked; adopt new paths."""
+    """Flight control: segments (or one grid move at a time); hover while blocked; adopt
+    new paths."""
 
     name = "pilot"
 
