@@ -196,7 +196,7 @@ def _pause_for(sim: Simulator, wall: float, marks: dict[str, int]) -> None:
 
 def test_paused_simulator_holds_the_schedule_and_the_mission_time_out(tmp_path: Path) -> None:
     sc = load_scenario(resolve("known_drone"))
-    pause_wall = 3.0  # 30 simulated seconds at the nominal speed: past the time-out below
+    pause_wall = 7.0  # 70 simulated seconds at the nominal speed: past the time-out below
     marks: dict[str, int] = {}
     workers: list[threading.Thread] = []
 
@@ -206,23 +206,23 @@ def test_paused_simulator_holds_the_schedule_and_the_mission_time_out(tmp_path: 
             t.start()
             workers.append(t)
 
-    # The flight needs about 15 steps of about 1.5 s: a 40 s time-out is met only if the
+    # The flight needs about 13 steps of about 2.5 s: a 60 s time-out is met only if the
     # pause does not count (simulated time stands still while paused). The simulator runs
     # slow as well (it is paused on a loaded host): a step's slack (about 0.8 s simulated)
     # is then 0.27 s of wall time for the controller to start each move in, not 0.08 s.
-    result = fly(sc, tmp_path, sim_speed=SLOW, mission_timeout=40.0, during=during)
+    result = fly(sc, tmp_path, sim_speed=SLOW, mission_timeout=60.0, during=during)
     for t in workers:
         t.join(15)
     assert workers and not workers[0].is_alive()
     assert marks["still_ns"] == marks["paused_ns"]  # it really was paused
     assert result.outcome == "goal", result.message
-    assert result.sim_time is not None and result.sim_time < 40.0
+    assert result.sim_time is not None and result.sim_time < 60.0
     figures = check_schedule(sc, tmp_path, result)
     # Nothing moved during the pause; the controller sent no move into it that started
     # early: the schedule check above found both drones on their points at every step.
     print(
         f"\n[figure] known_drone paused {pause_wall:g} s wall mid-flight: {figures}; "
-        f"{result.sim_time:.1f} s simulated (mission time-out 40 s)"
+        f"{result.sim_time:.1f} s simulated (mission time-out 60 s)"
     )
 
 

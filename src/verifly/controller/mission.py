@@ -188,7 +188,9 @@ def step_duration(scenario: Scenario, opts: MissionOptions, velocity: float) -> 
         return float(scenario.fly.step_duration)
     s = scenario.sim
     spacing = scenario.discretization_factor / 100.0
-    return default_step_duration(spacing, velocity, s.max_speed, s.max_acceleration)
+    return default_step_duration(
+        spacing, velocity, s.max_speed, s.max_acceleration, opts.clock_speed
+    )
 
 
 def run_mission(

@@ -37,7 +37,8 @@ from verifly.model.parts import MOVES
 from verifly.world import Index3, Vec3, World
 
 STEP_MARGIN = 1.5  # step duration / one move's rest-to-rest time
-STEP_SLACK = 0.3  # simulated seconds added for settling and RPC latency
+STEP_SLACK = 0.3  # simulated seconds added for settling
+REACTION_WALL = 0.1  # wall seconds the controller may take to start a step's move
 
 
 def rest_to_rest(distance: float, speed: float, accel: float) -> float:
@@ -50,11 +51,17 @@ def rest_to_rest(distance: float, speed: float, accel: float) -> float:
 
 
 def default_step_duration(
-    spacing_m: float, velocity: float, max_speed: float, accel: float
+    spacing_m: float, velocity: float, max_speed: float, accel: float, clock_speed: float = 1.0
 ) -> float:
-    """One grid move with margin: what a time step must last at least."""
+    """One grid move with margin: what a time step must last at least.
+
+    Besides the move and its settling (simulated time), a step must absorb the
+    controller's reaction: reading the clock, deciding, sending the move. That is wall
+    time (threads, RPCs), so it costs `REACTION_WALL x clock_speed` simulated seconds: a
+    fixed simulated slack would leave a tenth of it at clock speed 10.
+    """
     move = rest_to_rest(spacing_m, min(velocity, max_speed), accel)
-    return STEP_MARGIN * move + STEP_SLACK
+    return STEP_MARGIN * move + STEP_SLACK + REACTION_WALL * clock_speed
 
 
 @dataclass(frozen=True)
