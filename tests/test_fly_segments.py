@@ -12,9 +12,21 @@ import json
 import math
 from pathlib import Path
 
+import cosysairsim as airsim
 import pytest
 
 from drop_box import CLOCK, POLL, fly_drop
+from sim_helpers import (
+    MAX_ACCEL,
+    MAX_SPEED,
+    client,
+    dist,
+    position,
+    running,
+    take_off,
+    travel_time,
+    wait_until,
+)
 from test_fly_e2e import WALL_CLOCK, clearance, events, fly
 from verifly.controller.flight import min_segment_time, path_min_time, segment_end
 from verifly.controller.mission import REACTION_WALL
@@ -114,3 +126,49 @@ def test_box_dropped_ahead_at_full_speed(tmp_path: Path, seed: int) -> None:
         assert d.inside_said is not None, d
         if not d.inside_said:
             assert not d.collided and d.stopped_before, d
+
+
+def test_a_newer_command_from_another_client_stops_the_segment() -> None:
+    # Issue 16's stop, as AirSim makes it: a newer moveToPosition preempts the running
+    # one (its answer is False) and the vehicle brakes to rest at the new target.
+    with running() as sim:
+        a, b = client(sim), client(sim)
+        take_off(a)
+        x0 = position(a)[0]
+        a_move = a.moveToPositionAsync(x0 + 40.0, 0.0, -3.0, 5.0)
+        assert wait_until(lambda: dist(a.getMultirotorState().kinematics_estimated
+                                       .linear_velocity.to_numpy_array(), (0, 0, 0)) > 4.9)  # fmt: skip
+        here = position(b)[0]
+        stop = here + 5.0  # beyond braking (25 / 12.6 = 2 m) and the call's latency
+        b.moveToPositionAsync(stop, 0.0, -3.0, 5.0, drivetrain=airsim.DrivetrainType.ForwardOnly,
+                              lookahead=-1, adaptive_lookahead=1).join()  # fmt: skip
+        a_move.join()
+        moves = [e for e in sim.events("done") if e["command"] == "moveToPosition"]
+        assert [e["ok"] for e in moves[-2:]] == [False, True]
+        after = [s.pos[0] for s in sim.trajectory() if s.pos[0] > here]
+        assert max(after) <= stop + 0.06  # braked to it, never past
+        assert abs(position(b)[0] - stop) < 0.06
+
+
+def test_path_following_arguments_are_checked_as_airsim_types() -> None:
+    with running() as sim:
+        c = client(sim)
+        take_off(c)
+        with pytest.raises(Exception, match="drivetrain must be 0 or 1"):
+            c.client.call(
+                "moveToPosition", 1.0, 0.0, -3.0, 5.0, 10.0, 7, airsim.YawMode(), -1, 1, ""
+            )
+        with pytest.raises(Exception, match="lookahead must be -1 or positive"):
+            c.client.call("moveOnPath", [airsim.Vector3r(1, 0, -3)], 5.0, 10.0, 0, airsim.YawMode(),
+                   -5, 1, "")  # fmt: skip
+        path = [airsim.Vector3r(4, 0, -3), airsim.Vector3r(4, 4, -3)]
+        assert c.moveOnPathAsync(path, 5.0, drivetrain=airsim.DrivetrainType.ForwardOnly,
+                                 lookahead=2.0, adaptive_lookahead=1).join() is not False  # fmt: skip
+        assert dist(position(c), (4.0, 4.0, -3.0)) < 0.1
+
+
+def test_min_segment_time_matches_the_simulator_helpers_oracle() -> None:
+    for d in (0.5, 1.0, 3.0, 4.0, 9.0, 30.0):
+        assert min_segment_time(d, MAX_SPEED, MAX_ACCEL) == pytest.approx(
+            travel_time(d, MAX_SPEED, MAX_ACCEL)
+        )

@@ -104,6 +104,26 @@ def _vec(value: Any, what: str) -> Vec3:
     return out  # type: ignore[return-value]
 
 
+def _follow(method: str, drivetrain: Any, lookahead: Any, adaptive_lookahead: Any) -> None:
+    """AirSim's path-following arguments, checked as AirSim's types take them.
+
+    `drivetrain` is DrivetrainType (0 MaxDegreeOfFreedom, 1 ForwardOnly: the vehicle
+    turns to face its motion); `lookahead` is -1 (automatic, from the speed) or a
+    positive distance in metres, `adaptive_lookahead` a factor. The simulated vehicle is
+    a point mass without yaw, so the drivetrain changes nothing of where it flies, and
+    its follower aims at the waypoints themselves (slowing for corners), which is the
+    limit of a small lookahead; see the README's flight section.
+    """
+    if isinstance(drivetrain, bool) or drivetrain not in (0, 1):
+        raise SimulatorError(f"{method}: drivetrain must be 0 or 1, got {drivetrain!r}")
+    ahead = _num(lookahead, f"{method}: lookahead")
+    if not (ahead == -1 or (math.isfinite(ahead) and ahead > 0)):
+        raise SimulatorError(f"{method}: lookahead must be -1 or positive, got {lookahead!r}")
+    factor = _num(adaptive_lookahead, f"{method}: adaptive_lookahead")
+    if not math.isfinite(factor):
+        raise SimulatorError(f"{method}: adaptive_lookahead must be finite")
+
+
 def _name(value: Any, what: str = "vehicle_name") -> str:
     if not isinstance(value, str):
         raise SimulatorError(f"{what} must be a string, got {value!r}")
@@ -215,6 +235,7 @@ class AirSimApi:
         *_: Any,
     ) -> AsyncResult:
         target = _vec((x, y, z), "moveToPosition target")
+        _follow("moveToPosition", drivetrain, lookahead, adaptive_lookahead)
         result, done = self._later("moveToPosition")
         self._world.move_path(
             _name(vehicle_name),
@@ -256,6 +277,7 @@ class AirSimApi:
         if not isinstance(path, list | tuple):
             raise SimulatorError(f"moveOnPath: path must be a list of Vector3r, got {path!r}")
         points = [_vec(p, f"moveOnPath path[{i}]") for i, p in enumerate(path)]
+        _follow("moveOnPath", drivetrain, lookahead, adaptive_lookahead)
         result, done = self._later("moveOnPath")
         self._world.move_path(
             _name(vehicle_name),
