@@ -68,6 +68,7 @@ class Drop:
     slowed: bool  # after the brake command its speed along the corridor only fell, to 0
     first_command: str | None  # the simulator's first command after the drop
     reacted: float | None  # simulated s from the drop to that command
+    at_once: bool  # events: box seen, blocked, stop command, nothing flown in between
 
     @property
     def beyond(self) -> bool:
@@ -111,8 +112,9 @@ def fly_drop(seed: int, out: Path, reaction: float) -> Drop:
                 client_factory=client_factory("127.0.0.1", sim.port),
                 engine=make_engine("storm"),
                 out_dir=out,
-                options=MissionOptions(clock_speed=CLOCK, trajectory_from_sim=True,
-                                       mission_timeout=60.0, figure=False),  # fmt: skip
+                options=MissionOptions(
+                    clock_speed=CLOCK, trajectory_from_sim=True, mission_timeout=60.0, figure=False
+                ),  # fmt: skip
                 on_event=lambda e, _s: events.append(e),
             )
         finally:
@@ -151,6 +153,17 @@ def fly_drop(seed: int, out: Path, reaction: float) -> Drop:
         slowed = rest < len(ahead) and all(
             b <= q + 1e-6 for q, b in zip(ahead[:rest], ahead[1 : rest + 1], strict=False)
         )
+    # "At once": the box seen (world added), then blocked, then the stop, with no move
+    # of the pilot's finishing in between (the order of the events, not a time bound).
+    kinds = [e.kind for e in events]
+    seen_at = next((n for n, e in enumerate(events) if e.kind == "world"
+                    and e.data.get("action") == "added"), None)  # fmt: skip
+    said = [n for n, k in enumerate(kinds) if k in ("brake", "preempt")]
+    at_once = (
+        seen_at is not None and blocked is not None and bool(said)
+        and seen_at < events.index(blocked) < said[0]
+        and "step" not in kinds[seen_at : said[0]]
+    )  # fmt: skip
     inside_said = None if blocked is None else bool(blocked.data.get("inside_braking_distance"))
     return Drop(
         seed=seed,
@@ -166,5 +179,6 @@ def fly_drop(seed: int, out: Path, reaction: float) -> Drop:
         brake_after=brake_after,
         slowed=bool(slowed),
         first_command=None if first is None else str(first["command"]),
+        at_once=at_once,
         reacted=reacted,
     )
