@@ -63,7 +63,9 @@ def test_segments_merge_collinear_moves_and_end_at_turns_and_blocks() -> None:
 
 def test_demo_flies_within_1_3_of_its_minimum_time(tmp_path: Path) -> None:
     sc = load_scenario(resolve("demo"))
-    result = fly("demo", tmp_path)
+    # At 10x a stall of the loaded machine between the two segments costs 10x its wall
+    # time in mission time (the turn waits for the pilot's next command), not 25x.
+    result = fly("demo", tmp_path, clock=WALL_CLOCK)
     assert result.outcome == "goal", result.message
     evs = events(tmp_path)
     path = next(e for e in evs if e["kind"] == "plan")["path"]
