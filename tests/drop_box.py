@@ -32,7 +32,9 @@ CLOCK = 10.0
 POLL = 0.1  # simulated s between the watcher's scene readings
 TRIGGER_X = 12.0  # m from the start (its own frame) where the box is dropped
 SPEED = 5.0
-GAP = (0.3, 9.0)  # m: the box's face this far ahead of the drone, uniformly
+# m: the box's face this far ahead of the drone, uniformly. Nearer than about 0.5 m
+# (5 m/s x the 0.1 s poll) the drone hits it before the watcher can even see it.
+GAP = (1.0, 9.0)
 SLACK = 1.5  # m: a grid step plus the radius's inflation, for the grid's rounding
 
 

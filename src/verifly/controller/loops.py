@@ -1110,15 +1110,18 @@ class Pilot(Loop):
                     self._spend()
             else:
                 s.pilot_arrived = False
-                if s.pilot_segment is not None:  # stopped part way: rejoin at the nearest point
+                # Stopped part way along its path: rejoin at the nearest point (a new path,
+                # published meanwhile, is joined at its own first point instead).
+                if s.pilot_segment is not None and s.pilot_path_id == s.path_id:
                     i, j = s.pilot_segment
                     near = min(range(i, j + 1), key=lambda m: _dist(
                         tel.position, s.world.grid_to_ned(s.path[m])))  # fmt: skip
                     s.steps_flown += near - i
                     s.pilot_index = near
+                same = s.pilot_path_id == s.path_id and s.pilot_index < len(s.path)
                 s.emit(
                     "preempted", point=list(target), position=[round(v, 3) for v in tel.position],
-                    rejoin=list(s.path[s.pilot_index]),
+                    rejoin=list(s.path[s.pilot_index] if same else s.path[0]),
                 )  # fmt: skip
             s.pilot_segment = None
             s.cond.notify_all()
