@@ -353,6 +353,12 @@ def run(args: argparse.Namespace) -> int:
             f"verifly fly: {result.outcome}: {result.steps} moves, {result.replans} "
             f"replan(s), {sim}{result.wall_time:.1f} s wall{clear}"
         )
+        if result.time_ratio is not None:
+            print(
+                f"verifly fly: mission {result.mission_time_s:.1f} s simulated, average "
+                f"{result.average_speed:.2f} m/s, minimum-time bound "
+                f"{result.min_time_bound_s:.1f} s ({result.time_ratio:.2f}x)"
+            )
         print(f"verifly fly: report in {result.out_dir} (figure {result.files.get('figure', '-')})")
     if result.exit_code != 0:
         print(f"verifly fly: error: {result.message or result.outcome}", file=sys.stderr)
