@@ -481,7 +481,7 @@ class Checker(Loop):
         s.cond.notify_all()
 
     def _stop_segment(self, brk: Braking, first_bad: Index3 | None, version: int) -> None:
-        """Stop a drone flying a segment (lock held, then RPC): at `brk.stop` with a newer
+        """Stop a drone flying a segment (under the lock, then the RPC): at `brk.stop`, a newer
         moveToPosition when the block lies beyond the braking horizon; inside it, brake
         at once (hover) and re-plan from the last free point before the block."""
         assert self.client is not None
