@@ -220,7 +220,8 @@ def test_voxel_grid_gives_the_same_boxes_as_the_scene(tmp_path) -> None:  # type
     }
     boxes = tuple(SceneBox(n, ned_centre(c), s) for n, (c, s) in cubes.items())
     sc = scenario()
-    with Simulator(Scene(boxes=boxes), port=0) as sim:
+    # The simulator writes voxel grids only inside its output folder.
+    with Simulator(Scene(boxes=boxes), port=0, out_dir=tmp_path) as sim:
         client = AirSimClient(port=sim.port, rpc_timeout=10)
         try:
             voxel = VoxelSource(sc, tmp_path / "grid.binvox").read(client)

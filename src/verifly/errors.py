@@ -21,6 +21,7 @@ class ExitCode(IntEnum):
     SIMULATOR = 5
     COLLISION = 6
     INTERRUPTED = 130
+    BROKEN_PIPE = 141  # the reader of stdout went away (128 + SIGPIPE, as a shell reports)
 
 
 class VeriflyError(Exception):

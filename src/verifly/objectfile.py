@@ -13,6 +13,7 @@ from collections.abc import Iterable
 from pathlib import Path
 
 from verifly.errors import ObjectFileError
+from verifly.textfile import OBJECT_FILE_LIMIT, UnreadableFile, read_text
 from verifly.world import Box
 
 FIELDS = ("x_min", "y_min", "z_min", "x_max", "y_max", "z_max")
@@ -49,11 +50,11 @@ def read_object_file(path: str | Path) -> list[Box]:
     """Read every box of an object file (the seed's read_object_file)."""
     p = Path(path)
     try:
-        text = p.read_text(encoding="utf-8")
+        text = read_text(p, limit=OBJECT_FILE_LIMIT)
     except FileNotFoundError:
         raise ObjectFileError(str(p), None, "object file not found") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ObjectFileError(str(p), None, f"cannot read object file: {exc}") from None
+    except UnreadableFile as exc:
+        raise ObjectFileError(str(p), None, f"object file {exc}") from None
     boxes: list[Box] = []
     for line_no, raw in enumerate(text.splitlines(), start=1):
         stripped = raw.strip()

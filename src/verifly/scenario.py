@@ -34,7 +34,9 @@ from pydantic import (
 )
 
 from verifly.errors import ObjectFileError, ScenarioError
+from verifly.memory import grid_memory_problem
 from verifly.objectfile import read_object_file
+from verifly.textfile import SCENARIO_LIMIT, UnreadableFile, read_text
 from verifly.world import Box, Grid, Vec3
 
 DEFAULT_OBJECT_PREFIX = "TemplateCube_Rounded_"
@@ -46,6 +48,13 @@ Num = Annotated[float, Strict(), AllowInfNan(False)]
 Int = Annotated[int, Strict()]
 Str = Annotated[str, Strict()]
 Triple = tuple[Num, Num, Num]
+
+# Values a command-line flag can set too: `verifly.cli.options` validates the flag with
+# the same type, so a flag and the file accept exactly the same values.
+ClockSpeed = Annotated[Num, Field(gt=0, le=10_000)]  # simulated s per wall s
+PhysicsStep = Annotated[Num, Field(ge=0.001, le=1)]  # s; below 1 ms the pacer cannot keep up
+Duration = Annotated[Num, Field(gt=0)]  # s, positive and finite
+MaxStates = Annotated[Int, Field(gt=0)]
 
 
 class _Strict(BaseModel):
@@ -100,8 +109,8 @@ class WindSettings(_Strict):
 class SimSettings(_Strict):
     """The built-in simulator. Speeds m/s, times s, lengths cm (like the rest of the file)."""
 
-    clock_speed: Num = Field(default=1.0, gt=0, le=10_000)
-    physics_step: Num = Field(default=0.01, gt=0, le=1)
+    clock_speed: ClockSpeed = 1.0
+    physics_step: PhysicsStep = 0.01
     # SimpleFlight: VelocityPid kMaxLimit 6 m/s; tilt limit pi/5.5 gives g*tan = 6.3 m/s^2.
     max_speed: Num = Field(default=6.0, gt=0, le=100)
     max_acceleration: Num = Field(default=6.3, gt=0, le=100)
@@ -120,8 +129,8 @@ class PlanningSettings(_Strict):
     # auto: Storm on a numpy-built model (explicit) for plain worlds, lean text otherwise.
     encoding: Literal["auto", "lean", "seed", "explicit"] = "auto"
     prism_path: Str | None = None
-    timeout: Num = Field(default=120.0, gt=0)
-    max_states: Int = Field(default=DEFAULT_MAX_STATES, gt=0)
+    timeout: Duration = 120.0
+    max_states: MaxStates = DEFAULT_MAX_STATES
 
 
 class FlySettings(_Strict):
@@ -132,8 +141,8 @@ class FlySettings(_Strict):
     object_pattern: Str = "TemplateCube.*|Cube.*"
     merging_distance: Num = Field(default=0.0, ge=0)
     discovery: Literal["scene", "voxel", "file"] = "scene"
-    mission_timeout: Num = Field(default=600.0, gt=0)
-    rpc_timeout: Num = Field(default=10.0, gt=0)
+    mission_timeout: Duration = 600.0
+    rpc_timeout: Duration = 10.0
     # Simulated seconds per mission time step (one grid move, or one wait). None: the
     # rest-to-rest time of one grid move at the simulator's limits, with a margin.
     step_duration: Num | None = Field(default=None, gt=0, le=600)
@@ -451,11 +460,11 @@ def load_scenario(path: str | Path, *, max_states: int | None = None) -> Scenari
     """Read, validate and resolve a scenario file."""
     p = Path(path)
     try:
-        text = p.read_text(encoding="utf-8")
+        text = read_text(p, limit=SCENARIO_LIMIT)
     except FileNotFoundError:
         raise ScenarioError(str(p), ["file not found"]) from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ScenarioError(str(p), [f"cannot read: {exc}"]) from None
+    except UnreadableFile as exc:
+        raise ScenarioError(str(p), [str(exc)]) from None
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
@@ -535,6 +544,8 @@ def scenario_from_dict(
                 f"{grid.shape[2]}), more than planning.max_states = {limit:,}; raise the limit "
                 "or coarsen discretization_factor"
             )
+        elif (memory := grid_memory_problem(grid.size)) is not None:
+            problems.append(memory)
         for label, point, key in (("start", start, "start_x"), ("goal", goal, "goal_x")):
             index = grid.nearest_index(point)
             if not grid.contains(index):

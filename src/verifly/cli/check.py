@@ -17,6 +17,7 @@ import json
 from typing import Any
 
 from verifly import scenarios
+from verifly.cli import options
 from verifly.errors import ExitCode
 from verifly.scenario import load_scenario
 from verifly.world import World
@@ -25,7 +26,9 @@ from verifly.world import World
 def add_parser(sub: Any) -> None:
     p = sub.add_parser("check", help="validate a scenario file")
     p.add_argument("scenario", help="scenario file, or the name of a bundled scenario")
-    p.add_argument("--max-states", type=int, default=None, help="override planning.max_states")
+    p.add_argument(
+        "--max-states", type=options.max_states, default=None, help="override planning.max_states"
+    )
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument(
         "--cross-check",

@@ -21,13 +21,14 @@ import time
 from pathlib import Path
 from typing import Any, TextIO
 
+from verifly.cli import options
+from verifly.cli.signals import StopSignals
 from verifly.controller import MissionOptions, MissionResult, client_factory, run_mission
-from verifly.controller.client import parse_address
 from verifly.controller.discovery import SOURCES
 from verifly.controller.state import Event, MissionState
 from verifly.engines.faulty import from_spec
 from verifly.engines.resolve import ENGINE_NAMES, resolve_engine
-from verifly.errors import InputError
+from verifly.errors import ExitCode, InputError
 from verifly.scenario import Scenario, load_scenario
 from verifly.scenarios import resolve
 
@@ -44,6 +45,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     p.add_argument("scenario", metavar="SCENARIO", help="scenario file or bundled name (demo_fly)")
     p.add_argument(
         "--airsim",
+        type=options.address,
         metavar="HOST:PORT",
         help="fly in a running AirSim or `verifly sim` (default: the built-in simulator, "
         "in-process)",
@@ -64,14 +66,14 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     )
     p.add_argument(
         "--clock-speed",
-        type=float,
+        type=options.clock_speed,
         metavar="X",
         help="simulated seconds per wall "
         "second (default: the scenario's sim.clock_speed in-process, 1 with --airsim)",
     )
     p.add_argument(
         "--hold-timeout",
-        type=float,
+        type=options.duration,
         default=60.0,
         metavar="S",
         help="give up when no path exists for S simulated seconds (default 60)",
@@ -102,13 +104,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
 def report_folder(out: Path | None) -> Path:
     """A fresh folder for this mission; never one holding earlier files."""
     name = "fly-" + time.strftime("%Y%m%d-%H%M%S")
-    if out is not None and out.exists() and not out.is_dir():
-        raise InputError(f"--out {out}: exists and is not a folder")
-    if out is not None and (not out.exists() or not any(out.iterdir())):
-        out.mkdir(parents=True, exist_ok=True)
-        return out
-    base = out if out is not None else Path.cwd() / "runs"
-    base.mkdir(parents=True, exist_ok=True)
+    if out is not None and not any(options.writable_folder(out, "--out").iterdir()):
+        return out  # new or empty: nothing of the user's to overwrite
+    base = options.writable_folder(out if out is not None else Path.cwd() / "runs", "--out")
     for n in range(1000):
         candidate = base / (name if n == 0 else f"{name}-{n}")
         try:
@@ -262,14 +260,15 @@ class LiveProgress:
 
 
 def fly(args: argparse.Namespace, progress: Any = None) -> MissionResult:
-    """Run the mission `args` describe; returns its result (the report is written)."""
+    """Run the mission `args` describe; returns its result (the report is written).
+
+    Every input is checked before anything starts: the scenario, `--write-objects`
+    (must not exist, its folder writable) and `--out` (made and probed). A stop signal
+    before the mission began still leaves a `summary.json` saying so.
+    """
     scenario = load_scenario(resolve(args.scenario))
-    if args.write_objects is not None and args.write_objects.exists():
-        raise InputError(
-            f"--write-objects {args.write_objects}: file exists; refusing to overwrite it"
-        )
-    if args.clock_speed is not None and not args.clock_speed > 0:
-        raise InputError(f"--clock-speed must be positive, got {args.clock_speed}")
+    if args.write_objects is not None:
+        options.new_file(args.write_objects, "--write-objects")
     engine, _reason = resolve_engine(
         args.engine,
         scenario.planning.engine,
@@ -280,6 +279,32 @@ def fly(args: argparse.Namespace, progress: Any = None) -> MissionResult:
         # Testing the failsafes by hand: the resolved engine, misbehaving on cue.
         engine = from_spec(engine, spec)
     folder = report_folder(args.out)
+    try:
+        return _fly(args, scenario, engine, folder, progress)
+    except KeyboardInterrupt:
+        _startup_summary(folder, scenario)
+        raise
+
+
+def _startup_summary(folder: Path, scenario: Scenario) -> None:
+    summary = folder / "summary.json"
+    if summary.exists():
+        return
+    d = {
+        "outcome": "interrupted",
+        "message": "interrupted during start-up, before the mission began",
+        "exit_code": int(ExitCode.INTERRUPTED),
+        "out_dir": str(folder),
+        "scenario": scenario.name,
+        "steps": 0,
+        "replans": 0,
+    }
+    summary.write_text(json.dumps(d, indent=2) + "\n", encoding="utf-8")
+
+
+def _fly(
+    args: argparse.Namespace, scenario: Scenario, engine: Any, folder: Path, progress: Any
+) -> MissionResult:
     common: dict[str, Any] = dict(
         discovery=args.discovery,
         write_objects=args.write_objects,
@@ -287,8 +312,8 @@ def fly(args: argparse.Namespace, progress: Any = None) -> MissionResult:
         threaded=not args.sync,
         gust_seed=getattr(args, "gust_seed", None),
     )
-    if args.airsim:
-        host, port = parse_address(args.airsim)
+    if args.airsim is not None:
+        host, port = args.airsim
         # On AirSim the other drones are flown by someone else.
         opts = MissionOptions(clock_speed=args.clock_speed or 1.0, fly_others=False, **common)
         factory = client_factory(host, port, rpc_timeout=scenario.fly.rpc_timeout)
@@ -321,15 +346,29 @@ def fly(args: argparse.Namespace, progress: Any = None) -> MissionResult:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Fly, show progress, print where the report is; exit with the mission's code."""
+    """Fly, show progress, print where the report is; exit with the mission's code.
+
+    Once the mission has stopped (goal, collision, Ctrl-C, ...) a stop signal no longer
+    interrupts: the vehicle is hovered and released and the report written, then the
+    command exits 130 (see `cli.signals`).
+    """
+    stops: StopSignals | None = getattr(args, "stop_signals", None)
     interactive = sys.stderr.isatty() and not args.json
     with contextlib.ExitStack() as stack:
         if interactive:
             scenario_name = Path(args.scenario).stem
-            progress: Any = stack.enter_context(LiveProgress(_Named(scenario_name)))  # type: ignore[arg-type]
+            shown: Any = stack.enter_context(LiveProgress(_Named(scenario_name)))  # type: ignore[arg-type]
         else:
-            progress = None if args.json else PlainProgress(sys.stderr)
+            shown = None if args.json else PlainProgress(sys.stderr)
+
+        def progress(e: Event, state: MissionState) -> None:
+            if stops is not None:
+                stops.defer_while(lambda: state.stopped)
+            if shown is not None:
+                shown(e, state)
+
         result = fly(args, progress)
+    late = stops is not None and stops.received and result.outcome != "interrupted"
     if args.json:
         sys.stdout.write(json.dumps(result.to_dict()) + "\n")
     else:
@@ -344,6 +383,13 @@ def run(args: argparse.Namespace) -> int:
             f"replan(s), {sim}{result.wall_time:.1f} s wall{clear}"
         )
         print(f"verifly fly: report in {result.out_dir} (figure {result.files.get('figure', '-')})")
+    if stops is not None and stops.received and (late or result.outcome == "interrupted"):
+        when = " while finishing" if late else ""
+        print(
+            f"verifly fly: interrupted by {stops.name}{when}; the report is complete",
+            file=sys.stderr,
+        )
+        return int(ExitCode.INTERRUPTED)
     if result.exit_code != 0:
         print(f"verifly fly: error: {result.message or result.outcome}", file=sys.stderr)
     return result.exit_code

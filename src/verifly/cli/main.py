@@ -2,7 +2,10 @@
 
 Each subcommand module exposes `add_parser(subparsers)` and `run(args) -> int`. A
 `VeriflyError` is printed as one line on stderr and turned into its exit code; the
-traceback goes to the debug log (`--debug` prints it).
+traceback goes to the debug log (`--debug` prints it). Stop signals (Ctrl-C, SIGTERM,
+SIGHUP) are handled from the first line on, imports included (`cli.signals`): one line,
+exit 130. A reader that goes away (`verifly check demo | true`) is a quiet exit 141, as
+for a tool that the shell's SIGPIPE ended.
 """
 
 from __future__ import annotations
@@ -10,10 +13,13 @@ from __future__ import annotations
 import argparse
 import importlib
 import logging
+import os
 import sys
 from collections.abc import Sequence
 
 from verifly import __version__
+from verifly.cli.options import OneLineParser
+from verifly.cli.signals import StopSignals
 from verifly.errors import ExitCode, VeriflyError
 
 SUBCOMMANDS = ("plan", "sim", "fly", "check", "bench")
@@ -22,7 +28,7 @@ log = logging.getLogger("verifly")
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(
         prog="verifly", description="Fly drones on paths a model checker has proved safe."
     )
     parser.add_argument("--version", action="version", version=f"verifly {__version__}")
@@ -40,21 +46,36 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    logging.basicConfig(
-        level=logging.DEBUG if args.debug else logging.WARNING,
-        format="%(asctime)s %(levelname)s %(name)s: %(message)s",
-    )
+    stops = StopSignals().install()
+    command = "verifly"
     try:
-        return int(args.run(args))
-    except VeriflyError as exc:
-        log.debug("error", exc_info=True)
-        print(f"verifly {args.command}: error: {exc}", file=sys.stderr)
-        return int(exc.exit_code)
+        parser = build_parser()
+        args = parser.parse_args(argv)
+        command = f"verifly {args.command}"
+        args.stop_signals = stops
+        logging.basicConfig(
+            level=logging.DEBUG if args.debug else logging.WARNING,
+            format="%(asctime)s %(levelname)s %(name)s: %(message)s",
+        )
+        try:
+            code = int(args.run(args))
+        except VeriflyError as exc:
+            log.debug("error", exc_info=True)
+            print(f"{command}: error: {exc}", file=sys.stderr)
+            code = int(exc.exit_code)
+        sys.stdout.flush()
+        return code
     except KeyboardInterrupt:
-        print(f"verifly {args.command}: interrupted", file=sys.stderr)
+        by = f" by {stops.name}" if stops.name and stops.name != "SIGINT" else ""
+        print(f"{command}: interrupted{by}", file=sys.stderr)
         return int(ExitCode.INTERRUPTED)
+    except BrokenPipeError:
+        # Python flushes stdout again at exit and would complain: point it at nothing.
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return int(ExitCode.BROKEN_PIPE)
+    finally:
+        stops.restore()
 
 
 if __name__ == "__main__":

@@ -18,6 +18,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from verifly.cli.options import writable_folder
 from verifly.engines.resolve import ENGINE_NAMES, resolve_engine
 from verifly.errors import ExitCode, InputError
 from verifly.mission import MissionFeatures, plan_mission, plan_summary
@@ -52,7 +53,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
 
 
 def _fresh(base: Path, name: str) -> Path:
-    base.mkdir(parents=True, exist_ok=True)
+    writable_folder(base, "--out")
     for n in range(1000):
         candidate = base / (name if n == 0 else f"{name}-{n}")
         try:
@@ -68,13 +69,8 @@ def run_folder(out: Path | None) -> Path:
     name = "plan-" + time.strftime("%Y%m%d-%H%M%S")
     if out is None:
         return _fresh(Path.cwd() / "runs", name)
-    if out.exists() and not out.is_dir():
-        raise InputError(f"--out {out}: exists and is not a folder")
-    if not out.exists():
-        out.mkdir(parents=True)
-        return out
-    if not any(out.iterdir()):
-        return out
+    if not any(writable_folder(out, "--out").iterdir()):
+        return out  # new or empty: nothing of the user's to overwrite
     return _fresh(out, name)
 
 

@@ -14,7 +14,8 @@ import threading
 from pathlib import Path
 from types import FrameType
 
-from verifly.errors import ExitCode, SimulatorError
+from verifly.cli import options
+from verifly.errors import ExitCode, InputError, SimulatorError
 from verifly.scenario import load_scenario
 from verifly.scenarios import resolve
 from verifly.sim import DEFAULT_HOST, DEFAULT_PORT, Scene, Simulator
@@ -31,11 +32,21 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
         description="Serve SCENARIO's world on the AirSim msgpack-rpc API until interrupted.",
     )
     p.add_argument("scenario", metavar="SCENARIO", help="scenario file or bundled name (demo)")
-    p.add_argument("--host", default=DEFAULT_HOST, help=f"address to bind (default {DEFAULT_HOST})")
-    p.add_argument("--port", type=int, default=DEFAULT_PORT, help=f"port (default {DEFAULT_PORT})")
+    p.add_argument(
+        "--host",
+        type=options.host,
+        default=DEFAULT_HOST,
+        help=f"address to bind (default {DEFAULT_HOST}; IPv4 only)",
+    )
+    p.add_argument(
+        "--port",
+        type=options.port,
+        default=DEFAULT_PORT,
+        help=f"port, 0 for any free one (default {DEFAULT_PORT})",
+    )
     p.add_argument(
         "--clock-speed",
-        type=float,
+        type=options.clock_speed,
         default=None,
         help="simulated seconds per wall second (default: the scenario's sim.clock_speed)",
     )
@@ -46,6 +57,12 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
         "--allow-remote",
         action="store_true",
         help="allow binding a non-loopback address (the API has no authentication)",
+    )
+    p.add_argument(
+        "--voxel-anywhere",
+        action="store_true",
+        help="let clients write simCreateVoxelGrid files to any path, replacing existing "
+        "files (default: only new files inside --out)",
     )
     faults = p.add_argument_group("fault injection (for testing failsafes)")
     faults.add_argument(
@@ -90,13 +107,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
 
 def run(args: argparse.Namespace) -> int:
     """Run the simulator in the foreground; Ctrl-C (or SIGTERM) stops it with exit 0."""
-    if args.clock_speed is not None and not args.clock_speed > 0:
-        raise SimulatorError(f"--clock-speed must be positive, got {args.clock_speed}")
-    if not 0 <= args.port <= 65535:
-        raise SimulatorError(f"--port must be 0..65535, got {args.port}")
     if not is_loopback(args.host):
         if not args.allow_remote:
-            raise SimulatorError(
+            raise InputError(
                 f"--host {args.host} is not loopback; the AirSim API has no authentication, "
                 "add --allow-remote if you really want to serve it on the network"
             )
@@ -111,6 +124,7 @@ def run(args: argparse.Namespace) -> int:
         logging.basicConfig(format="%(asctime)s %(levelname)s %(name)s: %(message)s")
 
     scenario = load_scenario(resolve(args.scenario))
+    options.writable_folder(args.out, "--out")
     scene = Scene.from_scenario(scenario)
     sim = Simulator(
         scene,
@@ -120,6 +134,7 @@ def run(args: argparse.Namespace) -> int:
         out_dir=args.out,
         allow_remote=args.allow_remote,
         keep_samples=False,
+        voxel_anywhere=args.voxel_anywhere,
     )
     try:
         sim.faults.set(

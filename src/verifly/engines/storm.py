@@ -35,7 +35,7 @@ import os
 import sys
 import threading
 import time
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from multiprocessing.connection import Connection
 from pathlib import Path
 from typing import Any
@@ -211,25 +211,39 @@ def solve_file(
     }
 
 
-def _child(conn: Connection, model_path: str, properties: list[str], precision: float) -> None:
+def answer(conn: Connection, work: Callable[[], dict]) -> None:
+    """In the child: run `work` and send its answer to `run_isolated`.
+
+    An interrupt (Ctrl-C reaches the whole process group) is reported as one, so the
+    parent stops as for Ctrl-C (exit 130) rather than calling it Storm's failure; a
+    `SystemExit` ends the child, which the parent reports with its exit code.
+    """
     # Storm prints its errors on stderr as well; the message travels in the exception.
     devnull = os.open(os.devnull, os.O_WRONLY)
     os.dup2(devnull, 1)
     os.dup2(devnull, 2)
     try:
-        out = solve_file(
+        conn.send(("ok", work()))
+    except EngineError as exc:
+        conn.send(("error", str(exc)))
+    except KeyboardInterrupt:
+        conn.send(("interrupted", "Storm's process was interrupted"))
+    except Exception as exc:  # anything else is still Storm's failure
+        conn.send(("error", f"Storm failed: {type(exc).__name__}: {exc}"))
+    finally:
+        conn.close()
+
+
+def _child(conn: Connection, model_path: str, properties: list[str], precision: float) -> None:
+    answer(
+        conn,
+        lambda: solve_file(
             model_path,
             properties,
             precision=precision,
             progress=lambda p: conn.send(("phase", p)),
-        )
-        conn.send(("ok", out))
-    except EngineError as exc:
-        conn.send(("error", str(exc)))
-    except BaseException as exc:  # noqa: BLE001 - anything else is still Storm's failure
-        conn.send(("error", f"Storm failed: {type(exc).__name__}: {exc}"))
-    finally:
-        conn.close()
+        ),
+    )
 
 
 @functools.cache
@@ -351,6 +365,8 @@ def run_isolated(target: Any, args: tuple[Any, ...], model_path: str, timeout: f
                 phase = payload
             elif kind == "ok":
                 return payload
+            elif kind == "interrupted":
+                raise KeyboardInterrupt(payload)
             else:
                 raise EngineError(payload)
     finally:

@@ -57,6 +57,7 @@ from verifly.engines.storm import (
     StormEngine,
     _environment,
     _storm_message,
+    answer,
     parse_and_build,
     run_isolated,
 )
@@ -280,20 +281,12 @@ def solve_policy_file(
 
 
 def _child(conn: Connection, model_path: str, precision: float, tie: float) -> None:
-    devnull = os.open(os.devnull, os.O_WRONLY)
-    os.dup2(devnull, 1)
-    os.dup2(devnull, 2)
-    try:
-        out = solve_policy_file(
+    answer(
+        conn,
+        lambda: solve_policy_file(
             model_path, precision=precision, tie=tie, progress=lambda p: conn.send(("phase", p))
-        )
-        conn.send(("ok", out))
-    except EngineError as exc:
-        conn.send(("error", str(exc)))
-    except BaseException as exc:  # noqa: BLE001 - anything else is still Storm's failure
-        conn.send(("error", f"Storm failed: {type(exc).__name__}: {exc}"))
-    finally:
-        conn.close()
+        ),
+    )
 
 
 class StormPolicyEngine(StormEngine):

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import logging
 import math
+import os
 import re
 from collections.abc import Callable
 from pathlib import Path
@@ -26,7 +27,7 @@ from typing import Any
 
 from msgpackrpc.server import AsyncResult
 
-from verifly.sim.binvox import write_binvox
+from verifly.sim.binvox import binvox_bytes
 from verifly.sim.engine import SimWorld
 from verifly.sim.errors import SimulatorError
 from verifly.sim.scene import SceneBox, Vec3
@@ -134,13 +135,14 @@ class AirSimApi:
         world: SimWorld,
         schedule: Callable[..., None],
         voxel_dir: Path | None = None,
-        voxel_dir_only: bool = False,
+        voxel_anywhere: bool = False,
     ) -> None:
         # `schedule(fn, *args)` runs fn on the server's loop (thread-safe), for AsyncResults.
         self._world = world
         self._schedule = schedule
         self._voxel_dir = voxel_dir
-        self._voxel_dir_only = voxel_dir_only
+        self._voxel_anywhere = voxel_anywhere
+        self._voxel_written: set[Path] = set()  # files this server made: it may rewrite them
 
     def _later(self, what: str) -> tuple[AsyncResult, Callable[[bool], None]]:
         result = AsyncResult()
@@ -439,9 +441,18 @@ class AirSimApi:
             raise SimulatorError(f"simCreateVoxelGrid: {counts} cells is too many")
         path = self._voxel_path(_name(of, "of"))
         occ = self._world.objects.occupancy(center, counts, r)  # type: ignore[arg-type]
+        data = binvox_bytes(occ, sizes)  # type: ignore[arg-type]
         try:
-            path.parent.mkdir(parents=True, exist_ok=True)
-            write_binvox(path, occ, sizes)  # type: ignore[arg-type]
+            if self._voxel_anywhere:
+                path.parent.mkdir(parents=True, exist_ok=True)
+                path.write_bytes(data)
+            else:
+                self._write_confined(path, data)
+        except FileExistsError:
+            raise SimulatorError(
+                f"simCreateVoxelGrid: {of!r} exists and was not written by this simulator; "
+                "refusing to replace it (verifly sim --voxel-anywhere allows it)"
+            ) from None
         except OSError as exc:
             log.warning("simCreateVoxelGrid: cannot write %s: %s", path, exc)
             return False
@@ -449,19 +460,43 @@ class AirSimApi:
         return True
 
     def _voxel_path(self, of: str) -> Path:
+        """Where a client's file name points; inside the output folder unless anywhere.
+
+        AirSim writes wherever it is told, as the simulator's user; here the API has no
+        authentication, so by default a client may only create files in the run folder.
+        """
         if not of:
             raise SimulatorError("simCreateVoxelGrid: empty output file name")
-        p = Path(of).expanduser()
-        base = self._voxel_dir or Path.cwd()
-        if not p.is_absolute():
-            p = base / p
-        p = p.resolve()
-        if self._voxel_dir_only and not p.is_relative_to(base.resolve()):
+        if self._voxel_anywhere:
+            p = Path(of).expanduser()
+            return (p if p.is_absolute() else (self._voxel_dir or Path.cwd()) / p).resolve()
+        if self._voxel_dir is None:
+            raise SimulatorError(
+                "simCreateVoxelGrid: this simulator has no output folder to write voxel grids "
+                "in (give it out_dir / --out)"
+            )
+        base = self._voxel_dir.resolve()
+        p = Path(of)
+        p = (p if p.is_absolute() else base / p).resolve()  # symlinks followed, then checked
+        if not p.is_relative_to(base) or p == base:
             raise SimulatorError(
                 f"simCreateVoxelGrid: {of!r} is outside the output directory {base} "
-                "(remote clients may only write there)"
+                "(verifly sim --voxel-anywhere allows other paths)"
             )
         return p
+
+    def _write_confined(self, path: Path, data: bytes) -> None:
+        """Create `path` anew (never through a link), or replace a file this server wrote."""
+        path.parent.mkdir(parents=True, exist_ok=True)
+        if path in self._voxel_written:
+            tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+            with open(tmp, "xb") as f:
+                f.write(data)
+            os.replace(tmp, path)
+            return
+        with open(path, "xb") as f:  # O_EXCL: an existing file (or link) is refused
+            f.write(data)
+        self._voxel_written.add(path)
 
     # -- time ---------------------------------------------------------------------------
 

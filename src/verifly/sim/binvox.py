@@ -47,6 +47,11 @@ def write_binvox(
 ) -> None:
     """Write `occupancy` (bool, shaped (nx, ny, nz), z up) with AirSim's header for a grid
     of `size_m` metres."""
+    Path(path).write_bytes(binvox_bytes(occupancy, size_m))
+
+
+def binvox_bytes(occupancy: np.ndarray, size_m: tuple[float, float, float]) -> bytes:
+    """The bytes `write_binvox` writes, for a caller that opens the file itself."""
     occ = np.asarray(occupancy, dtype=bool)
     if occ.ndim != 3:
         raise ValueError("occupancy must be a 3-D array")
@@ -59,7 +64,7 @@ def write_binvox(
         f"scale {1.0 / sx if sx else 0.0:g}\n"
         "data\n"
     )
-    Path(path).write_bytes(header.encode("ascii") + _rle(_flatten(occ)))
+    return header.encode("ascii") + _rle(_flatten(occ))
 
 
 def read_binvox(

@@ -34,6 +34,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import msgpack
 import msgpackrpc
 import tornado.ioloop
 import tornado.netutil
@@ -54,6 +55,9 @@ log = logging.getLogger("verifly.sim")
 
 DEFAULT_HOST = "127.0.0.1"
 DEFAULT_PORT = 41451
+# The largest request a client may send. AirSim's requests are small (names, poses, a
+# voxel grid's size); the big payloads (images) travel from the server to the client.
+MAX_REQUEST_BYTES = 16 * 1024 * 1024
 TRAJECTORY_FILE = "trajectory.jsonl"
 # Polled state queries are logged at debug level only; commands at info level.
 _QUIET = frozenset(
@@ -91,11 +95,23 @@ class _Connection(rpc_tcp.ServerSocket):
     def __init__(self, stream: Any, transport: Any, peer: str) -> None:
         self._peer = peer
         super().__init__(stream, transport)
+        # The library's unpacker would buffer up to msgpack's default (100 MiB) and then
+        # raise BufferFull out of the read loop, killing the handler with the socket open.
+        self._unpacker = msgpack.Unpacker(max_buffer_size=MAX_REQUEST_BYTES)
 
     async def on_read(self, data: bytes) -> None:
         if not data:
             return
-        self._unpacker.feed(data)
+        try:
+            self._unpacker.feed(data)
+        except msgpack.BufferFull:
+            log.warning(
+                "closing connection from %s: a request of more than %d MiB",
+                self._peer,
+                MAX_REQUEST_BYTES >> 20,
+            )
+            self.close()
+            return
         while True:
             try:
                 msg = next(self._unpacker)
@@ -280,6 +296,7 @@ class Simulator:
         allow_remote: bool = False,
         tick: float = 0.005,
         keep_samples: bool = True,
+        voxel_anywhere: bool = False,
     ) -> None:
         if not is_loopback(host) and not allow_remote:
             raise SimulatorError(
@@ -299,6 +316,7 @@ class Simulator:
         self._requested_port = port
         self.port = port
         self.allow_remote = allow_remote
+        self.voxel_anywhere = voxel_anywhere
         self.out_dir = Path(out_dir) if out_dir is not None else None
         self.trajectory_path = self.out_dir / TRAJECTORY_FILE if self.out_dir else None
         self._tick = tick
@@ -365,7 +383,7 @@ class Simulator:
                 world,
                 self._schedule,
                 voxel_dir=self.out_dir,
-                voxel_dir_only=not is_loopback(self.host),
+                voxel_anywhere=self.voxel_anywhere,
             )
             table = {n: getattr(api, n) for n in API_METHODS}
             self._listener = _Listener(sockets, self.faults)
