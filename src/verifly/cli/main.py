@@ -18,7 +18,6 @@ import sys
 from collections.abc import Sequence
 
 from verifly import __version__
-from verifly.cli.options import OneLineParser
 from verifly.cli.signals import StopSignals
 from verifly.errors import ExitCode, VeriflyError
 
@@ -28,6 +27,10 @@ log = logging.getLogger("verifly")
 
 
 def build_parser() -> argparse.ArgumentParser:
+    # Imported here, not at the top: the stop signals are handled before anything heavy
+    # (pydantic, numpy) is imported, so a Ctrl-C during start-up is one line too.
+    from verifly.cli.options import OneLineParser
+
     parser = OneLineParser(
         prog="verifly", description="Fly drones on paths a model checker has proved safe."
     )

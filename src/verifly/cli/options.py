@@ -119,34 +119,38 @@ def address(text: str) -> tuple[str, int]:
 # -- output paths -------------------------------------------------------------------------
 
 
-def _existing_ancestor(path: Path, flag: str) -> Path:
+def _existing_ancestor(path: Path, flag: str, shown: Path) -> Path:
     """The nearest folder of `path` (itself included) that exists; refuses a file on the way."""
     for p in (path, *path.parents):
         if p.exists():
             if not p.is_dir():
-                where = "is a file" if p == path else f"is under {p}, which is a file"
-                raise InputError(f"{flag} {path}: {where}, not a folder")
+                where = (
+                    "is a file, not a folder" if p == shown else f"is under {p}, which is a file"
+                )
+                raise InputError(f"{flag} {shown}: {where}")
             return p
     return Path.cwd()
 
 
-def writable_folder(path: Path, flag: str) -> Path:
+def writable_folder(path: Path, flag: str, *, shown: Path | None = None) -> Path:
     """Make sure `path` is (or can become) a folder this process can write into.
 
     `os.access` answers for the permission bits, which root ignores; so the folder is
     also made and a probe file created and removed in it, which fails for root too on a
-    read-only or immutable (`chattr +i`) folder. Raises `InputError` naming the flag.
+    read-only or immutable (`chattr +i`) folder. Raises `InputError` naming the flag
+    and `shown` (the path the user gave, `path` by default).
     """
-    base = _existing_ancestor(path, flag)
+    shown = path if shown is None else shown
+    base = _existing_ancestor(path, flag, shown)
     if not os.access(base, os.W_OK | os.X_OK):
-        raise InputError(f"{flag} {path}: cannot write in {base} (permission denied)")
+        raise InputError(f"{flag} {shown}: cannot write in {base} (permission denied)")
     try:
         path.mkdir(parents=True, exist_ok=True)
         fd, probe = tempfile.mkstemp(prefix=".verifly-probe-", dir=path)
         os.close(fd)
         os.unlink(probe)
     except OSError as exc:
-        raise InputError(f"{flag} {path}: cannot write there: {exc.strerror or exc}") from None
+        raise InputError(f"{flag} {shown}: cannot write in {path}: {exc.strerror or exc}") from None
     return path
 
 
@@ -154,5 +158,5 @@ def new_file(path: Path, flag: str) -> Path:
     """A file to be written later: it must not exist and its folder must be writable."""
     if path.exists() or path.is_symlink():
         raise InputError(f"{flag} {path}: file exists; refusing to overwrite it")
-    writable_folder(path.parent if str(path.parent) else Path("."), flag)
+    writable_folder(path.parent, flag, shown=path)
     return path
