@@ -90,8 +90,15 @@ class Spawned:
         )
         self.lines: list[str] = []
         self._q: queue.Queue[str | None] = queue.Queue()
+        self._out: list[str] = []
         self._reader = threading.Thread(target=self._read, daemon=True)
+        self._out_reader = threading.Thread(target=self._read_out, daemon=True)
         self._reader.start()
+        self._out_reader.start()
+
+    def _read_out(self) -> None:
+        assert self.proc.stdout is not None
+        self._out.append(self.proc.stdout.read())
 
     def _read(self) -> None:
         assert self.proc.stderr is not None
@@ -124,11 +131,13 @@ class Spawned:
     def finish(self, timeout: float = 120) -> tuple[int, str, str]:
         """Wait for the exit; (code, stdout, the whole of stderr)."""
         try:
-            out, _ = self.proc.communicate(timeout=timeout)
+            self.proc.wait(timeout=timeout)
         except subprocess.TimeoutExpired:
             self.kill()
             raise
         self._reader.join(10)
+        self._out_reader.join(10)
+        out = "".join(self._out)
         while True:
             try:
                 line = self._q.get_nowait()
