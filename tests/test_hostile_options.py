@@ -16,7 +16,6 @@ from pathlib import Path
 import pytest
 
 from hostile_helpers import ENV, VERIFLY, assert_one_line, cli, demo_text, scenario_file
-from verifly.cli import options
 from verifly.scenario import ScenarioError, scenario_from_dict
 
 GiB = 1024**3
@@ -77,6 +76,8 @@ def test_physics_step_too_fine_is_rejected(tmp_path: Path) -> None:
 
 def test_flag_and_file_accept_the_same_clock_speeds() -> None:
     """One validation: each value is accepted by both or rejected by both."""
+    from verifly.cli import options
+
     base = {
         "discretization_factor": 100,
         **{k: 0 for k in ("x_0", "y_0", "z_0", "start_z", "goal_z")},

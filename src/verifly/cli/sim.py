@@ -15,6 +15,7 @@ from pathlib import Path
 from types import FrameType
 
 from verifly.cli import options
+from verifly.cli.signals import STOP_SIGNALS
 from verifly.errors import ExitCode, InputError, SimulatorError
 from verifly.scenario import load_scenario
 from verifly.scenarios import resolve
@@ -106,7 +107,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
 
 
 def run(args: argparse.Namespace) -> int:
-    """Run the simulator in the foreground; Ctrl-C (or SIGTERM) stops it with exit 0."""
+    """Run the simulator in the foreground; Ctrl-C (or SIGTERM, SIGHUP) stops it with exit 0."""
     if not is_loopback(args.host):
         if not args.allow_remote:
             raise InputError(
@@ -154,7 +155,7 @@ def run(args: argparse.Namespace) -> int:
 
     previous = {}
     if threading.current_thread() is threading.main_thread():
-        for sig in (signal.SIGINT, signal.SIGTERM):
+        for sig in STOP_SIGNALS:
             previous[sig] = signal.signal(sig, on_signal)
     try:
         sim.start()
