@@ -10,7 +10,7 @@ from __future__ import annotations
 import json
 import os
 import subprocess
-import threading
+import sys
 from pathlib import Path
 
 import pytest
@@ -18,6 +18,17 @@ import pytest
 from hostile_helpers import ENV, VERIFLY, assert_one_line, cli, demo_text, scenario_file
 
 GiB = 1024**3
+
+# Run argv[2:] with a time-out of argv[1] s; print its exit code and peak RSS (KiB).
+MEASURE = """
+import os, subprocess, sys, threading
+p = subprocess.Popen(sys.argv[2:], stdout=subprocess.DEVNULL)
+timer = threading.Timer(float(sys.argv[1]), p.kill)
+timer.start()
+_pid, status, usage = os.wait4(p.pid, 0)
+timer.cancel()
+print(os.waitstatus_to_exitcode(status), usage.ru_maxrss)
+"""
 
 
 def with_objects_file(path: Path, objects_file: str) -> Path:
@@ -42,29 +53,23 @@ def test_a_gigabyte_object_file_is_refused_without_reading_it(tmp_path: Path) ->
     with open(big, "wb") as f:  # sparse: 1 GiB on paper, nothing on disk
         f.truncate(GiB)
     sc = with_objects_file(tmp_path / "big.toml", str(big))
-    proc = subprocess.Popen(
-        [*VERIFLY, "check", str(sc)],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
+    # Measured by a small parent: a child forked from this (large) test process would
+    # carry the test process's resident size in its ru_maxrss across the exec.
+    r = subprocess.run(
+        [sys.executable, "-c", MEASURE, "60", *VERIFLY, "check", str(sc)],
+        capture_output=True,
+        text=True,
         env=ENV,
+        timeout=90,
     )
-    timer = threading.Timer(60, proc.kill)  # bounded: a regression is killed, then fails
-    timer.start()
-    try:
-        err = proc.stderr.read().decode()  # type: ignore[union-attr]
-        proc.stdout.read()  # type: ignore[union-attr]
-        _pid, status, usage = os.wait4(proc.pid, 0)
-    finally:
-        timer.cancel()
-        proc.stdout.close()  # type: ignore[union-attr]
-        proc.stderr.close()  # type: ignore[union-attr]
-        proc.returncode = os.waitstatus_to_exitcode(status)
-    assert proc.returncode == 2, err
-    assert "Traceback" not in err and len(err.strip().splitlines()) == 1, err
-    assert "objects_file" in err and "MiB" in err
+    code, maxrss_kib = (int(v) for v in r.stdout.split())
+    err = r.stderr
+    assert code == 2, err
     # ru_maxrss is in KiB: the whole process (Python, numpy, pydantic) stays far below
     # the file's size; reading it whole took 2.1 GB.
-    assert usage.ru_maxrss < 400 * 1024, usage.ru_maxrss
+    assert maxrss_kib < 400 * 1024, maxrss_kib
+    assert "Traceback" not in err and len(err.strip().splitlines()) == 1, err
+    assert "objects_file" in err and "MiB" in err
 
 
 def test_a_fifo_as_the_scenario_is_refused_not_waited_on(tmp_path: Path) -> None:
