@@ -122,6 +122,10 @@ class Spawned:
             if rx.search(line):
                 return line
 
+    def printed(self) -> bool:
+        """True once any stderr line has arrived."""
+        return bool(self.lines) or not self._q.empty()
+
     def signal(self, sig: int, *, group: bool = False) -> None:
         if group:
             os.killpg(self.proc.pid, sig)

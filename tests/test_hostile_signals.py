@@ -103,7 +103,7 @@ def test_ctrl_c_before_the_first_line_is_one_line(tmp_path: Path) -> None:
     fly = Spawned("fly", "demo_fly", "--out", str(out))
     try:
         time.sleep(0.3)  # start-up: imports, parsing, the scenario; no line printed yet
-        assert fly.proc.poll() is None and not fly.lines
+        assert fly.proc.poll() is None and not fly.printed()
         fly.signal(signal.SIGINT, group=True)
         code, _stdout, err = fly.finish()
     finally:
