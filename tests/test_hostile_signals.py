@@ -169,6 +169,13 @@ def storm_worker(plan: Spawned, timeout: float = 120) -> tuple[int, list[int]]:
     raise AssertionError("Storm's worker never started")
 
 
+def cmdline(pid: int) -> bytes:
+    try:
+        return Path(f"/proc/{pid}/cmdline").read_bytes()
+    except OSError:
+        return b""
+
+
 def children_of(pid: int) -> list[int]:
     out = []
     for k in children(pid):
@@ -228,3 +235,25 @@ def test_ctrl_c_to_the_whole_group_during_plan(tmp_path: Path) -> None:
         plan.kill()
     assert code == 130, err[-2000:]
     assert err.strip().splitlines() == ["verifly plan: interrupted"]
+
+
+def test_ctrl_c_while_storms_processes_start_is_one_line(tmp_path: Path) -> None:
+    """A terminal's Ctrl-C reaches the forkserver too, maybe while it still imports."""
+    plan = Spawned("plan", str(slow_plan(tmp_path / "slow.toml")), "--out", str(tmp_path / "r"))
+    try:
+        deadline = time.monotonic() + 120
+        # The forkserver is importing (its preload of stormpy takes a while of CPU time):
+        # past the interpreter's start, where SIGINT would still end it silently.
+        tick = os.sysconf("SC_CLK_TCK")
+        while not any(
+            b"forkserver" in cmdline(k) and cpu_ticks(k) >= 0.05 * tick
+            for k in children_of(plan.proc.pid)
+        ):
+            assert plan.proc.poll() is None and time.monotonic() < deadline, plan.lines
+            time.sleep(0.002)
+        plan.signal(signal.SIGINT, group=True)
+        code, _stdout, err = plan.finish()
+    finally:
+        plan.kill()
+    assert code == 130, err[-2000:]
+    assert err.strip().splitlines() == ["verifly plan: interrupted"], err[-3000:]

@@ -32,6 +32,7 @@ import json
 import math
 import multiprocessing
 import os
+import signal
 import sys
 import threading
 import time
@@ -223,6 +224,10 @@ def answer(conn: Connection, work: Callable[[], dict]) -> None:
     os.dup2(devnull, 1)
     os.dup2(devnull, 2)
     try:
+        # SIGINT comes blocked from the forkserver (see `_sigint_blocked`); one that
+        # arrived meanwhile is raised here, inside the try.
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
         conn.send(("ok", work()))
     except EngineError as exc:
         conn.send(("error", str(exc)))
@@ -254,6 +259,28 @@ def _context() -> Any:
 
 
 _MAIN_LOCK = threading.Lock()
+
+
+@contextlib.contextmanager
+def _sigint_blocked() -> Iterator[None]:
+    """Start processes with SIGINT blocked (the mask is inherited across exec).
+
+    A terminal's Ctrl-C goes to the whole process group: without this, the forkserver
+    and resource tracker, still importing when it comes, print KeyboardInterrupt
+    tracebacks over the command's one line. Blocked, not ignored: a Ctrl-C meant for
+    this process meanwhile stays pending and arrives when the block ends. The resource
+    tracker is started first, on its own: starting it unblocks SIGINT again.
+    """
+    from multiprocessing import forkserver, resource_tracker
+
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        resource_tracker.ensure_running()
+        signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+        forkserver.ensure_running()
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
 
 @contextlib.contextmanager
@@ -340,7 +367,7 @@ def run_isolated(target: Any, args: tuple[Any, ...], model_path: str, timeout: f
     ctx = _context()
     parent, child = ctx.Pipe(duplex=False)
     proc = ctx.Process(target=target, args=(child, *args), daemon=True)
-    with _main_hidden():
+    with _main_hidden(), _sigint_blocked():
         proc.start()
     child.close()
     deadline = time.monotonic() + timeout
