@@ -32,10 +32,11 @@ import json
 import math
 import multiprocessing
 import os
+import signal
 import sys
 import threading
 import time
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from multiprocessing.connection import Connection
 from pathlib import Path
 from typing import Any
@@ -211,25 +212,43 @@ def solve_file(
     }
 
 
-def _child(conn: Connection, model_path: str, properties: list[str], precision: float) -> None:
+def answer(conn: Connection, work: Callable[[], dict]) -> None:
+    """In the child: run `work` and send its answer to `run_isolated`.
+
+    An interrupt (Ctrl-C reaches the whole process group) is reported as one, so the
+    parent stops as for Ctrl-C (exit 130) rather than calling it Storm's failure; a
+    `SystemExit` ends the child, which the parent reports with its exit code.
+    """
     # Storm prints its errors on stderr as well; the message travels in the exception.
     devnull = os.open(os.devnull, os.O_WRONLY)
     os.dup2(devnull, 1)
     os.dup2(devnull, 2)
     try:
-        out = solve_file(
+        # SIGINT comes blocked from the forkserver (see `_sigint_blocked`); one that
+        # arrived meanwhile is raised here, inside the try.
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+        conn.send(("ok", work()))
+    except EngineError as exc:
+        conn.send(("error", str(exc)))
+    except KeyboardInterrupt:
+        conn.send(("interrupted", "Storm's process was interrupted"))
+    except Exception as exc:  # anything else is still Storm's failure
+        conn.send(("error", f"Storm failed: {type(exc).__name__}: {exc}"))
+    finally:
+        conn.close()
+
+
+def _child(conn: Connection, model_path: str, properties: list[str], precision: float) -> None:
+    answer(
+        conn,
+        lambda: solve_file(
             model_path,
             properties,
             precision=precision,
             progress=lambda p: conn.send(("phase", p)),
-        )
-        conn.send(("ok", out))
-    except EngineError as exc:
-        conn.send(("error", str(exc)))
-    except BaseException as exc:  # noqa: BLE001 - anything else is still Storm's failure
-        conn.send(("error", f"Storm failed: {type(exc).__name__}: {exc}"))
-    finally:
-        conn.close()
+        ),
+    )
 
 
 @functools.cache
@@ -240,6 +259,28 @@ def _context() -> Any:
 
 
 _MAIN_LOCK = threading.Lock()
+
+
+@contextlib.contextmanager
+def _sigint_blocked() -> Iterator[None]:
+    """Start processes with SIGINT blocked (the mask is inherited across exec).
+
+    A terminal's Ctrl-C goes to the whole process group: without this, the forkserver
+    and resource tracker, still importing when it comes, print KeyboardInterrupt
+    tracebacks over the command's one line. Blocked, not ignored: a Ctrl-C meant for
+    this process meanwhile stays pending and arrives when the block ends. The resource
+    tracker is started first, on its own: starting it unblocks SIGINT again.
+    """
+    from multiprocessing import forkserver, resource_tracker
+
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        resource_tracker.ensure_running()
+        signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+        forkserver.ensure_running()
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
 
 @contextlib.contextmanager
@@ -326,7 +367,7 @@ def run_isolated(target: Any, args: tuple[Any, ...], model_path: str, timeout: f
     ctx = _context()
     parent, child = ctx.Pipe(duplex=False)
     proc = ctx.Process(target=target, args=(child, *args), daemon=True)
-    with _main_hidden():
+    with _main_hidden(), _sigint_blocked():
         proc.start()
     child.close()
     deadline = time.monotonic() + timeout
@@ -351,6 +392,8 @@ def run_isolated(target: Any, args: tuple[Any, ...], model_path: str, timeout: f
                 phase = payload
             elif kind == "ok":
                 return payload
+            elif kind == "interrupted":
+                raise KeyboardInterrupt(payload)
             else:
                 raise EngineError(payload)
     finally:
