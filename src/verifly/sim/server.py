@@ -267,6 +267,10 @@ class Simulator:
     scene's. With `out_dir`, the trajectory goes to `out_dir/trajectory.jsonl` and relative
     voxel-grid file names resolve there. A host other than loopback needs
     `allow_remote=True` (and remote clients may then write voxel grids only in `out_dir`).
+    `unpaced=True` (the sweep's lockstep): while any vehicle runs a command the world is
+    stepped as fast as the CPU allows and the command answers at the simulated instant
+    it ends; with no command running, time passes at `clock_speed` as usual (hovers and
+    timed waits still come). Simulated results do not depend on the wall clock then.
     """
 
     def __init__(
@@ -280,6 +284,7 @@ class Simulator:
         allow_remote: bool = False,
         tick: float = 0.005,
         keep_samples: bool = True,
+        unpaced: bool = False,
     ) -> None:
         if not is_loopback(host) and not allow_remote:
             raise SimulatorError(
@@ -303,6 +308,9 @@ class Simulator:
         self.trajectory_path = self.out_dir / TRAJECTORY_FILE if self.out_dir else None
         self._tick = tick
         self._keep = keep_samples
+        self.unpaced = unpaced
+        self._kick: Callable[[], None] | None = None  # run a tick now (set by the thread)
+        self._commands: dict[str, str] = {}  # vehicle -> its latest command's name
         self.world: SimWorld | None = None
         self._thread: threading.Thread | None = None
         self._io: tornado.ioloop.IOLoop | None = None
@@ -336,6 +344,7 @@ class Simulator:
         if self.world is None:  # a restart keeps the world it had
             recorder = TrajectoryRecorder(self.trajectory_path, keep=self._keep)
             self.world = SimWorld(self.scene, recorder)
+            self.world.listeners.append(self._on_note)
         self._thread = threading.Thread(
             target=self._run, args=(sockets,), name=f"verifly-sim:{self.port}", daemon=True
         )
@@ -380,7 +389,19 @@ class Simulator:
             )
             last_flush = [time.monotonic()]
 
+            def busy() -> bool:
+                # A take-off is not waited for (the controller supersedes it with its
+                # first move at once), so it runs paced like idle time: flown un-paced,
+                # it would climb its full 3 m before that move arrived.
+                return any(
+                    v.command is not None and self._commands.get(v.name) != "takeoff"
+                    for v in world.vehicles.values()
+                )
+
             def tick() -> None:
+                if self.unpaced and not world.clock.paused and busy():
+                    run_unpaced()
+                    return
                 with world.lock:
                     due = pacer.due()
                     if world.clock.paused:
@@ -407,6 +428,26 @@ class Simulator:
                         world.recorder.flush()
                         last_flush[0] = now
 
+            def run_unpaced() -> None:
+                # Lockstep: a running command is flown as fast as the CPU allows and
+                # answered at the simulated instant it ends; the controller's next
+                # request finds the clock where the move left it.
+                with world.lock:
+                    limit = time.perf_counter() + 0.05
+                    done_before = world.completions
+                    n = world.clock.allowed(1 << 30)
+                    for i in range(n):
+                        world.step()
+                        if world.completions != done_before or not busy():
+                            break
+                        if (i & 63) == 63 and time.perf_counter() > limit:
+                            io.add_callback(tick)  # serve requests, then carry on
+                            break
+                    pacer.hold()  # the wall time spent here is not owed to idle time
+                    self.faults.watchdog(world)
+
+            self._kick = lambda: io.add_callback(tick)
+
             def setup() -> None:
                 server.listen(msgpackrpc.Address(self.host, self.port))
                 self._periodic = tornado.ioloop.PeriodicCallback(tick, self._tick * 1000.0)
@@ -426,6 +467,15 @@ class Simulator:
             self._ready.set()
         finally:
             self._stopped.set()
+
+    def _on_note(self, kind: str, data: dict) -> None:
+        """Un-paced: a new command starts flying at once, not at the next tick."""
+        kick = self._kick
+        if kind == "command":
+            self._commands[str(data.get("vehicle"))] = str(data.get("command"))
+        if self.unpaced and kind == "command" and kick is not None:
+            with contextlib.suppress(RuntimeError):  # the loop is closing
+                kick()
 
     def _schedule(self, fn: Callable[..., Any], *args: Any) -> None:
         """Run `fn(*args)` (may be a coroutine function) on the server loop; thread-safe."""
