@@ -20,6 +20,7 @@ class ExitCode(IntEnum):
     ENGINE = 4
     SIMULATOR = 5
     COLLISION = 6
+    REFUTED = 7  # verifly sweep: the flights fall short of the certified probability
     INTERRUPTED = 130
 
 

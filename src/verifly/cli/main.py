@@ -16,7 +16,7 @@ from collections.abc import Sequence
 from verifly import __version__
 from verifly.errors import ExitCode, VeriflyError
 
-SUBCOMMANDS = ("plan", "sim", "fly", "check", "bench")
+SUBCOMMANDS = ("plan", "sim", "fly", "check", "bench", "sweep")
 
 log = logging.getLogger("verifly")
 

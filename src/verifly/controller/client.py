@@ -8,9 +8,9 @@ error reported by the server becomes `SimulatorError` with the server's words.
 
 Threads. A msgpack-rpc client runs its own Tornado loop on the calling thread and is not
 thread-safe, so each controller thread makes its own `AirSimClient` (through a factory)
-and uses it only there. In a thread other than the main one the client gets a fresh
-asyncio loop of its own (see NOTES.md: a client in a thread without one fails, and two
-clients must not share one loop across threads).
+and uses it only there. In a thread other than the main one without an asyncio loop the
+client makes one, which later clients of that thread share (see NOTES.md: a client in a
+thread without one fails, and two clients must not share one loop across threads).
 """
 
 from __future__ import annotations
@@ -76,7 +76,14 @@ class AirSimClient:
         vehicle: str = "",
     ) -> None:
         if threading.current_thread() is not threading.main_thread():
-            asyncio.set_event_loop(asyncio.new_event_loop())
+            # One loop per thread, shared by that thread's clients as in the main thread:
+            # a second client given a loop of its own silenced the first one (the
+            # synchronous twin in a worker thread, e.g. a sweep task, hung on its first
+            # loop's next call).
+            try:
+                asyncio.get_event_loop_policy().get_event_loop()
+            except RuntimeError:
+                asyncio.set_event_loop(asyncio.new_event_loop())
         self.host, self.port, self.vehicle = host, port, vehicle
         self.rpc_timeout = float(rpc_timeout)
         # timeout_value=0 switches off msgpackrpc's own 1 s-tick time-out; ours rules.
