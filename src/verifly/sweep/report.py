@@ -64,7 +64,9 @@ def render_text(s: dict[str, Any]) -> str:
     if s["resumed"]:
         head += f" ({s['resumed']} from before, {s['ran_now']} now)"
     if s["interrupted"]:
-        head += f"; INTERRUPTED after {s['ran_now']} ran: --resume finishes the other {s['missing']}"
+        head += (
+            f"; INTERRUPTED after {s['ran_now']} ran: --resume finishes the other {s['missing']}"
+        )
     elif s["missing"]:
         head += f"; {s['missing']} missing (lost: {len(s['lost'])}): --resume runs them"
     lines = [head]
@@ -87,7 +89,7 @@ def render_text(s: dict[str, Any]) -> str:
         if v["mean_moves"] is not None:
             mlo, mhi = v["moves_interval"]
             lines.append(
-                f"    moves (successful flights) mean {v['mean_moves']:.2f}, 95% CI "
+                f"    moves (to the goal or a crash) mean {v['mean_moves']:.2f}, 95% CI "
                 f"[{mlo:.2f}, {mhi:.2f}]  vs expected {_pct(v['expected_moves'])}"
                 + ("" if v["moves_agree"] is not False else "  (outside the interval)")
             )
@@ -134,22 +136,28 @@ def draw(spec: SweepSpec, s: dict[str, Any], out: Path) -> Path:
     cert = [v.certified for v in verdicts]
     ax1.plot(list(xs), [c if c is not None else math.nan for c in cert], "D", color="tab:red",
              label="certified probability")  # fmt: skip
-    ax1.set_xticks(list(xs), [v.variant for v in verdicts], rotation=20, ha="right")
+    names = [v.variant if v.variant != "-" else Path(spec.source).stem for v in verdicts]
+    ax1.set_xticks(list(xs), names, rotation=20 if len(names) > 1 else 0, ha="right")
+    ax1.set_xlim(-0.5, len(verdicts) - 0.5)
+    ax1.set_ylim(-0.02, 1.02)
     ax1.set_ylabel("probability of reaching the goal")
     ax1.set_title("success rate vs certificate")
     ax1.legend(loc="lower left")
-    moves_by = {}
+    moves_by: dict[str, list[int]] = {}
     for r in rows:
-        if r["ok"] and r.get("moves") is not None:
-            moves_by.setdefault(r["variant"], []).append(r["moves"])
+        if r.get("moves") is not None and r["outcome"] in ("goal", "collision"):
+            crash = 1 if r["outcome"] == "collision" else 0  # the model counts that move
+            moves_by.setdefault(r["variant"], []).append(r["moves"] + crash)
     for v in verdicts:
         data = moves_by.get(v.variant, [])
         if data:
             lo, hi = min(data), max(data)
-            ax2.hist(data, bins=range(lo, hi + 2), alpha=0.5, label=f"{v.variant} (n={len(data)})")
+            edges = [b - 0.5 for b in range(lo, hi + 2)]  # one bar per whole number of moves
+            label = f"{v.variant if v.variant != '-' else 'flights'} (n={len(data)})"
+            ax2.hist(data, bins=edges, alpha=0.5, label=label)
         if v.expected_moves is not None and math.isfinite(v.expected_moves):
             ax2.axvline(v.expected_moves, linestyle="--", color="black")
-    ax2.set_xlabel("moves (successful flights); dashed: expected moves of the plan")
+    ax2.set_xlabel("moves to the goal or a crash; dashed: expected moves of the plan")
     ax2.set_ylabel("flights")
     ax2.set_title("moves flown vs expected")
     if moves_by:

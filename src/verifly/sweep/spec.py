@@ -138,7 +138,9 @@ def _toml_value(key: str, text: str) -> Any:
         # A bare word is a string (drift=downwind), as a user would type it.
         if text and all(c.isalnum() or c in "_-." for c in text):
             return text
-        raise InputError(f"--vary {key}: {text!r} is not a value (a number, string or list)") from None
+        raise InputError(
+            f"--vary {key}: {text!r} is not a value (a number, string or list)"
+        ) from None
 
 
 def _check_key(key: str) -> None:

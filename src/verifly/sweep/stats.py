@@ -7,10 +7,11 @@ against H1: p < p* with the one-sided exact binomial test, p-value P(X <= k | n,
 Below alpha = 0.01 the guarantee is refuted by simulation (exit 7). Each variant is
 tested at alpha on its own (several variants: a family-wise error up to m * alpha).
 
-The mean number of moves of the successful flights is reported with its 95 % Student-t
-interval beside the plan's `expected_moves`; that comparison is shown, not tested: the
-model's expected value counts the moves of the policy to the goal, and a flight's
-moves are only comparable when the flight reached it.
+The mean number of moves is reported with its 95 % Student-t interval beside the plan's
+`expected_moves`, which counts the moves until the goal or a crash (the model's
+absorbing states): so the mean is over the flights that ended at the goal or in a
+collision, the colliding move counted (the controller does not count it as flown).
+That comparison is shown (`moves_agree`), not tested.
 """
 
 from __future__ import annotations
@@ -88,9 +89,15 @@ def judge_variant(rows: Sequence[dict[str, Any]], plan_only: bool = False) -> Va
     k = len(ok)
     probs = [r["probability"] for r in rows if r.get("probability") is not None]
     certified = min(probs) if probs else None  # planning is deterministic: all equal
-    expected = next((r["expected_moves"] for r in rows if r.get("expected_moves") is not None), None)
+    expected = next(
+        (r["expected_moves"] for r in rows if r.get("expected_moves") is not None), None
+    )
     p_value = None if plan_only or certified is None else shortfall_p_value(k, n, certified)
-    moves = [float(r["moves"]) for r in ok if r.get("moves") is not None]
+    moves = [
+        float(r["moves"]) + (1.0 if r["outcome"] == "collision" else 0.0)
+        for r in rows
+        if r.get("moves") is not None and r["outcome"] in ("goal", "collision", "planned")
+    ]
     mean, lo, hi = mean_interval(moves)
     agree = None
     if moves and expected is not None and math.isfinite(expected) and len(moves) > 1:

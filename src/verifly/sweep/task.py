@@ -188,7 +188,9 @@ def _fly(task: Task, sc: Any, engine: Any, folder: Path, row: dict[str, Any]) ->
             trajectory_from_sim=True,
             traffic_seed=task.seed,
         )
-        result = run_mission(sc, client_factory=factory, engine=engine, out_dir=folder, options=opts)
+        result = run_mission(
+            sc, client_factory=factory, engine=engine, out_dir=folder, options=opts
+        )
     finally:
         sim.stop()
     plan_event = _first_plan(folder / "events.jsonl")
