@@ -236,3 +236,21 @@ def test_table_keeps_one_row_per_key(tmp_path: Path) -> None:
 def test_bad_seeds(text: str) -> None:
     with pytest.raises(InputError, match="--seeds"):
         parse_seeds(text)
+
+
+def test_physics_gusts_are_seeded_and_the_lockstep_is_exact(client, tmp_path: Path, capsys) -> None:
+    out = tmp_path / "physics"
+    args = [str(CORRIDOR), "--gusts", "physics", "--vary", "sim.wind.gust=0,2", "--seeds", "0:4"]
+    code, err = _sweep(client, [*args, "--out", str(out)], capsys)
+    assert code == ExitCode.OK, err
+    rows = pq.read_table(out / "results").to_pylist()
+    calm = [r for r in rows if r["variant"] == "sim.wind.gust=0"]
+    gusty = [r for r in rows if r["variant"] == "sim.wind.gust=2"]
+    assert len(calm) == len(gusty) == 4
+    assert all(r["mode"] == "fly/physics" and r["drifts"] is None for r in rows)
+    # No wind: every seed flies the same moves the same way (the commands are flown
+    # un-paced, step by step; only the hovers between them, at the clock speed, carry the
+    # controller's think time into sim_time).
+    assert len({(r["outcome"], r["moves"], r["min_clearance_m"]) for r in calm}) == 1
+    # The seed is the wind field's: each gusty flight is its own.
+    assert len({r["min_clearance_m"] for r in gusty}) == 4

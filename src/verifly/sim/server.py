@@ -270,7 +270,8 @@ class Simulator:
     `unpaced=True` (the sweep's lockstep): while any vehicle runs a command the world is
     stepped as fast as the CPU allows and the command answers at the simulated instant
     it ends; with no command running, time passes at `clock_speed` as usual (hovers and
-    timed waits still come). Simulated results do not depend on the wall clock then.
+    timed waits still come). A flown command then does not depend on the wall clock; the
+    idle time between commands does.
     """
 
     def __init__(

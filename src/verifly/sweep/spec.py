@@ -243,6 +243,11 @@ def build_spec(
             f"{scenario_path}: --gusts model needs a [wind] section (the planning model's "
             "drifts); use --gusts physics for the simulator's [sim.wind]"
         )
+    if not plan_only and gusts == "physics" and base.sim.wind is None:
+        raise InputError(
+            f"{scenario_path}: --gusts physics needs a [sim.wind] section (the simulator's "
+            "wind); use --gusts model for the planning model's drifts"
+        )
     if drift_success is not None and base.wind is None:
         raise InputError("--fault-drift-success needs a [wind] section to contradict")
     return SweepSpec(

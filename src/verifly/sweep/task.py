@@ -4,8 +4,9 @@ A task is one whole mission as `verifly fly` flies it — the real controller in
 synchronous twin (`threaded=False`) against the real simulator over loopback through
 the `cosysairsim` client — with three differences that make a sweep fast and seeded:
 the simulator is un-paced (`Simulator(unpaced=True)`: each command is flown as fast as
-the CPU allows and answered at its simulated end, so no result depends on the wall
-clock), the per-flight figure is off, and the seed drives the injected gusts
+the CPU allows and answered at its simulated end; between commands time passes at the
+clock speed, so `sim_time` includes the controller's think time, a few ms per move, and
+timed waits still come), the per-flight figure is off, and the seed drives the injected gusts
 (`--gusts model`: `controller.timing.Gusts`, the planning model's own drifts), the
 simulator's wind field (`--gusts physics`: `[sim.wind].seed`) and the probabilistic
 drones' moves. The report folder is a temporary one, removed after the row is read from
