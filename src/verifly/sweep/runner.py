@@ -15,6 +15,8 @@ from __future__ import annotations
 import contextlib
 import logging
 import os
+import signal
+import threading
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
@@ -93,16 +95,8 @@ def connect(
         return
     n = workers or os.cpu_count() or 1
     try:
-        cluster = LocalCluster(
-            n_workers=n,
-            threads_per_worker=1,
-            processes=True,
-            host="127.0.0.1",
-            scheduler_port=0,
-            dashboard_address=None,
-            scheduler_kwargs={"dashboard": False},
-            silence_logs=logging.ERROR,
-        )
+        with _ctrl_c_not_inherited():
+            cluster = _local_cluster(LocalCluster, n)
     except Exception as exc:
         raise ClusterError(f"could not start a local Dask cluster: {exc}") from None
     client = Client(cluster, set_as_default=False)
@@ -113,6 +107,37 @@ def connect(
             client.close(timeout=10)
         with contextlib.suppress(Exception):
             cluster.close(timeout=20)
+
+
+@contextlib.contextmanager
+def _ctrl_c_not_inherited() -> Iterator[None]:
+    """Spawn the workers with SIGINT ignored (the disposition survives exec).
+
+    A terminal's Ctrl-C goes to the whole process group; this process answers it (the
+    table is flushed, the cluster closed), and the workers would only die with a
+    traceback each. Workers a nanny restarts later are spawned without this.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, old)
+
+
+def _local_cluster(cls: Any, n: int) -> Any:
+    return cls(
+        n_workers=n,
+        threads_per_worker=1,
+        processes=True,
+        host="127.0.0.1",
+        scheduler_port=0,
+        dashboard_address=None,
+        scheduler_kwargs={"dashboard": False},
+        silence_logs=logging.ERROR,
+    )
 
 
 def run_sweep(

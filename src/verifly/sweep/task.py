@@ -104,6 +104,10 @@ def _base_row(task: Task) -> dict[str, Any]:
 def run_task(task: Task) -> dict[str, Any]:
     """Run `task` and return its row; a failure of the task is a row, not an exception."""
     t0 = time.perf_counter()
+    # A closed msgpack-rpc client leaves its read task pending on the thread's loop;
+    # asyncio logs each one as it is collected ("Task was destroyed but it is pending!"),
+    # two per flight: noise on a worker's terminal, not a fault of the flight.
+    logging.getLogger("asyncio").setLevel(logging.CRITICAL)
     row = _base_row(task)
     folder = Path(tempfile.mkdtemp(prefix="verifly-task-"))
     try:
