@@ -6,12 +6,13 @@
 validated through the same pydantic schema as a scenario file (`scenario_from_dict`)
 before any task starts, so a key that does not exist or a value that fails validation
 is one `InputError` naming the key. Tasks are the product of every variant with every
-seed; a task's key is a hash of the scenario's text, the variant and the seed, so a
+seed; a task's key is a hash of the resolved scenario, the variant and the seed, so a
 retried or resumed task is the same row, never a second one.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import itertools
 import json
@@ -52,7 +53,6 @@ class SweepSpec:
     """A validated sweep: the variants (scenario per parameter set) and the seeds."""
 
     source: str
-    text: str
     variants: tuple[tuple[tuple[tuple[str, Any], ...], Scenario], ...]
     seeds: tuple[int, ...]
     vary_keys: tuple[str, ...] = ()
@@ -67,7 +67,7 @@ class SweepSpec:
             for seed in self.seeds:
                 out.append(
                     Task(
-                        key=task_key(self, params, seed),
+                        key=task_key(self, params, seed, scenario),
                         seed=seed,
                         params=params,
                         scenario=scenario,
@@ -79,11 +79,15 @@ class SweepSpec:
         return out
 
 
-def task_key(spec: SweepSpec, params: Sequence[tuple[str, Any]], seed: int) -> str:
-    """Same scenario text, variant, seed and mode: same key (a Dask key and a row id)."""
+def task_key(
+    spec: SweepSpec, params: Sequence[tuple[str, Any]], seed: int, scenario: Scenario
+) -> str:
+    """Same resolved scenario (object files read), variant, seed and mode: same key (a
+    Dask key and a row id), wherever the file was named from."""
+    resolved = repr(dataclasses.replace(scenario, source=""))
     ident = json.dumps(
         {
-            "text": hashlib.sha256(spec.text.encode()).hexdigest(),
+            "scenario": hashlib.sha256(resolved.encode()).hexdigest(),
             "params": [[k, v] for k, v in params],
             "seed": seed,
             "plan_only": spec.plan_only,
@@ -252,7 +256,6 @@ def build_spec(
         raise InputError("--fault-drift-success needs a [wind] section to contradict")
     return SweepSpec(
         source=str(scenario_path),
-        text=text,
         variants=tuple(variants),
         seeds=tuple(seeds),
         vary_keys=tuple(k for k, _ in axes),
