@@ -73,6 +73,13 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
         metavar="S",
         help="give up on --scheduler after S seconds (default 10)",
     )
+    p.add_argument(
+        "--clock-speed",
+        type=float,
+        metavar="X",
+        help="simulated seconds per wall second between commands (hovers, waits) and for "
+        "scenarios with [[events]], which fly paced (default: the scenario's sim.clock_speed)",
+    )
     p.add_argument("--out", type=Path, metavar="DIR", help="sweep folder (default runs/sweep-TIME)")
     p.add_argument("--resume", action="store_true", help="run only the tasks missing in --out")
     p.add_argument(
@@ -147,7 +154,11 @@ class _Bar:
             self.progress.__exit__(*exc)
 
     def __call__(self, row: dict[str, Any], run: SweepRun) -> None:
-        rate = f"success {run.successes}/{run.rows_so_far} = {run.rate:.3f}" if run.rate else ""
+        rate = (
+            f"success {run.successes}/{run.rows_so_far} = {run.rate:.3f}"
+            if run.rate is not None
+            else ""
+        )
         done = run.skipped + run.done
         if self.progress is not None:
             self.progress.update(self.task, completed=done, rate=rate)
@@ -169,6 +180,7 @@ def run(args: argparse.Namespace) -> int:
         plan_only=args.plan_only,
         gusts=args.gusts,
         drift_success=args.fault_drift_success,
+        clock_speed=args.clock_speed,
     )
     out = sweep_folder(args.out, args.resume)
     live = sys.stderr.isatty() and not args.json

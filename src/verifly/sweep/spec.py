@@ -18,7 +18,7 @@ import itertools
 import json
 import tomllib
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -42,6 +42,7 @@ class Task:
     gusts: str = "model"
     drift_success: float | None = None  # fault: the flights' wind success, not the plan's
     keep_flight: str | None = None  # a folder to keep the flight's report in (else discarded)
+    clock_speed: float | None = None  # idle (and paced) simulated s per wall s; None: scenario's
 
     @property
     def params_json(self) -> str:
@@ -59,7 +60,7 @@ class SweepSpec:
     plan_only: bool = False
     gusts: str = "model"
     drift_success: float | None = None
-    options: dict[str, Any] = field(default_factory=dict)
+    clock_speed: float | None = None  # not in the key: it changes how fast, not what, is flown
 
     def tasks(self) -> list[Task]:
         out = []
@@ -74,6 +75,7 @@ class SweepSpec:
                         plan_only=self.plan_only,
                         gusts=self.gusts,
                         drift_success=self.drift_success,
+                        clock_speed=self.clock_speed,
                     )
                 )
         return out
@@ -212,6 +214,7 @@ def build_spec(
     plan_only: bool = False,
     gusts: str = "model",
     drift_success: float | None = None,
+    clock_speed: float | None = None,
 ) -> SweepSpec:
     """Read the scenario, make and validate every variant; `InputError` names the key."""
     try:
@@ -227,6 +230,8 @@ def build_spec(
         raise InputError(f"--gusts {gusts!r}: choose model or physics")
     if drift_success is not None and not 0 < drift_success <= 1:
         raise InputError(f"--fault-drift-success {drift_success}: must be in (0, 1]")
+    if clock_speed is not None and not 0 < clock_speed <= 10_000:
+        raise InputError(f"--clock-speed {clock_speed}: must be in (0, 10000]")
     axes = parse_vary(vary)
     variants = []
     for combo in itertools.product(*[[(k, v) for v in vals] for k, vals in axes]):
@@ -242,16 +247,8 @@ def build_spec(
             raise InputError(f"--vary {where}: {'; '.join(exc.problems)}") from None
         variants.append((tuple(combo), scenario))
     base = variants[0][1]
-    if not plan_only and gusts == "model" and base.wind is None:
-        raise InputError(
-            f"{scenario_path}: --gusts model needs a [wind] section (the planning model's "
-            "drifts); use --gusts physics for the simulator's [sim.wind]"
-        )
-    if not plan_only and gusts == "physics" and base.sim.wind is None:
-        raise InputError(
-            f"{scenario_path}: --gusts physics needs a [sim.wind] section (the simulator's "
-            "wind); use --gusts model for the planning model's drifts"
-        )
+    # Without [wind] (model) or [sim.wind] (physics) the flights have no gusts: the seed
+    # then drives only the probabilistic drones.
     if drift_success is not None and base.wind is None:
         raise InputError("--fault-drift-success needs a [wind] section to contradict")
     return SweepSpec(
@@ -262,4 +259,5 @@ def build_spec(
         plan_only=plan_only,
         gusts=gusts,
         drift_success=drift_success,
+        clock_speed=clock_speed,
     )

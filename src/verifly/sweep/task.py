@@ -6,7 +6,7 @@ the `cosysairsim` client — with three differences that make a sweep fast and s
 the simulator is un-paced (`Simulator(unpaced=True)`: each command is flown as fast as
 the CPU allows and answered at its simulated end; between commands time passes at the
 clock speed, so `sim_time` includes the controller's think time, a few ms per move, and
-timed waits still come), the per-flight figure is off, and the seed drives the injected gusts
+timed waits still come; `--clock-speed` sets that pace), the per-flight figure is off, and the seed drives the injected gusts
 (`--gusts model`: `controller.timing.Gusts`, the planning model's own drifts), the
 simulator's wind field (`--gusts physics`: `[sim.wind].seed`) and the probabilistic
 drones' moves. The report folder is a temporary one, removed after the row is read from
@@ -167,12 +167,17 @@ def _fly(task: Task, sc: Any, engine: Any, folder: Path, row: dict[str, Any]) ->
     from verifly.sim import Scene, Simulator
 
     gusts = None
+    speed = task.clock_speed or sc.sim.clock_speed
+    # Lockstep needs a world that changes only between moves: the synchronous twin cannot
+    # see a scripted event during a move it flies un-paced, so it would fly through a
+    # wall that appears meanwhile. Scenarios with [[events]] fly as `verifly fly` does.
+    lockstep = not sc.events
     sim = Simulator(
         Scene.from_scenario(sc),
         port=0,
-        clock_speed=sc.sim.clock_speed,
+        clock_speed=speed,
         out_dir=folder,
-        unpaced=True,
+        unpaced=lockstep,
         keep_samples=False,
     )
     sim.start()
@@ -187,8 +192,8 @@ def _fly(task: Task, sc: Any, engine: Any, folder: Path, row: dict[str, Any]) ->
         else:
             factory = client_factory("127.0.0.1", sim.port, rpc_timeout=rpc)
         opts = MissionOptions(
-            clock_speed=sc.sim.clock_speed,
-            threaded=False,
+            clock_speed=speed,
+            threaded=not lockstep,
             figure=False,
             trajectory_from_sim=True,
             traffic_seed=task.seed,
