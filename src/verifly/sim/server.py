@@ -280,12 +280,12 @@ class Simulator:
         host: str = DEFAULT_HOST,
         port: int = DEFAULT_PORT,
         *,
+        unpaced: bool = False,
         clock_speed: float | None = None,
         out_dir: str | Path | None = None,
         allow_remote: bool = False,
         tick: float = 0.005,
         keep_samples: bool = True,
-        unpaced: bool = False,
     ) -> None:
         if not is_loopback(host) and not allow_remote:
             raise SimulatorError(
@@ -309,9 +309,6 @@ class Simulator:
         self.trajectory_path = self.out_dir / TRAJECTORY_FILE if self.out_dir else None
         self._tick = tick
         self._keep = keep_samples
-        self.unpaced = unpaced
-        self._kick: Callable[[], None] | None = None  # run a tick now (set by the thread)
-        self._commands: dict[str, str] = {}  # vehicle -> its latest command's name
         self.world: SimWorld | None = None
         self._thread: threading.Thread | None = None
         self._io: tornado.ioloop.IOLoop | None = None
@@ -320,6 +317,9 @@ class Simulator:
         self._failure: BaseException | None = None
         self._listener: _Listener | None = None
         self.faults = Faults()  # fault injection (see verifly.sim.faults); all off
+        self.unpaced = unpaced
+        self._kick: Callable[[], None] | None = None  # run a tick now (set by the thread)
+        self._commands: dict[str, str] = {}  # vehicle -> its latest command's name
 
     # -- lifecycle ----------------------------------------------------------------------
 
