@@ -254,3 +254,23 @@ def test_physics_gusts_are_seeded_and_the_lockstep_is_exact(client, tmp_path: Pa
     assert len({(r["outcome"], r["moves"], r["min_clearance_m"]) for r in calm}) == 1
     # The seed is the wind field's: each gusty flight is its own.
     assert len({r["min_clearance_m"] for r in gusty}) == 4
+
+
+def test_a_scenario_with_events_flies_paced(client, tmp_path: Path, capsys) -> None:
+    """[[events]] cannot be flown in lockstep (a wall may appear mid-move): such a
+    scenario flies threaded and paced, and its scripted change is seen by the flights."""
+    text = CORRIDOR.read_text() + (
+        '\n[[events]]\nat = 0.2\naction = "spawn"\nname = "TemplateCube_Rounded_far"\n'
+        "min = [0, 250, -50]\nmax = [50, 300, 50]\n"
+    )
+    scenario = tmp_path / "events.toml"
+    scenario.write_text(text)
+    out = tmp_path / "events"
+    args = [str(scenario), "--seeds", "0:3", "--clock-speed", "10", "--keep-flights"]
+    code, err = _sweep(client, [*args, "--out", str(out)], capsys)
+    rows = pq.read_table(out / "results").to_pylist()
+    assert {r["seed"]: r["ok"] for r in rows} == {s: reaches_goal(s) for s in range(3)}, err
+    assert code == ExitCode.OK
+    for r in rows:
+        events = [json.loads(line) for line in (out / "flights" / r["key"] / "events.jsonl").open()]
+        assert any(e["kind"] == "world" and e["name"].endswith("far") for e in events)

@@ -562,8 +562,7 @@ class Checker(Loop):
                 path_id=s.path_id,
                 length=plan.length,
                 path=[list(p) for p in plan.path],
-                **plan_figures(plan),
-                **common,
+                **{**plan_figures(plan), **common},  # both name start_step: the replan's wins
             )
             s.cond.notify_all()
 
