@@ -171,6 +171,10 @@ def run(args: argparse.Namespace) -> int:
     """Validate, run on Dask, judge; the exit code is the verdict."""
     if args.workers is not None and args.workers < 1:
         raise InputError(f"--workers must be at least 1, got {args.workers}")
+    if args.workers is not None and args.scheduler is not None:
+        raise InputError(
+            "--workers sizes the local cluster; with --scheduler the cluster's workers run the tasks"
+        )
     if not args.connect_timeout > 0:
         raise InputError(f"--connect-timeout must be positive, got {args.connect_timeout}")
     spec = build_spec(
