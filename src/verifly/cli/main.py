@@ -21,7 +21,7 @@ from verifly import __version__
 from verifly.cli.signals import StopSignals
 from verifly.errors import ExitCode, VeriflyError
 
-SUBCOMMANDS = ("plan", "sim", "fly", "check", "bench")
+SUBCOMMANDS = ("plan", "sim", "fly", "check", "bench", "sweep")
 
 log = logging.getLogger("verifly")
 
