@@ -146,3 +146,22 @@ def test_demo_scenario_optimum(tmp_path: Path) -> None:
     assert plan.reachable and plan.length == manhattan
     assert path_problems(plan.path, mask, tuple(start), tuple(goal)) == []
     assert plan.timings["total"] >= plan.timings["build"] + plan.timings["check"] - 1e-9
+
+
+def test_check_model_whose_first_move_is_blocked(tmp_path: Path) -> None:
+    # Found by hypothesis: a box over every point after the start leaves the check model
+    # no command that can fire; Storm then simplifies every variable into a constant.
+    case = {"shape": (4, 2, 1), "boxes": [], "start": (0, 0, 0), "goal": (3, 0, 0)}
+    world = make_world(case)
+    plan = plan_path(world, engine=ENGINE, workdir=tmp_path / "p", timeout=60)
+    centre = world.grid_to_unreal(plan.path[2])
+    world.add_object(Box(tuple(c - 10.0 for c in centre), tuple(c + 10.0 for c in centre)))
+    mask = blocked_mask(
+        case["shape"],
+        (0.0, 0.0, 0.0),
+        ALPHA,
+        [(tuple(c - 10.0 for c in centre), tuple(c + 10.0 for c in centre))],
+    )
+    first_blocked = next(i for i, p in enumerate(plan.path) if mask[p])
+    bad = check_path(world, plan.path, engine=ENGINE, workdir=tmp_path / "b")
+    assert (bad.ok, bad.reached, bad.blocked_at) == (False, 0, first_blocked)

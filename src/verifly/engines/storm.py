@@ -69,9 +69,35 @@ def _environment(precision: float) -> tuple[Any, str]:
     return env, desc
 
 
-def _valuation(model: Any, state: int) -> dict[str, int]:
-    raw = json.loads(str(model.state_valuations.to_json(state)))
-    return {k: int(v) for k, v in raw.items()}
+def valuations(model_path: str, model: Any, states: Sequence[int]) -> list[dict[str, int]]:
+    """The variables' values in `states` of a model Storm built from `model_path`.
+
+    Where no command of the file can ever fire (a check model whose first move is
+    blocked), Storm's parser simplifies every variable into a constant and the one state
+    it builds has an empty valuation; that state's values are the variables' initial
+    values, read from the file parsed without simplification.
+    """
+    out: list[dict[str, int]] = []
+    for state in states:
+        raw = json.loads(str(model.state_valuations.to_json(state)))
+        out.append({k: int(v) for k, v in raw.items()} if raw else {})
+    if any(not v for v in out):
+        initial = _initial_values(model_path)
+        out = [v or dict(initial) for v in out]
+    return out
+
+
+def _initial_values(model_path: str) -> dict[str, int]:
+    import stormpy
+
+    program = stormpy.parse_prism_program(model_path, simplify=False)
+    values: dict[str, int] = {}
+    for module in program.modules:
+        for var in module.integer_variables:
+            values[var.name] = int(var.initial_value_expression.evaluate_as_int())
+        for var in module.boolean_variables:
+            values[var.name] = int(var.initial_value_expression.evaluate_as_bool())
+    return values
 
 
 def _follow(model: Any, result: Any, is_reward: bool, values: Sequence[float]) -> list[int]:
@@ -193,7 +219,7 @@ def solve_file(
     t3 = time.perf_counter()
     is_reward = objective.get_raw_formula().is_reward_operator_formula
     states = _follow(model, result, is_reward, values)
-    run = [_valuation(model, s) for s in states]
+    run = valuations(model_path, model, states)
     timings["run"] = time.perf_counter() - t3
     deadlocks = (
         model.labeling.get_states("deadlock").get_number_of_set_bits()
