@@ -1,6 +1,6 @@
 """Other drones on known paths (seed 11.3): a clock, their positions, and keep-away guards.
 
-Time is one counter `t : [0..T] init start_step` in a `clock` module that synchronises on
+Time is one counter `t : [0..T] init start_step` in a `timer` module that synchronises on
 every time-consuming action (the moves, `[wait]`, and `[noop]` with cost areas), so one
 action is one time step, and all other drones share it. `T` is the last step of the
 longest route; `t` stops there, since every drone hovers at its route's end after it.
@@ -84,7 +84,7 @@ class KnownDrones:
     names: tuple[str, str, str] = LEAN_NAMES
     actions: tuple[str, ...] = tuple(m.action for m in MOVES)
     var: str = CLOCK_VAR
-    module: str = "clock"
+    module: str = "timer"  # not `clock`: a PRISM keyword
 
     @property
     def horizon(self) -> int:

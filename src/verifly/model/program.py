@@ -19,18 +19,11 @@ keep working.
 
 from __future__ import annotations
 
-import re
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from typing import Protocol
 
-_IDENT = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
-
-
-def _check_ident(name: str) -> str:
-    if not _IDENT.match(name):
-        raise ValueError(f"not a PRISM identifier: {name!r}")
-    return name
+from verifly.model.names import check_ident as _check_ident
 
 
 @dataclass(frozen=True)
@@ -50,7 +43,12 @@ class Variable:
             )
 
     def render(self) -> str:
-        return f"{self.name} : [{self.lo}..{self.hi}] init {self.init};"
+        """The declaration; a one-value range is widened by one (see below)."""
+        # PRISM refuses `[0..0]` ("Invalid range"). Widening to `[0..1]` is sound: the
+        # model's updates keep the variable in its range (PRISM checks that on every
+        # reachable state), so the extra value is never reached and no state is added.
+        hi = self.hi if self.hi > self.lo else self.lo + 1
+        return f"{self.name} : [{self.lo}..{hi}] init {self.init};"
 
 
 @dataclass(frozen=True)

@@ -51,11 +51,13 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from fractions import Fraction
 from typing import Literal
 
 from verifly.engines.base import PrismModel
 from verifly.model.encodings import PositionOf, blocked_boxes
 from verifly.model.parts import LEAN_NAMES, MOVES, BlockedTargets, GridMovement, Move
+from verifly.model.probabilities import distribution, exact, prob_text
 from verifly.model.program import Command, Fragment, Module, Part, RewardItem, Variable, assemble
 from verifly.model.regions import IndexBox, box_condition
 from verifly.world import Index3, World
@@ -69,9 +71,9 @@ ProbEncoding = Literal["progress", "product"]
 PROB_ENCODINGS: tuple[str, ...] = ("progress", "product")
 
 
-def _num(p: float) -> str:
-    """A probability as PRISM text (repr keeps every digit, so the sum stays 1)."""
-    return repr(float(p))
+def _num(p: Fraction) -> str:
+    """A probability as exact PRISM text (`0.025`, `1/3`; see `model.probabilities`)."""
+    return prob_text(exact(p))
 
 
 def _at(point: Index3, names: Sequence[str] = LEAN_NAMES) -> str:
@@ -143,9 +145,10 @@ class WindMovement:
         for m in MOVES:
             if self.shape[m.axis] == 1:
                 continue
-            branches = [(self.success, _move_to(m, None))]
+            success = exact(self.success)  # rational: the branches sum to exactly 1
+            branches = [(success, _move_to(m, None))]
             drifts = drift_moves(m, self.shape, self.drift, self.direction)
-            rest = 1.0 - self.success
+            rest = 1 - success
             if rest > 0 and drifts:
                 for d in drifts:
                     if d == m:
@@ -153,7 +156,7 @@ class WindMovement:
                     else:
                         branches.append((rest / len(drifts), _move_to(d, f"off_{d.action}")))
             elif rest > 0:
-                branches[0] = (1.0, branches[0][1])
+                branches[0] = (Fraction(1), branches[0][1])
             update = " + ".join(f"{_num(p)} : {u}" for p, u in branches)
             guard = f"{CRASH_VAR}=0 & !at_goal & !off_{m.action}"
             commands.append(Command(m.action, guard, update))
@@ -172,7 +175,7 @@ class WindMovement:
 class Outcome:
     """One outcome of the other drone's step: probability, new progress, where it is."""
 
-    p: float
+    p: Fraction  # exact, so a step's outcomes sum to exactly 1
     k: int
     at: Index3
 
@@ -191,14 +194,15 @@ def drone_chain(
     Outcomes with the same progress and point are merged.
     """
     n = len(route)
+    advance, hover, drifting = distribution([exact(p_advance), exact(p_hover), exact(p_drift)])
     out: list[list[Outcome]] = []
     for k, here in enumerate(route):
         if k == n - 1:
-            out.append([Outcome(1.0, k, tuple(here))])  # type: ignore[arg-type]
+            out.append([Outcome(Fraction(1), k, tuple(here))])  # type: ignore[arg-type]
             continue
-        raw: list[tuple[float, int, Sequence[int]]] = [
-            (p_advance, k + 1, route[k + 1]),
-            (p_hover, k, here),
+        raw: list[tuple[Fraction, int, Sequence[int]]] = [
+            (advance, k + 1, route[k + 1]),
+            (hover, k, here),
         ]
         nbrs = []
         for m in MOVES:
@@ -206,12 +210,12 @@ def drone_chain(
             q[m.axis] += m.delta
             if 0 <= q[m.axis] < shape[m.axis] and (free is None or free[q[0]][q[1]][q[2]]):
                 nbrs.append(q)
-        raw += [(p_drift / len(nbrs), k, q) for q in nbrs] if nbrs else [(p_drift, k, here)]
-        branches: dict[tuple[int, Index3], float] = {}
+        raw += [(drifting / len(nbrs), k, q) for q in nbrs] if nbrs else [(drifting, k, here)]
+        branches: dict[tuple[int, Index3], Fraction] = {}
         for p, kk, at in raw:
             if p > 0:
                 key = (kk, tuple(at))
-                branches[key] = branches.get(key, 0.0) + p  # type: ignore[index]
+                branches[key] = branches.get(key, Fraction(0)) + p  # type: ignore[index]
         out.append([Outcome(p, kk, at) for (kk, at), p in branches.items()])  # type: ignore[arg-type]
     return out
 
