@@ -1,10 +1,18 @@
-"""Shared test set-up: keep hypothesis bounded so the whole suite stays fast."""
+"""Shared test set-up: hypothesis kept bounded, and the one `needs_prism` fixture.
+
+`needs_prism` (used by every `prism`-marked test) gives the PRISM executable, or skips
+with the reason when PRISM cannot run here. In CI (`CI=true`) with the shared PRISM build
+present (`../shared/tools/prism/bin/prism`), a PRISM that does not run is a failure,
+not a skip: CI must test against the real tool.
+"""
 
 from __future__ import annotations
 
 import gc
 import os
+import shutil
 from collections.abc import Iterator
+from pathlib import Path
 
 import pytest
 from hypothesis import HealthCheck, settings
@@ -39,3 +47,41 @@ def _no_gc_during_hypothesis(request: pytest.FixtureRequest) -> Iterator[None]:
         yield
     finally:
         gc.enable()
+
+
+SHARED_PRISM = Path(__file__).resolve().parents[2] / "shared" / "tools" / "prism" / "bin" / "prism"
+
+
+def _in_ci() -> bool:
+    return os.environ.get("CI", "").strip().lower() in ("1", "true", "yes")
+
+
+@pytest.fixture(scope="session")
+def prism_exe() -> str:
+    """The PRISM executable that runs here (``prism -version`` answered)."""
+    from verifly.engines.prism import PrismEngine
+
+    exe = os.environ.get("VERIFLY_PRISM") or shutil.which("prism")
+    ok, why = PrismEngine(exe).available() if exe else (False, "PRISM not on PATH")
+    if ok:
+        assert exe is not None
+        return exe
+    reason = f"PRISM cannot run here: {why}"
+    if _in_ci() and SHARED_PRISM.exists():
+        pytest.fail(f"CI has PRISM at {SHARED_PRISM} but a prism test could not use it: {why}")
+    pytest.skip(reason)
+
+
+@pytest.fixture
+def needs_prism(prism_exe: str) -> str:
+    """For `prism`-marked tests: PRISM's path, or skip (fail in CI) saying why."""
+    return prism_exe
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """Every `prism`-marked test gets `needs_prism`, so none can run without PRISM."""
+    for item in items:
+        if item.get_closest_marker("prism") and "needs_prism" not in getattr(
+            item, "fixturenames", ()
+        ):
+            item.fixturenames.append("needs_prism")  # type: ignore[attr-defined]

@@ -8,8 +8,6 @@ the other mission tests through the PRISM CLI, unchanged, and skip without PRISM
 
 from __future__ import annotations
 
-import os
-import shutil
 from pathlib import Path
 
 import pytest
@@ -21,8 +19,6 @@ from verifly.planner import check_path
 from verifly.world import Box
 
 ENGINE = StormEngine()
-PRISM_EXE = os.environ.get("VERIFLY_PRISM") or shutil.which("prism")
-needs_prism = pytest.mark.skipif(PRISM_EXE is None, reason="PRISM not on PATH")
 
 BAND = ((150.0, 50.0, -50.0), (250.0, 350.0, 50.0))
 ROUTE = [(3, 0, 0), (3, 0, 0), (3, 1, 0), (3, 2, 0), (3, 3, 0), (3, 4, 0)]
@@ -109,26 +105,24 @@ def test_the_clock_decides_whether_a_straight_flight_meets_the_drone(tmp_path: P
     assert checks == replays and not checks[0] and checks[-1]
 
 
-@needs_prism
 @pytest.mark.prism
 @pytest.mark.parametrize("name", list(worlds()))
-def test_prism_agrees_with_the_oracle(tmp_path: Path, name: str) -> None:
+def test_prism_agrees_with_the_oracle(needs_prism: str, tmp_path: Path, name: str) -> None:
     from verifly.engines.prism import PrismEngine
 
     m = worlds()[name]
     world, features = to_verifly(m)
-    plan = plan_mission(world, features, engine=PrismEngine(PRISM_EXE), workdir=tmp_path)
+    plan = plan_mission(world, features, engine=PrismEngine(needs_prism), workdir=tmp_path)
     assert plan.reachable and plan.time_steps == optimum(m)
     assert schedule_problems(m, plan.path, plan.waits, plan.times) == []
 
 
-@needs_prism
 @pytest.mark.prism
-def test_prism_battery_out_of_reach(tmp_path: Path) -> None:
+def test_prism_battery_out_of_reach(needs_prism: str, tmp_path: Path) -> None:
     from verifly.engines.prism import PrismEngine
 
     m = worlds()["battery"]
     m.level = 8
     world, features = to_verifly(m)
-    plan = plan_mission(world, features, engine=PrismEngine(PRISM_EXE), workdir=tmp_path)
+    plan = plan_mission(world, features, engine=PrismEngine(needs_prism), workdir=tmp_path)
     assert not plan.reachable and plan.battery_limited

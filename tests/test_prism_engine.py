@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import math
 import os
-import shutil
 import stat
 import time
 from pathlib import Path
@@ -37,10 +36,6 @@ from verifly.engines.prism import (
     resolve_executable,
 )
 from verifly.errors import EngineError, EngineTimeout, EngineUnavailable
-
-PRISM_EXE = os.environ.get("VERIFLY_PRISM") or shutil.which("prism")
-needs_prism = pytest.mark.skipif(PRISM_EXE is None, reason="PRISM not on PATH")
-
 
 # -- Result lines ------------------------------------------------------------------------
 # Result line forms as PRISM prints them after model checking, see the example sessions on
@@ -504,25 +499,22 @@ endrewards
 
 
 @pytest.mark.prism
-@needs_prism
-def test_prism_runs() -> None:
-    ok, why = PrismEngine(PRISM_EXE).available()
+def test_prism_runs(needs_prism: str) -> None:
+    ok, why = PrismEngine(needs_prism).available()
     assert ok, why
 
 
 @pytest.mark.prism
-@needs_prism
-def test_prism_corridor(tmp_path: Path) -> None:
-    result = PrismEngine(PRISM_EXE).solve(CORRIDOR, workdir=tmp_path, timeout=120)
+def test_prism_corridor(needs_prism: str, tmp_path: Path) -> None:
+    result = PrismEngine(needs_prism).solve(CORRIDOR, workdir=tmp_path, timeout=120)
     assert result.value == pytest.approx(5.0)
     assert [v["x"] for v in result.run] == [0, 1, 2, 3, 4, 5]
     assert result.states == 6
 
 
 @pytest.mark.prism
-@needs_prism
-def test_prism_grid_goes_around_the_block(tmp_path: Path) -> None:
-    result = PrismEngine(PRISM_EXE).solve(_grid_model(), workdir=tmp_path, timeout=120)
+def test_prism_grid_goes_around_the_block(needs_prism: str, tmp_path: Path) -> None:
+    result = PrismEngine(needs_prism).solve(_grid_model(), workdir=tmp_path, timeout=120)
     assert result.value == pytest.approx(4.0)
     cells = [(v["x"], v["y"]) for v in result.run]
     assert cells[0] == (0, 0) and cells[-1] == (2, 2) and len(cells) == 5
@@ -534,16 +526,14 @@ def test_prism_grid_goes_around_the_block(tmp_path: Path) -> None:
 
 
 @pytest.mark.prism
-@needs_prism
-def test_prism_witness_mode(tmp_path: Path) -> None:
-    result = PrismEngine(PRISM_EXE, mode="witness").solve(CORRIDOR, workdir=tmp_path, timeout=120)
+def test_prism_witness_mode(needs_prism: str, tmp_path: Path) -> None:
+    result = PrismEngine(needs_prism, mode="witness").solve(CORRIDOR, workdir=tmp_path, timeout=120)
     assert [v["x"] for v in result.run][0] == 0 and result.run[-1]["x"] == 5
     assert math.isfinite(result.value)
 
 
 @pytest.mark.prism
-@needs_prism
-def test_prism_reports_out_of_range_initial_value(tmp_path: Path) -> None:
+def test_prism_reports_out_of_range_initial_value(needs_prism: str, tmp_path: Path) -> None:
     bad = PrismModel(
         name="bad",
         text="mdp\nmodule m\n  x : [0..3] init 5;\n  [a] true -> (x'=x);\nendmodule\n"
@@ -552,7 +542,7 @@ def test_prism_reports_out_of_range_initial_value(tmp_path: Path) -> None:
         variables=("x",),
     )
     with pytest.raises(EngineError, match="out of range"):
-        PrismEngine(PRISM_EXE).solve(bad, workdir=tmp_path, timeout=120)
+        PrismEngine(needs_prism).solve(bad, workdir=tmp_path, timeout=120)
 
 
 def test_command_line_per_strategy_form() -> None:

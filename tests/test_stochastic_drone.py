@@ -8,8 +8,6 @@ product encoding must both give it, probability to 1e-6 and expected moves to 1e
 
 from __future__ import annotations
 
-import os
-import shutil
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -24,8 +22,6 @@ from verifly.scenarios import resolve
 from verifly.stochastic import next_move, plan_stochastic, progress_of
 from verifly.world import World
 
-PRISM_EXE = os.environ.get("VERIFLY_PRISM") or shutil.which("prism")
-needs_prism = pytest.mark.skipif(PRISM_EXE is None, reason="PRISM not on PATH")
 ENGINE = StormPolicyEngine(isolate=False)
 
 
@@ -117,8 +113,8 @@ def test_progress_of() -> None:
     assert progress_of(route, (2, 0, 0), 0) == 2  # an observation missed: catch up
 
 
-@needs_prism
-def test_prism_agrees(tmp_path: Path) -> None:
+@pytest.mark.prism
+def test_prism_agrees(needs_prism: str, tmp_path: Path) -> None:
     from verifly.engines.prism import PrismEngine
     from verifly.model.stochastic import build_prob_drone_model
 
@@ -131,5 +127,5 @@ def test_prism_agrees(tmp_path: Path) -> None:
     for enc in ("progress", "product"):
         model = build_prob_drone_model(world, route=route, p_advance=pa, p_hover=ph,
                                        p_drift=pd, safety_distance=sd, encoding=enc)  # fmt: skip
-        res = PrismEngine(PRISM_EXE).solve(model, workdir=tmp_path / enc, timeout=120)
+        res = PrismEngine(needs_prism).solve(model, workdir=tmp_path / enc, timeout=120)
         assert res.value == pytest.approx(want, abs=1e-6)

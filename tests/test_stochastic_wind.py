@@ -16,8 +16,6 @@ succeeding and wants a straight path.
 
 from __future__ import annotations
 
-import os
-import shutil
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -37,8 +35,6 @@ from verifly.scenarios import resolve
 from verifly.stochastic import next_move, plan_stochastic
 from verifly.world import Box, Grid, World
 
-PRISM_EXE = os.environ.get("VERIFLY_PRISM") or shutil.which("prism")
-needs_prism = pytest.mark.skipif(PRISM_EXE is None, reason="PRISM not on PATH")
 ENGINE = StormPolicyEngine(isolate=False)
 
 
@@ -203,13 +199,13 @@ def test_policy_follows_a_drift(tmp_path: Path) -> None:
     assert next_move(p.policy, world.goal_index) is None
 
 
-@needs_prism
-def test_prism_agrees(tmp_path: Path) -> None:
+@pytest.mark.prism
+def test_prism_agrees(needs_prism: str, tmp_path: Path) -> None:
     from verifly.engines.prism import PrismEngine
     from verifly.model.stochastic import build_wind_model
 
     for blocked, start, goal in random_worlds(4, seed=11):
         world = world_of(blocked, start, goal)
         model = build_wind_model(world, success=0.75)
-        res = PrismEngine(PRISM_EXE).solve(model, workdir=tmp_path / str(start), timeout=120)
+        res = PrismEngine(needs_prism).solve(model, workdir=tmp_path / str(start), timeout=120)
         assert res.value == pytest.approx(wind_optimum(blocked, start, goal, 0.75)[0], abs=1e-6)

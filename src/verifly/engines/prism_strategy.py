@@ -1,0 +1,210 @@
+"""Following a strategy PRISM exported: the run from the initial state, and the policy.
+
+PRISM's dot export of the induced model restricted to the states the strategy reaches
+(`-exportstrat F.dot:type=dot,reach=true,states=true`) names each state by its
+valuation and each edge by its probability and action: the strategy's choice in every
+state it can reach, and where that choice leads. The run is the likeliest path from the
+initial state to a goal state; the policy is the action in every state; the induced
+chain also gives the strategy's own probability of the goal and its expected moves.
+"""
+
+from __future__ import annotations
+
+import heapq
+import math
+from collections.abc import Collection, Mapping, Sequence
+
+import numpy as np
+
+from verifly.engines.prism_parsers import InducedChain, State, TraFile
+from verifly.errors import EngineError
+
+
+class AmbiguousAction(EngineError):
+    """Several choices of one state carry the action the strategy names."""
+
+
+def follow_strategy(
+    strategy: Mapping[State, str],
+    states: Sequence[State],
+    tra: TraFile,
+    initial: int,
+    goal: set[int],
+) -> list[int]:
+    """State indices from `initial` to a goal state, taking the strategy's action each step.
+
+    Stops without reaching the goal (returns the indices so far) when the strategy has no
+    choice in a state; raises `AmbiguousAction` if an action names several choices and
+    `EngineError` if it names none or the run loops.
+    """
+    run = [initial]
+    seen = {initial}
+    s = initial
+    while s not in goal:
+        action = strategy.get(states[s])
+        if action is None:
+            break
+        matching = [c for c in tra.choices_of(s) if (c.action or "") == action]
+        if not matching:
+            raise EngineError(
+                f"strategy picks action {action!r} in state {states[s]}, "
+                "which has no such choice in the exported transitions"
+            )
+        if len(matching) > 1:
+            raise AmbiguousAction(
+                f"action {action!r} labels {len(matching)} choices of state {states[s]}"
+            )
+        s = matching[0].likeliest()
+        if s in seen:
+            raise EngineError(f"the strategy loops back to state {states[s]} before the goal")
+        seen.add(s)
+        run.append(s)
+    return run
+
+
+def follow_induced(tra: TraFile, initial: int, goal: set[int]) -> list[int]:
+    """State indices from `initial` to a goal in an induced (one choice per state) model."""
+    run = [initial]
+    seen = {initial}
+    s = initial
+    while s not in goal:
+        choices = tra.choices_of(s)
+        if not choices:
+            break
+        s = choices[0].likeliest()
+        if s in seen:
+            break  # a self-loop: PRISM's fix for a deadlock, or no way on
+        seen.add(s)
+        run.append(s)
+    return run
+
+
+def follow_chain(chain: InducedChain, initial: State, goal: Collection[State]) -> list[State]:
+    """The likeliest run of the induced chain from `initial` until a goal state.
+
+    Stops early (the last state not a goal) where the strategy has no choice, where
+    PRISM's deadlock self-loop is the only edge, or where the likeliest successor was
+    visited before (a strategy that circles, waiting for a favourable outcome).
+    """
+    index = chain.index_of()
+    if initial not in index:
+        raise EngineError(f"the strategy export has no initial state {initial}")
+    s = index[initial]
+    run, seen = [initial], {s}
+    while chain.states[s] not in goal:
+        out = [e for e in chain.edges.get(s, []) if e[2]]
+        if not out:
+            break
+        s = max(out, key=lambda e: e[1])[0]
+        if s in seen:
+            break
+        seen.add(s)
+        run.append(chain.states[s])
+    return run
+
+
+def chain_policy(chain: InducedChain, goal: Collection[State]) -> dict[State, str]:
+    """The strategy's action in every state it reaches, goal states left out."""
+    out: dict[State, str] = {}
+    for i, edges in chain.edges.items():
+        v = chain.states[i]
+        acts = {a for _, _, a in edges if a}
+        if v not in goal and len(acts) == 1:
+            out[v] = acts.pop()
+    return out
+
+
+def chain_values(
+    chain: InducedChain, initial: State, goal: Collection[State], stop: Collection[State]
+) -> tuple[float, float]:
+    """The strategy's own probability of the goal and its expected moves until `stop`.
+
+    Solved as linear systems on the induced chain (numpy; it has only the states the
+    strategy reaches). Moves are steps with an action that are not PRISM's deadlock
+    loops; states that cannot reach `stop` get infinite expected moves.
+    """
+    ids = sorted(chain.states)
+    pos = {i: k for k, i in enumerate(ids)}
+    n = len(ids)
+    p = np.zeros((n, n))
+    move = np.zeros(n)
+    for i, edges in chain.edges.items():
+        for j, prob, _ in edges:
+            p[pos[i], pos[j]] += prob
+        move[pos[i]] = 1.0 if any(a for _, _, a in edges) else 0.0
+    is_goal = np.array([chain.states[i] in goal for i in ids])
+    is_stop = np.array([chain.states[i] in stop for i in ids]) | is_goal
+    start = pos[chain.index_of()[initial]]
+    prob = _absorbing(p, is_goal, is_goal, np.zeros(n))[start]
+    can_stop = _reaches(p, is_stop)
+    if not can_stop[start]:
+        return float(prob), float("inf")
+    # Expected moves: only over states that stop surely (else the expectation is infinite).
+    sure = _absorbing(p, is_stop, is_stop, np.zeros(n)) > 1 - 1e-12
+    if not sure[start]:
+        return float(prob), float("inf")
+    moves = _absorbing(p, is_stop, np.zeros(n, dtype=bool), move, keep=sure)[start]
+    return float(prob), float(moves)
+
+
+def _reaches(p: np.ndarray, target: np.ndarray) -> np.ndarray:
+    hit = target.copy()
+    while True:
+        more = hit | ((p[:, hit].sum(axis=1) > 0) & ~hit)
+        if (more == hit).all():
+            return hit
+        hit = more
+
+
+def _absorbing(
+    p: np.ndarray,
+    absorbing: np.ndarray,
+    value_one: np.ndarray,
+    reward: np.ndarray,
+    keep: np.ndarray | None = None,
+) -> np.ndarray:
+    """x = reward + P x on transient states, x = value_one on absorbing ones (x = 0 where
+    the target is out of reach, or outside `keep`)."""
+    live = ~absorbing & (_reaches(p, absorbing) if keep is None else keep & ~absorbing)
+    x = np.where(value_one, 1.0, 0.0)
+    if not live.any():
+        return x
+    a = np.eye(int(live.sum())) - p[np.ix_(live, live)]
+    b = reward[live] + p[np.ix_(live, ~live)] @ x[~live]
+    x[live] = np.linalg.solve(a, b)
+    return x
+
+
+def likeliest_run(
+    chain: InducedChain, initial: State, goal: Collection[State], avoid: Collection[State] = ()
+) -> list[State]:
+    """The most probable path of the chain from `initial` to a goal state, through no
+    state of `avoid` (Dijkstra on -log p); [initial] alone when no goal is reachable."""
+    index = chain.index_of()
+    if initial not in index:
+        raise EngineError(f"the strategy export has no initial state {initial}")
+    src = index[initial]
+    best = {src: 0.0}
+    prev: dict[int, int] = {}
+    heap = [(0.0, src)]
+    end = None
+    while heap:
+        cost, s = heapq.heappop(heap)
+        if cost > best.get(s, math.inf):
+            continue
+        if chain.states[s] in goal:
+            end = s
+            break
+        for t, p, action in chain.edges.get(s, []):
+            if p <= 0 or not action or chain.states[t] in avoid:
+                continue
+            c = cost - math.log(p)
+            if c < best.get(t, math.inf):
+                best[t], prev[t] = c, s
+                heapq.heappush(heap, (c, t))
+    if end is None:
+        return [initial]
+    run = [end]
+    while run[-1] != src:
+        run.append(prev[run[-1]])
+    return [chain.states[i] for i in reversed(run)]
