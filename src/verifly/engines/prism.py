@@ -253,12 +253,25 @@ class PrismEngine(Engine):
         model.write(workdir)
         if self.mode == "witness":
             return self._solve_witness(model, workdir, timeout)
-        run = self._go(self.command(model, workdir, timeout), model, workdir, timeout)
+        t0 = time.monotonic()
+        sound: tuple[float, str] | None = None
+        engine = self
+        if _is_probability(model.objective):
+            # PRISM's default value iteration is not sound (it stopped 5e-6 short on a wind
+            # model); the value comes from interval iteration, the strategy (which PRISM
+            # does not build with it) from value iteration at epsilon 1e-10.
+            v, note, _ = self.value(model, workdir=workdir, timeout=timeout, method="intervaliter")
+            sound = (v, note)
+            engine = self._tight()
+        left = timeout - (time.monotonic() - t0)
+        run = engine._go(engine.command(model, workdir, left), model, workdir, left)
         values = parse_results(run.output)
         if not values:
             raise EngineError(
                 f"PRISM printed no 'Result:' line (model {workdir / (model.name + '.pm')})"
             )
+        if sound is not None:
+            values[0] = PrismValue(sound[0], sound[1], str(sound[0]))
         stats = parse_stats(run.output)
         notes = list(stats.warnings)
         run_vals: list[dict[str, int]] = []
@@ -275,11 +288,16 @@ class PrismEngine(Engine):
             run=run_vals,
             states=stats.states,
             transitions=stats.transitions,
-            timings=_timings(stats, run.seconds),
-            precision=_precision(values[0]),
+            timings=_timings(stats, time.monotonic() - t0),
+            precision=values[0].note if sound else _precision(values[0]),
             choices=stats.choices,
             message="; ".join(notes),
         )
+
+    def _tight(self) -> PrismEngine:
+        """This engine with value iteration to epsilon 1e-10 (for strategies)."""
+        return PrismEngine(self.requested, java_max_mem=self.java_max_mem,
+                           extra_args=(*self.extra_args, "-epsilon", "1e-10"))  # fmt: skip
 
     def _exports(
         self, model: PrismModel, workdir: Path, stats: PrismStats
@@ -325,8 +343,7 @@ class PrismEngine(Engine):
         left = timeout - (time.monotonic() - t0)
         if left <= 1:
             raise EngineTimeout(f"no time left for PRISM's strategy (model {model.name}.pm)")
-        strat = PrismEngine(self.requested, java_max_mem=self.java_max_mem,
-                            extra_args=(*self.extra_args, "-epsilon", "1e-10"))  # fmt: skip
+        strat = self._tight()
         run = strat._go(strat.command(model, workdir, left), model, workdir, left,
                         log="prism-strategy.log")  # fmt: skip
         stats = parse_stats(run.output)
@@ -390,6 +407,11 @@ class PrismEngine(Engine):
             choices=stats.choices,
             message="; ".join(notes),
         )
+
+
+def _is_probability(prop: str) -> bool:
+    """Whether a property asks for a probability (`P=?`, `Pmax=?`, `Pmin=?`)."""
+    return bool(re.match(r"^\s*P(min|max)?\s*=\s*\?", prop))
 
 
 def _timings(stats: PrismStats, total: float) -> dict[str, float]:
