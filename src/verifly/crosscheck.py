@@ -12,7 +12,9 @@ the largest difference catches a wrong value from any single one of them.
   and checked with `stormpy.environments.exact()`. Where every choice has a single
   successor (the deterministic path models) rational search is used, which is much
   faster there than the default exact policy iteration; elsewhere Storm's default.
-* `prism`: PRISM's command line, when `PrismEngine().available()` says it runs.
+* `prism`: PRISM's command line, when `PrismEngine().available()` says it runs, by a
+  sound method: `-intervaliter` for a probability, `-exact` for a reward on models of
+  up to 20 000 states (larger ones: PRISM's default, exact on deterministic models).
 
 Agreement: the sound value must lie within its stated precision of the exact one
 (`precision * max(1, |exact|)`); PRISM's value is held to the same bound. Infinite
@@ -163,7 +165,7 @@ def cross_check(
             out.states = states
             out.methods.append(MethodValue(method, value, time.perf_counter() - t, shown, note))
         if prism:
-            out.methods.append(_prism(model, folder / "prism"))
+            out.methods.append(_prism(model, folder / "prism", out.states))
     values = {m.method: m.value for m in out.methods if m.value is not None}
     ref = values.get("storm-exact")
     if ref is None:
@@ -176,16 +178,25 @@ def cross_check(
     return out
 
 
-def _prism(model: PrismModel, folder: Path) -> MethodValue:
-    from verifly.engines.prism import PrismEngine
+EXACT_STATES = 20_000  # PRISM's -exact (rational policy iteration) up to this many states
+
+
+def _prism(model: PrismModel, folder: Path, states: int) -> MethodValue:
+    """PRISM's value by a sound method: interval iteration for a probability, exact
+    arithmetic for a reward on small models, else its default (then said so)."""
+    from verifly.engines.prism import PrismEngine, _is_probability
 
     engine = PrismEngine()
     ok, why = engine.available()
     if not ok:
         return MethodValue("prism", None, note=f"not available: {why}")
+    if _is_probability(model.objective):
+        method = "intervaliter"
+    else:
+        method = "exact" if states <= EXACT_STATES else "default"
     t = time.perf_counter()
     try:
-        res = engine.solve(model, workdir=folder, timeout=600.0)
+        value, precision, _ = engine.value(model, workdir=folder, timeout=600.0, method=method)
     except (EngineError, VeriflyError) as exc:
         return MethodValue("prism", None, time.perf_counter() - t, note=f"failed: {exc}")
-    return MethodValue("prism", float(res.value), time.perf_counter() - t, note=why)
+    return MethodValue("prism", float(value), time.perf_counter() - t, note=f"{why}, {precision}")

@@ -147,7 +147,8 @@ class PrismEngine(Engine):
         except EngineError as exc:
             return False, str(exc)
         if run.returncode != 0 or "PRISM" not in run.output:
-            return False, f"{self.executable} -version failed:\n{tail(run.output, 5)}"
+            java = " (is Java 17 installed? PRISM_JAVA names it)" if run.returncode == 127 else ""
+            return False, f"{self.executable} -version failed{java}: {_last_line(run.output)}"
         version = next((ln.strip() for ln in run.output.splitlines() if "PRISM" in ln), "")
         return True, version
 

@@ -117,7 +117,11 @@ class PathMovement:
         commands = []
         for k in range(n):
             m = move_between(self.path[k], self.path[k + 1])
-            update = f"{_update(self.names, m)} & ({self.index}'={k + 1})"
+            # The target written as a constant, not `x+1`: at wp=k the drone is at
+            # path[k], so it is the same move, and PRISM (which checks updates on every
+            # state a guard allows, reachable or not) sees no out-of-range value.
+            v = self.names[m.axis]
+            update = f"({v}'={self.path[k + 1][m.axis]}) & ({self.index}'={k + 1})"
             commands.append(Command(m.action, f"{self.index}={k}", update))
         return Fragment(
             comment=f"The drone held to a path of {n} moves; {self.index} = points passed.",
