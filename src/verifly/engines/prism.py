@@ -62,8 +62,6 @@ from verifly.engines.prism_strategy import (  # noqa: F401
     chain_policy,
     chain_values,
     follow_chain,
-    follow_induced,
-    follow_strategy,
     likeliest_run,
 )
 from verifly.errors import EngineError, EngineTimeout, EngineUnavailable
@@ -183,7 +181,7 @@ class PrismEngine(Engine):
             _kill_group(proc)
             out, _ = proc.communicate()
             raise EngineTimeout(
-                f"PRISM did not finish within {timeout:g} s and was stopped "
+                f"PRISM did not finish within {timeout:.3g} s and was stopped "
                 f"(command: {' '.join(cmd)})"
             ) from None
         except BaseException:

@@ -12,71 +12,12 @@ from __future__ import annotations
 
 import heapq
 import math
-from collections.abc import Collection, Mapping, Sequence
+from collections.abc import Collection
 
 import numpy as np
 
-from verifly.engines.prism_parsers import InducedChain, State, TraFile
+from verifly.engines.prism_parsers import InducedChain, State
 from verifly.errors import EngineError
-
-
-class AmbiguousAction(EngineError):
-    """Several choices of one state carry the action the strategy names."""
-
-
-def follow_strategy(
-    strategy: Mapping[State, str],
-    states: Sequence[State],
-    tra: TraFile,
-    initial: int,
-    goal: set[int],
-) -> list[int]:
-    """State indices from `initial` to a goal state, taking the strategy's action each step.
-
-    Stops without reaching the goal (returns the indices so far) when the strategy has no
-    choice in a state; raises `AmbiguousAction` if an action names several choices and
-    `EngineError` if it names none or the run loops.
-    """
-    run = [initial]
-    seen = {initial}
-    s = initial
-    while s not in goal:
-        action = strategy.get(states[s])
-        if action is None:
-            break
-        matching = [c for c in tra.choices_of(s) if (c.action or "") == action]
-        if not matching:
-            raise EngineError(
-                f"strategy picks action {action!r} in state {states[s]}, "
-                "which has no such choice in the exported transitions"
-            )
-        if len(matching) > 1:
-            raise AmbiguousAction(
-                f"action {action!r} labels {len(matching)} choices of state {states[s]}"
-            )
-        s = matching[0].likeliest()
-        if s in seen:
-            raise EngineError(f"the strategy loops back to state {states[s]} before the goal")
-        seen.add(s)
-        run.append(s)
-    return run
-
-
-def follow_induced(tra: TraFile, initial: int, goal: set[int]) -> list[int]:
-    """State indices from `initial` to a goal in an induced (one choice per state) model."""
-    run = [initial]
-    seen = {initial}
-    s = initial
-    while s not in goal:
-        choices = tra.choices_of(s)
-        if not choices:
-            break
-        s = choices[0].likeliest()
-        if s in seen:
-            break  # a self-loop: PRISM's fix for a deadlock, or no way on
-        seen.add(s)
-        run.append(s)
-    return run
 
 
 def follow_chain(chain: InducedChain, initial: State, goal: Collection[State]) -> list[State]:
