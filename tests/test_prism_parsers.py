@@ -26,10 +26,17 @@ from verifly.engines.prism_parsers import (
     parse_stats,
     parse_strategy,
     parse_strategy_dot,
+    parse_strategy_indices,
     parse_tra,
     parse_witness,
 )
-from verifly.engines.prism_strategy import chain_policy, chain_values, follow_chain, likeliest_run
+from verifly.engines.prism_strategy import (
+    chain_policy,
+    chain_values,
+    follow_chain,
+    follow_indices,
+    likeliest_run,
+)
 from verifly.errors import EngineError, EngineTimeout, EngineUnavailable
 
 FIX = Path(__file__).parent / "fixtures" / "prism"
@@ -92,6 +99,22 @@ def test_strategy_dot_run_is_a_shortest_path() -> None:
     # the action list PRISM printed for the same strategy names the same actions
     actions = parse_strategy(text("actions.log"), ("x", "y", "z"))
     assert all(actions[v] == a for v, a in policy.items())
+
+
+def test_seed_encoding_strategy_by_choice_index() -> None:
+    # Every move is [change_pos]: the strategy is read as choice indices into the .tra.
+    assert parse_result(text("seed.log")) == bfs_length(BLOCKED, START, GOAL)
+    names, states = parse_states_file(text("seed.sta"))
+    assert names == ("step", "x_pos", "y_pos", "z_pos")
+    labels = parse_labels_file(text("seed.lab"))
+    [init] = labels["init"]
+    choice = parse_strategy_indices(text("seed.strat.idx"))
+    run = follow_indices(choice, parse_tra(text("seed.tra")), init, labels["goal"])
+    points = [states[i][1:] for i in run]
+    assert points[0] == START and points[-1] == GOAL
+    moved = [p for p, q in zip(points, points[1:], strict=False) if p != q] + [GOAL]
+    assert len(moved) - 1 == bfs_length(BLOCKED, START, GOAL) and unit_moves(moved)
+    assert not any(BLOCKED[p] for p in points)
 
 
 def test_witness_path() -> None:

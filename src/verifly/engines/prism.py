@@ -53,6 +53,7 @@ from verifly.engines.prism_parsers import (  # noqa: F401  (re-exported for call
     parse_stats,
     parse_strategy,
     parse_strategy_dot,
+    parse_strategy_indices,
     parse_tra,
     parse_warnings,
     parse_witness,
@@ -62,6 +63,7 @@ from verifly.engines.prism_strategy import (  # noqa: F401
     chain_policy,
     chain_values,
     follow_chain,
+    follow_indices,
     likeliest_run,
 )
 from verifly.errors import EngineError, EngineTimeout, EngineUnavailable
@@ -200,10 +202,24 @@ class PrismEngine(Engine):
             cmd += ["-timeout", str(max(1, int(timeout * 0.9) - 1))]
         return cmd
 
+    @staticmethod
+    def shared_action(model: PrismModel) -> bool:
+        """Whether every move has one action (the seed's `[change_pos]`): then PRISM's
+        export by action cannot tell the moves apart, and choice indices are used."""
+        return len(set(model.move_actions)) == 1
+
     def command(self, model: PrismModel, workdir: Path, timeout: float | None = None) -> list[str]:
         """The PRISM command line `solve` runs in strategy mode for this model."""
         del workdir  # PRISM runs in the work folder; every file name is relative to it
         n = model.name
+        if self.shared_action(model):
+            # One engine (explicit) for the strategy and the exported files, so that the
+            # choice indices of the one are those of the other.
+            return self._base(timeout) + [
+                f"{n}.pm", f"{n}.props", "-prop", "1", "-explicit",
+                "-exportstrat", f"{n}.strat.idx:type=indices", "-exporttrans", f"{n}.tra",
+                "-exportstates", f"{n}.sta", "-exportlabels", f"{n}.lab", *self.extra_args,
+            ]  # fmt: skip
         return self._base(timeout) + [
             # PRISM's default engine builds first (it checks initial values against the
             # ranges, which `-explicit` does not), then switches to explicit for the strategy.
@@ -274,7 +290,18 @@ class PrismEngine(Engine):
         stats = parse_stats(run.output)
         notes = list(stats.warnings)
         run_vals: list[dict[str, int]] = []
-        if math.isfinite(values[0].value) and values[0].value > 0:
+        if math.isfinite(values[0].value) and values[0].value > 0 and self.shared_action(model):
+            names, states = parse_states_file(_read(workdir / f"{model.name}.sta"))
+            labels = parse_labels_file(_read(workdir / f"{model.name}.lab"))
+            i0, goal_idx = _initial_and_goal(labels, model)
+            choice = parse_strategy_indices(_read(workdir / f"{model.name}.strat.idx"))
+            tra = parse_tra(_read(workdir / f"{model.name}.tra"))
+            run_idx = follow_indices(choice, tra, i0, goal_idx)
+            if run_idx[-1] in goal_idx:
+                run_vals = [dict(zip(names, states[i], strict=True)) for i in run_idx]
+            else:
+                notes.append("the strategy does not reach the goal from the initial state")
+        elif math.isfinite(values[0].value) and values[0].value > 0:
             names, chain, init, goal = self._exports(model, workdir, stats)
             states = follow_chain(chain, init, goal)
             if states[-1] in goal:

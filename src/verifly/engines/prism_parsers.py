@@ -421,3 +421,24 @@ def parse_strategy_dot(text: str) -> InducedChain:
     if missing:
         raise EngineError(f"strategy dot file: edges to undeclared states {sorted(missing)[:5]}")
     return InducedChain(states, edges)
+
+
+def parse_strategy_indices(text: str) -> dict[int, int]:
+    """`-exportstrat F:type=indices`: `i=k` per state, the strategy's choice index `k` in
+    state `i` (explicit engine numbering, as in the `.tra` of the same run). States
+    without a choice (`-1`, `?`) are left out."""
+    out: dict[int, int] = {}
+    for n, line in enumerate(text.splitlines(), start=1):
+        s = line.strip()
+        if not s or s.startswith("#"):
+            continue
+        left, sep, right = s.partition("=")
+        if not sep or not left.strip().isdigit():
+            raise EngineError(f"strategy indices line {n}: expected 'i=k', got {s!r}")
+        try:
+            k = int(right)
+        except ValueError:
+            continue
+        if k >= 0:
+            out[int(left)] = k
+    return out

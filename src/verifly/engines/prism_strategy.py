@@ -12,11 +12,11 @@ from __future__ import annotations
 
 import heapq
 import math
-from collections.abc import Collection
+from collections.abc import Collection, Mapping
 
 import numpy as np
 
-from verifly.engines.prism_parsers import InducedChain, State
+from verifly.engines.prism_parsers import InducedChain, State, TraFile
 from verifly.errors import EngineError
 
 
@@ -149,3 +149,22 @@ def likeliest_run(
     while run[-1] != src:
         run.append(prev[run[-1]])
     return [chain.states[i] for i in reversed(run)]
+
+
+def follow_indices(
+    choice: Mapping[int, int], tra: TraFile, initial: int, goal: Collection[int]
+) -> list[int]:
+    """State indices from `initial` to a goal, taking the strategy's choice index in each
+    state and that choice's likeliest successor (for models whose moves share one action,
+    where an action cannot say which choice was meant)."""
+    run, seen, s = [initial], {initial}, initial
+    while s not in goal and s in choice:
+        matching = [c for c in tra.choices_of(s) if c.index == choice[s]]
+        if not matching:
+            raise EngineError(f"the strategy picks choice {choice[s]} of state {s}, which has none")
+        s = matching[0].likeliest()
+        if s in seen:
+            break
+        seen.add(s)
+        run.append(s)
+    return run
