@@ -100,8 +100,11 @@ def test_plan_with_the_prism_engine(
     assert prism["engine"] == "prism"
     assert prism["path"][0] == storm["path"][0] and prism["path"][-1] == storm["path"][-1]
     if "pmax" in storm and storm.get("policy"):
-        # policies: the optimum (Pmax) agrees; each plan's likeliest run is as long
+        # policies: the optimum, the policy's own probability and expected moves agree;
+        # each plan's likeliest run is as long
         assert close(prism["pmax"], storm["pmax"])
+        assert close(prism["value"], storm["value"])
+        assert close(prism["expected_moves"], storm["expected_moves"])
         assert prism["length"] == storm["length"]
         assert prism["policy"]
     else:

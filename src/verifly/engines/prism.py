@@ -355,46 +355,19 @@ class PrismEngine(Engine):
         return values[0].value, _precision(values[0], method), parse_stats(run.output)
 
     def solve_policy(self, model: PrismModel, *, workdir: Path, timeout: float) -> dict[str, Any]:
-        """PRISM's strategy for `Pmax=? [ F "goal" ]` in every state it reaches.
+        """Max probability of the goal, then fewest expected moves, both by PRISM (see
+        `verifly.engines.prism_policy`); the strategy in every state it reaches."""
+        from verifly.engines.prism_policy import solve_policy
 
-        The value is PRISM's sound interval iteration; the strategy comes from a run with
-        value iteration at epsilon 1e-10 (PRISM builds no strategy with interval
-        iteration), and the probability and expected moves reported are that strategy's
-        own, solved on its induced chain. The path is the chain's likeliest run.
-        """
-        t0 = time.monotonic()
+        self._require()
         workdir = Path(workdir)
-        pmax, precision, _ = self.value(model, workdir=workdir, timeout=timeout,
-                                        method="intervaliter")  # fmt: skip
-        left = timeout - (time.monotonic() - t0)
-        if left <= 1:
-            raise EngineTimeout(f"no time left for PRISM's strategy (model {model.name}.pm)")
-        strat = self._tight()
-        run = strat._go(strat.command(model, workdir, left), model, workdir, left,
-                        log="prism-strategy.log")  # fmt: skip
-        stats = parse_stats(run.output)
-        names, chain, init, goal = self._exports(model, workdir, stats)
-        labels = parse_labels_file(_read(workdir / f"{model.name}.lab"))
-        _, states = parse_states_file(_read(workdir / f"{model.name}.sta"))
-        crash = {states[i] for i in labels.get("crash", set())}
-        prob, moves = chain_values(chain, init, goal, crash)
-        policy = [(dict(zip(names, v, strict=True)), a)
-                  for v, a in chain_policy(chain, goal | crash).items()]  # fmt: skip
-        path = likeliest_run(chain, init, goal, avoid=crash)
-        return {
-            "pmax": pmax,
-            "probability": prob,
-            "expected_moves": moves,
-            "policy": policy,
-            "run": [dict(zip(names, v, strict=True)) for v in path],
-            "run_reaches_goal": bool(path) and path[-1] in goal,
-            "states": stats.states,
-            "transitions": stats.transitions,
-            "choices": stats.choices or 0,
-            "kept_choices": len(policy),
-            "timings": {"total": time.monotonic() - t0},
-            "precision": f"PRISM {precision}; strategy from value iteration (epsilon 1e-10)",
-        }
+        model.write(workdir)
+
+        def prism(args: list[str], log: str, left: float) -> str:
+            cmd = self._base(left) + [*args, *self.extra_args]
+            return self._go(cmd, model, workdir, left, log=log).output
+
+        return solve_policy(model, workdir, timeout, prism)
 
     def _solve_witness(self, model: PrismModel, workdir: Path, timeout: float) -> EngineResult:
         names: tuple[str, ...] = tuple(model.variables)
