@@ -57,6 +57,12 @@ def _in_ci() -> bool:
 
 
 @pytest.fixture(scope="session")
+def prism_must_run() -> bool:
+    """Whether PRISM has to run here: in CI, with the shared PRISM build present."""
+    return _in_ci() and SHARED_PRISM.exists()
+
+
+@pytest.fixture(scope="session")
 def prism_exe() -> str:
     """The PRISM executable that runs here (``prism -version`` answered)."""
     from verifly.engines.prism import PrismEngine
@@ -67,7 +73,7 @@ def prism_exe() -> str:
         assert exe is not None
         return exe
     reason = f"PRISM cannot run here: {why}"
-    if _in_ci() and SHARED_PRISM.exists():
+    if _in_ci() and SHARED_PRISM.exists():  # as prism_must_run
         pytest.fail(f"CI has PRISM at {SHARED_PRISM} but a prism test could not use it: {why}")
     pytest.skip(reason)
 

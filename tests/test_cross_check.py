@@ -3,7 +3,8 @@
 The bundled `demo` is deterministic (a fewest-moves path): every method must give the
 same integer. The bundled `wind` is probabilistic: the sound value must lie within the
 stated precision (1e-6 relative) of the exact rational value. PRISM joins in where it
-runs; here it is usually absent, and the report must say so rather than fail.
+runs (in CI it must: `tests/test_prism_scenarios.py` checks every bundled scenario);
+where it is absent the report must say so rather than fail.
 """
 
 from __future__ import annotations
@@ -34,7 +35,7 @@ def _values(xc: dict) -> dict[str, float | None]:
     return {m["method"]: m["value"] for m in xc["methods"]}
 
 
-def test_demo_all_methods_equal(capsys: pytest.CaptureFixture[str]) -> None:
+def test_demo_all_methods_equal(capsys: pytest.CaptureFixture[str], prism_must_run: bool) -> None:
     code, out, wall = _run(capsys, "demo")
     xc = out["cross_check"]
     v = _values(xc)
@@ -45,6 +46,8 @@ def test_demo_all_methods_equal(capsys: pytest.CaptureFixture[str]) -> None:
     assert exact["exact"] == "39"
     prism_ok = PrismEngine().available()[0]
     assert (v["prism"] is not None) == prism_ok
+    if prism_must_run:
+        assert prism_ok, "CI has PRISM: the cross-check must run it"
     if prism_ok:
         assert v["prism"] == 39.0
     print(

@@ -82,5 +82,5 @@ def test_prism_exact_equals_storm_exact(name: str, tmp_path: Path, needs_prism: 
     got, note, _ = PrismEngine(needs_prism).value(
         scenario_model(sc), workdir=tmp_path, timeout=300, method="exact"
     )
-    assert note == "exact: exact" and want is not None
+    assert note == "exact rational arithmetic" and want is not None
     assert abs(got - want) <= 1e-12

@@ -345,7 +345,11 @@ class PrismEngine(Engine):
         self._require()
         workdir = Path(workdir)
         model.write(workdir)
-        flags = {"default": [], "intervaliter": ["-intervaliter"], "exact": ["-exact"]}[method]
+        flags = {
+            "default": [],
+            "intervaliter": ["-intervaliter", "-epsilon", "1e-10"],
+            "exact": ["-exact"],
+        }[method]
         cmd = self._base(timeout) + [f"{model.name}.pm", f"{model.name}.props", "-prop", "1",
                                      *flags, *self.extra_args]  # fmt: skip
         run = self._go(cmd, model, workdir, timeout, log=f"prism-{method}.log")
@@ -422,9 +426,18 @@ def _timings(stats: PrismStats, total: float) -> dict[str, float]:
     return timings
 
 
+_METHOD_NAMES = {
+    "intervaliter": "interval iteration (sound), epsilon 1e-10",
+    "exact": "exact rational arithmetic",
+}
+
+
 def _precision(value: PrismValue, method: str = "default") -> str:
-    note = value.note or "no accuracy note"
-    return f"{method}: {note}" if method != "default" else note
+    """PRISM's note on the value, with the method that gave it."""
+    note = value.note
+    if method == "default":
+        return note or "value iteration (PRISM's default, not sound)"
+    return _METHOD_NAMES[method] + (f" ({note})" if note and note != "exact" else "")
 
 
 def _last_line(text: str) -> str:
