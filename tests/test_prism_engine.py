@@ -203,3 +203,15 @@ def test_command_line() -> None:
         "corridor.strat.dot:type=dot,reach=true,states=true"
     )
     assert "-exportstates" in cmd and "-exportlabels" in cmd and "-exporttrans" not in cmd
+
+
+def test_cli_without_prism_is_one_line_exit_4(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from verifly.cli.main import main
+
+    monkeypatch.delenv("VERIFLY_PRISM", raising=False)
+    monkeypatch.setenv("PATH", str(tmp_path))
+    code = main(["plan", "demo", "--engine", "prism", "--out", str(tmp_path / "run")])
+    err = capsys.readouterr().err.strip()
+    assert code == 4 and len(err.splitlines()) == 1 and "PRISM not on PATH" in err
