@@ -234,8 +234,10 @@ class PrismEngine(Engine):
         where = f"(model {model_file}; log {model_file.parent / 'prism.log'})"
         out = run.output
         errors = parse_errors(out)
-        if any(e.startswith("Timeout") for e in errors):
-            raise EngineTimeout(f"PRISM timed out: {errors[0]} {where}")
+        timeouts = [e for e in errors if e.startswith("Timeout")]
+        if timeouts:  # "Timeout (after N seconds)." (progress lines may follow: dropped)
+            first = timeouts[0].split(").", 1)[0] + ")."
+            raise EngineTimeout(f"PRISM timed out: {first} {where}")
         if "OutOfMemoryError" in out:
             raise EngineError(
                 f"PRISM ran out of Java memory (-javamaxmem {self.java_max_mem}; raise it "
