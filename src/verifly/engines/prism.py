@@ -8,14 +8,16 @@ followed by `verifly.engines.prism_strategy`.
 
 Two modes:
 
-* ``"strategy"`` (default): check the objective and export
-  the strategy as the induced model of the states it reaches
+* ``"strategy"`` (default): check the objective and export the strategy as the
+  induced model of the states it reaches
   (``-exportstrat NAME.strat.dot:type=dot,reach=true,states=true``), plus the states
   (``.sta``) and labels (``.lab``) to know the goal. The run is the likeliest path of
   the induced chain from the initial state to a goal state (for a deterministic model:
-  the strategy's one run). `solve_policy` returns the strategy in every state it
-  reaches, for the wind and other-drone models; the value is PRISM's sound one
-  (``-intervaliter``, a second run, since PRISM exports no strategy from it).
+  the strategy's one run). A model whose moves share one action (the seed encoding) is
+  followed by choice index instead (``-explicit``, ``type=indices``, ``-exporttrans``).
+  A probability's value is PRISM's sound interval iteration (a run of its own: PRISM
+  builds no strategy with it). `solve_policy` gives the lexicographic policy of the
+  wind and other-drone models (`verifly.engines.prism_policy`).
 * ``"witness"``: the seed's approach (seed sections 5.2, 5.3): check
   ``A [ G !"goal" ]``; when false PRISM prints a path after ``Counterexample/witness``,
   one state per line. It is a path, not an optimal one; its value is its number of moves.
@@ -57,6 +59,7 @@ from verifly.engines.prism_parsers import (  # noqa: F401  (re-exported for call
     parse_tra,
     parse_warnings,
     parse_witness,
+    read_export,
     tail,
 )
 from verifly.engines.prism_strategy import (  # noqa: F401
@@ -293,11 +296,11 @@ class PrismEngine(Engine):
         notes = list(stats.warnings)
         run_vals: list[dict[str, int]] = []
         if math.isfinite(values[0].value) and values[0].value > 0 and self.shared_action(model):
-            names, states = parse_states_file(_read(workdir / f"{model.name}.sta"))
-            labels = parse_labels_file(_read(workdir / f"{model.name}.lab"))
+            names, states = parse_states_file(read_export(workdir / f"{model.name}.sta"))
+            labels = parse_labels_file(read_export(workdir / f"{model.name}.lab"))
             i0, goal_idx = _initial_and_goal(labels, model)
-            choice = parse_strategy_indices(_read(workdir / f"{model.name}.strat.idx"))
-            tra = parse_tra(_read(workdir / f"{model.name}.tra"))
+            choice = parse_strategy_indices(read_export(workdir / f"{model.name}.strat.idx"))
+            tra = parse_tra(read_export(workdir / f"{model.name}.tra"))
             run_idx = follow_indices(choice, tra, i0, goal_idx)
             if run_idx[-1] in goal_idx:
                 run_vals = [dict(zip(names, states[i], strict=True)) for i in run_idx]
@@ -331,12 +334,12 @@ class PrismEngine(Engine):
         self, model: PrismModel, workdir: Path, stats: PrismStats
     ) -> tuple[tuple[str, ...], InducedChain, State, set[State]]:
         """Variable names, the strategy's induced chain, the initial and goal states."""
-        names, states = parse_states_file(_read(workdir / f"{model.name}.sta"))
+        names, states = parse_states_file(read_export(workdir / f"{model.name}.sta"))
         if stats.variables and tuple(stats.variables) != names:
             raise EngineError(f"PRISM's variables {stats.variables} differ from {names}")
-        labels = parse_labels_file(_read(workdir / f"{model.name}.lab"))
+        labels = parse_labels_file(read_export(workdir / f"{model.name}.lab"))
         init_idx, goal_idx = _initial_and_goal(labels, model)
-        chain = parse_strategy_dot(_read(workdir / f"{model.name}.strat.dot"))
+        chain = parse_strategy_dot(read_export(workdir / f"{model.name}.strat.dot"))
         return names, chain, states[init_idx], {states[i] for i in goal_idx}
 
     def value(
@@ -456,13 +459,6 @@ def _kill_group(proc: subprocess.Popen[str]) -> None:
         os.killpg(proc.pid, signal.SIGKILL)
     except (ProcessLookupError, PermissionError):
         proc.kill()
-
-
-def _read(path: Path) -> str:
-    try:
-        return path.read_text(encoding="utf-8", errors="replace")
-    except FileNotFoundError:
-        raise EngineError(f"PRISM did not write {path.name} in {path.parent}") from None
 
 
 def _initial_and_goal(labels: Mapping[str, set[int]], model: PrismModel) -> tuple[int, set[int]]:

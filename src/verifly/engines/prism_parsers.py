@@ -24,6 +24,7 @@ import re
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from fractions import Fraction
+from pathlib import Path
 
 from verifly.errors import EngineError
 
@@ -442,3 +443,11 @@ def parse_strategy_indices(text: str) -> dict[int, int]:
         if k >= 0:
             out[int(left)] = k
     return out
+
+
+def read_export(path: Path) -> str:
+    """A file PRISM was asked to export; `EngineError` naming it if PRISM did not write it."""
+    try:
+        return path.read_text(encoding="utf-8", errors="replace")
+    except FileNotFoundError:
+        raise EngineError(f"PRISM did not write {path.name} in {path.parent}") from None

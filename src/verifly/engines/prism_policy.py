@@ -38,6 +38,7 @@ from verifly.engines.prism_parsers import (
     parse_stats,
     parse_strategy_indices,
     parse_tra,
+    read_export,
 )
 from verifly.engines.prism_strategy import chain_values, likeliest_run
 from verifly.errors import EngineError, EngineTimeout
@@ -56,13 +57,6 @@ def rewarded_actions(text: str, structure: str = "moves") -> set[str]:
     if any(g.strip() != "true" or v.strip() != "1" for _, g, v in items):
         raise EngineError(f'rewards "{structure}": only "[a] true : 1" items are supported')
     return {a for a, _, _ in items}
-
-
-def _read(path: Path) -> str:
-    try:
-        return path.read_text(encoding="utf-8", errors="replace")
-    except FileNotFoundError:
-        raise EngineError(f"PRISM did not write {path.name} in {path.parent}") from None
 
 
 def solve_policy(model: PrismModel, workdir: Path, timeout: float, prism: Runner) -> dict[str, Any]:
@@ -84,10 +78,10 @@ def solve_policy(model: PrismModel, workdir: Path, timeout: float, prism: Runner
     if not values:
         raise EngineError(f"PRISM printed no 'Result:' line (model {workdir / n}.pm)")
     stats = parse_stats(log)
-    names, states = parse_states_file(_read(workdir / f"{n}.sta"))
-    labels = parse_labels_file(_read(workdir / f"{n}.lab"))
-    tra = parse_tra(_read(workdir / f"{n}.tra"))
-    v = np.array([float(x) for x in _read(workdir / f"{n}.vec").split()])
+    names, states = parse_states_file(read_export(workdir / f"{n}.sta"))
+    labels = parse_labels_file(read_export(workdir / f"{n}.lab"))
+    tra = parse_tra(read_export(workdir / f"{n}.tra"))
+    v = np.array([float(x) for x in read_export(workdir / f"{n}.vec").split()])
     if len(v) != len(states):
         raise EngineError(f"{n}.vec has {len(v)} values for {len(states)} states")
     [init] = labels.get("init", {None})  # type: ignore[arg-type]
@@ -100,7 +94,7 @@ def solve_policy(model: PrismModel, workdir: Path, timeout: float, prism: Runner
                   "-importlabels", f"{n}.sub.lab", "-importtransrewards", f"{n}.sub.trew",
                   "-mdp", "-pf", 'Rmin=? [ F "stop" ]',
                   "-exportstrat", f"{n}.sub.idx:type=indices"], "prism-moves.log", left())  # fmt: skip
-    choice = parse_strategy_indices(_read(workdir / f"{n}.sub.idx"))
+    choice = parse_strategy_indices(read_export(workdir / f"{n}.sub.idx"))
     chain = _induced(sub, choice, states, stop)
     s0 = states[init]
     goal_states = {states[i] for i in goal}

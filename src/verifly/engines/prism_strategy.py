@@ -6,6 +6,11 @@ valuation and each edge by its probability and action: the strategy's choice in 
 state it can reach, and where that choice leads. The run is the likeliest path from the
 initial state to a goal state; the policy is the action in every state; the induced
 chain also gives the strategy's own probability of the goal and its expected moves.
+
+Where every move carries one action (the seed encoding's `[change_pos]`), the dot export
+cannot say which choice the strategy took (PRISM induces by action), so the strategy is
+read as choice indices (`type=indices`) and followed through the `.tra` of the same run
+(`follow_indices`).
 """
 
 from __future__ import annotations
