@@ -11,13 +11,19 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from verifly.crosscheck import cross_check, scenario_model
+from verifly.crosscheck import _storm as storm_value
+from verifly.crosscheck import scenario_model
+from verifly.engines.base import PrismModel
 from verifly.engines.prism import PrismEngine
 from verifly.model.probabilities import distribution, exact, prob_text
 from verifly.model.stochastic import build_wind_model
 from verifly.scenario import load_scenario
 from verifly.scenarios import resolve
-from verifly.world import Grid, World
+from verifly.world import Box, Grid, World
+
+
+def _storm_exact(path: Path, objective: str) -> float:
+    return storm_value(path, objective, True)[0]
 
 
 def test_prob_text_is_exact_and_short() -> None:
@@ -74,13 +80,24 @@ def test_wind_with_thirds() -> None:
     assert "0.075 :" in text and all(s == 1 for s in command_sums(text))
 
 
+def _small_wind() -> PrismModel:
+    grid = Grid(100.0, (0.0, 0.0, 0.0), (6, 5, 1))
+    world = World(grid, (0.0, 0.0, 0.0), (500.0, 400.0, 0.0))
+    world.add_object(Box((200.0, 0.0, 0.0), (200.0, 200.0, 0.0)))
+    return build_wind_model(world, success=0.7)  # drifts of 0.15 each side
+
+
 @pytest.mark.prism
-@pytest.mark.parametrize("name", ["wind", "prob_drone"])
+@pytest.mark.parametrize("name", ["small wind", "prob_drone"])
 def test_prism_exact_equals_storm_exact(name: str, tmp_path: Path, needs_prism: str) -> None:
-    sc = load_scenario(resolve(name))
-    want = cross_check(sc, workdir=tmp_path / "xc", prism=False).value("storm-exact")
-    got, note, _ = PrismEngine(needs_prism).value(
-        scenario_model(sc), workdir=tmp_path, timeout=300, method="exact"
-    )
-    assert note == "exact rational arithmetic" and want is not None
+    """`-exact` accepts the models (a float artefact would be refused) with Storm's exact
+    value. The bundled `wind` takes PRISM's exact engine two minutes: a smaller one here,
+    the bundled one in `test_prism_scenarios` by interval iteration."""
+    bundled = name == "prob_drone"
+    model = scenario_model(load_scenario(resolve(name))) if bundled else _small_wind()
+    model.write(tmp_path / "storm")
+    want = _storm_exact(tmp_path / "storm" / f"{model.name}.pm", model.objective)
+    got, note, _ = PrismEngine(needs_prism).value(model, workdir=tmp_path, timeout=300,
+                                                  method="exact")  # fmt: skip
+    assert note == "exact rational arithmetic"
     assert abs(got - want) <= 1e-12

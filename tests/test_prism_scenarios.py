@@ -29,6 +29,16 @@ SCENARIOS = bundled_names()
 REL = 1e-6
 
 
+def same_model_as_demo(name: str) -> bool:
+    """`demo_fly` and `demo_fly_behind` plan on the demo's world: the same model text,
+    byte for byte, which the `demo` case runs through PRISM (asserted, not assumed)."""
+    if name not in ("demo_fly", "demo_fly_behind"):
+        return False
+    text = scenario_model(load_scenario(resolve(name))).text
+    assert text == scenario_model(load_scenario(resolve("demo"))).text
+    return True
+
+
 def close(a: float, b: float) -> bool:
     if math.isinf(a) or math.isinf(b):
         return a == b
@@ -36,7 +46,9 @@ def close(a: float, b: float) -> bool:
 
 
 @pytest.mark.parametrize("name", SCENARIOS)
-def test_cross_check_includes_prism(name: str, tmp_path: Path) -> None:
+def test_cross_check_includes_prism(name: str, tmp_path: Path, needs_prism: str) -> None:
+    if same_model_as_demo(name):
+        return
     xc = cross_check(load_scenario(resolve(name)), workdir=tmp_path)
     values = {m.method: m.value for m in xc.methods}
     assert values["prism"] is not None, [m.note for m in xc.methods]
@@ -95,6 +107,8 @@ def _plan(name: str, engine: str, out: Path, capsys: pytest.CaptureFixture[str])
 def test_plan_with_the_prism_engine(
     name: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
+    if same_model_as_demo(name):
+        return
     storm = _plan(name, "storm", tmp_path / "storm", capsys)
     prism = _plan(name, "prism", tmp_path / "prism", capsys)
     assert prism["engine"] == "prism"
