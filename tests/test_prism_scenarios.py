@@ -19,6 +19,7 @@ from verifly.crosscheck import cross_check, scenario_model
 from verifly.engines.prism import PrismEngine, _is_probability
 from verifly.engines.storm import StormEngine
 from verifly.errors import EngineError, EngineTimeout, EngineUnavailable
+from verifly.mission import MissionFeatures, build_mission_check_model, plan_mission
 from verifly.model import build_check_model, build_model
 from verifly.scenario import load_scenario
 from verifly.scenarios import bundled_names, resolve
@@ -82,10 +83,24 @@ def _flat_worlds() -> list:
     return out
 
 
-@pytest.mark.parametrize("kind", ["seed", "new_path", "check", "flat"])
+def _mission_check_models(tmp_path: Path) -> list:
+    """The mission check model (battery, cost areas; known drones) of Storm's plan."""
+    out = []
+    for name in ("battery_costs", "known_drone"):
+        sc = load_scenario(resolve(name))
+        world, features = World.from_scenario(sc), MissionFeatures.from_scenario(sc)
+        plan = plan_mission(world, features, engine=StormEngine(), workdir=tmp_path / name)
+        out.append(build_mission_check_model(world, features, plan.path, plan.waits,
+                                             name=f"{name}_check"))  # fmt: skip
+    return out
+
+
+@pytest.mark.parametrize("kind", ["seed", "new_path", "check", "flat", "mission_check"])
 def test_other_model_kinds_open_in_prism(kind: str, tmp_path: Path, needs_prism: str) -> None:
     if kind == "flat":
         models = [build_model(w, name=f"flat{i}") for i, w in enumerate(_flat_worlds())]
+    elif kind == "mission_check":
+        models = _mission_check_models(tmp_path)
     else:
         models = [_demo_models()[["seed", "new_path", "check"].index(kind)]]
     prism = PrismEngine(needs_prism)

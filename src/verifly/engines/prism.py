@@ -195,10 +195,14 @@ class PrismEngine(Engine):
             raise
         return _Run(out or "", proc.returncode, time.perf_counter() - start)
 
+    def _memory(self) -> str | None:
+        """The Java heap: $PRISM_JAVAMAXMEM (PRISM's own variable) if set, else ours."""
+        return os.environ.get("PRISM_JAVAMAXMEM") or self.java_max_mem
+
     def _base(self, timeout: float | None = None) -> list[str]:
         cmd = [self._require()]
-        if self.java_max_mem:
-            cmd += ["-javamaxmem", self.java_max_mem]
+        if self._memory():
+            cmd += ["-javamaxmem", self._memory()]
         if timeout is not None:
             # PRISM's own time-out, a little before verifly's kill, so that the usual
             # end of a slow run is PRISM's "Error: Timeout" with its log.
@@ -243,8 +247,8 @@ class PrismEngine(Engine):
             raise EngineTimeout(f"PRISM timed out: {first} {where}")
         if "OutOfMemoryError" in out:
             raise EngineError(
-                f"PRISM ran out of Java memory (-javamaxmem {self.java_max_mem}; raise it "
-                f"with planning.prism_memory or use Storm) {where}"
+                f"PRISM ran out of Java memory (-javamaxmem {self._memory() or 'default'}; "
+                f"raise it with PRISM_JAVAMAXMEM, e.g. 8g, or use Storm) {where}"
             )
         if run.returncode == 127 or re.search(r"java: (command )?not found|/java: No such", out):
             raise EngineUnavailable(
