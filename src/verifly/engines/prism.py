@@ -107,7 +107,7 @@ class PrismEngine(Engine):
         executable: str | None = None,
         *,
         mode: Mode = "strategy",
-        java_max_mem: str | None = "4g",
+        java_max_mem: str | None = None,
         extra_args: Sequence[str] = (),
         version_timeout: float = 30.0,
     ) -> None:
@@ -195,14 +195,14 @@ class PrismEngine(Engine):
             raise
         return _Run(out or "", proc.returncode, time.perf_counter() - start)
 
-    def _memory(self) -> str | None:
-        """The Java heap: $PRISM_JAVAMAXMEM (PRISM's own variable) if set, else ours."""
-        return os.environ.get("PRISM_JAVAMAXMEM") or self.java_max_mem
+    def _memory(self) -> str:
+        """The Java heap: as given, else $PRISM_JAVAMAXMEM (PRISM's own), else 4g (PRISM's
+        default of 1g is too little for the demo's seed encoding)."""
+        return self.java_max_mem or os.environ.get("PRISM_JAVAMAXMEM") or "4g"
 
     def _base(self, timeout: float | None = None) -> list[str]:
         cmd = [self._require()]
-        if self._memory():
-            cmd += ["-javamaxmem", self._memory()]
+        cmd += ["-javamaxmem", self._memory()]
         if timeout is not None:
             # PRISM's own time-out, a little before verifly's kill, so that the usual
             # end of a slow run is PRISM's "Error: Timeout" with its log.
@@ -247,7 +247,7 @@ class PrismEngine(Engine):
             raise EngineTimeout(f"PRISM timed out: {first} {where}")
         if "OutOfMemoryError" in out:
             raise EngineError(
-                f"PRISM ran out of Java memory (-javamaxmem {self._memory() or 'default'}; "
+                f"PRISM ran out of Java memory (-javamaxmem {self._memory()}; "
                 f"raise it with PRISM_JAVAMAXMEM, e.g. 8g, or use Storm) {where}"
             )
         if run.returncode == 127 or re.search(r"java: (command )?not found|/java: No such", out):
