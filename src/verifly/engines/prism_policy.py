@@ -84,7 +84,10 @@ def solve_policy(model: PrismModel, workdir: Path, timeout: float, prism: Runner
     v = np.array([float(x) for x in read_export(workdir / f"{n}.vec").split()])
     if len(v) != len(states):
         raise EngineError(f"{n}.vec has {len(v)} values for {len(states)} states")
-    [init] = labels.get("init", {None})  # type: ignore[arg-type]
+    inits = labels.get("init", set())
+    if len(inits) != 1:
+        raise EngineError(f"expected one initial state, PRISM reports {len(inits)} ({n}.lab)")
+    [init] = inits
     goal, crash = labels.get("goal", set()), labels.get("crash", set())
     stop = goal | crash | set(np.flatnonzero(v == 0.0).tolist())
     paid = rewarded_actions(model.text)
