@@ -367,6 +367,22 @@ def plan_mission(
             timeout=timeout,
         )
         return MissionPlan.from_plan(plan, start_step=start_step)
+    if encoding in ("auto", "explicit") and explicit_applies(features, engine):
+        return _plan_mission_explicit(
+            world,
+            features,
+            start=start,
+            battery_level=battery_level,
+            start_step=start_step,
+            engine=engine,
+            workdir=Path(workdir),
+            timeout=timeout,
+        )
+    if encoding == "explicit":
+        raise InputError(
+            f"the explicit encoding has no {', '.join(features.names)} with engine "
+            f"{engine.name}; use the lean encoding"
+        )
     if encoding == "auto":
         encoding = "lean"  # the mission parts exist in the lean text encoding only
     if encoding != "lean":
@@ -477,6 +493,131 @@ def plan_mission(
         times=tuple(times),
         time_steps=steps,
         battery_left=battery_left,
+        probability=1.0,
+        expected_moves=float(len(path) - 1),
+        **common,
+    )
+
+
+# -- the explicit route: Storm on numpy-built models --------------------------------------
+
+
+def explicit_applies(features: MissionFeatures, engine: Engine) -> bool:
+    """Whether the mission goes to Storm as a numpy-built model (`storm_explicit_mission`).
+
+    Battery and cost areas do; known drones keep the text route (their time-expanded
+    model is not built explicitly yet). Only a real Storm engine qualifies (as for
+    `planner.auto_encoding`: a wrapper keeps every call going through its `solve`).
+    """
+    from verifly.planner import auto_encoding
+
+    return not features.known_drones and auto_encoding(engine) == "explicit"
+
+
+def _plan_mission_explicit(
+    world: World,
+    features: MissionFeatures,
+    *,
+    start: Index3 | None,
+    battery_level: int | None,
+    start_step: int,
+    engine: Engine,
+    workdir: Path,
+    timeout: float,
+) -> MissionPlan:
+    """`plan_mission` on the battery-free weighted grid model (see `storm_explicit_mission`).
+
+    The mission's PRISM text (with the battery and the wait counter) is still written to
+    `workdir`: it is the model a user opens; the explicit one is equivalent (a test).
+    """
+    from verifly.engines.storm_explicit import ExplicitStormEngine
+    from verifly.engines.storm_explicit_mission import solve_costs
+    from verifly.model.explicit_costs import entry_costs
+    from verifly.wavefront import FreeSpace
+
+    clock = _Clock()
+    s = _point(world, world.start_index if start is None else start, "start")
+    goal = world.goal_index
+    level = _level(features, battery_level)
+    model = build_mission_model(
+        world, features, start=s, battery_level=level, start_step=start_step
+    )
+    model_path, _ = model.write(workdir)
+    generate = clock.total()
+    explicit = engine if isinstance(engine, ExplicitStormEngine) else ExplicitStormEngine()
+    space = FreeSpace.from_blocked(world.blocked)
+    areas = cost_areas_of(world, features.cost_areas)
+    cost = entry_costs(space, areas, space.flat(goal))
+    result = solve_costs(explicit, space, cost, s, goal, timeout=clock.left(timeout))
+    t = result.timings
+    timings = {
+        "generate": generate + t.get("bfs", 0.0),
+        "build": t.get("build", 0.0) + t.get("load", 0.0),
+        "check": t.get("check", 0.0) + t.get("check_lower", 0.0) + t.get("run", 0.0),
+        "total": clock.total(),
+    }
+    common: dict[str, Any] = dict(
+        encoding="explicit",
+        kind="mission",
+        start=s,
+        goal=goal,
+        start_step=start_step,
+        battery_capacity=features.battery.capacity if features.battery else None,
+        battery_start=level,
+        features=features.names,
+        engine=result.engine,
+        states=result.states,
+        transitions=result.transitions,
+        timings=timings,
+        model_file=str(model_path),
+    )
+    steps = round(result.value) if result.finite else None
+    battery_note = ""
+    if level is not None and steps is not None:
+        holds = steps <= level
+        battery_note = (
+            f"; battery: drains one unit per step, never recharged, so the product's "
+            f"optimum is the battery-free one ({steps}) when it is <= the charge ({level}): "
+            + ("holds" if holds else "fails, goal out of reach")
+        )
+        result.certificate["battery"] = (
+            f"value {steps} {'<=' if holds else '>'} charge {level}: certified on the "
+            "model without the battery (the battery only drains)"
+        )
+    precision = result.precision + battery_note
+    if steps is None or (level is not None and steps > level):
+        limited = steps is not None
+        message = (
+            f"goal out of reach on the battery: the fastest way takes {steps} steps, the "
+            f"battery has {level} (capacity {features.battery.capacity})"  # type: ignore[union-attr]
+            if limited
+            else result.message or "no safe path to the goal"
+        )
+        return MissionPlan(
+            reachable=False, length=None, path=(), path_ned=(), precision=precision,
+            value=math.inf, message=message, battery_limited=limited, **common,
+        )  # fmt: skip
+    path = tuple(result.path)
+    waits = [0] * len(path)
+    for i in range(1, len(path) - 1):
+        waits[i] = int(cost[space.flat(path[i])]) - 1
+    times = [start_step]
+    for w in waits[:-1]:
+        times.append(times[-1] + w + 1)
+    if times[-1] - start_step != steps:
+        raise EngineError(f"the plan's schedule takes {times[-1] - start_step} steps, not {steps}")
+    return MissionPlan(
+        reachable=True,
+        length=len(path) - 1,
+        path=path,
+        path_ned=tuple(_ned(world, p) for p in path),
+        precision=precision,
+        value=float(steps),
+        message=result.message,
+        waits=tuple(waits),
+        times=tuple(times),
+        time_steps=steps,
+        battery_left=level - steps if level is not None else None,
         probability=1.0,
         expected_moves=float(len(path) - 1),
         **common,

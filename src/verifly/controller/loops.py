@@ -509,6 +509,7 @@ class Checker(Loop):
             battery_level=level,
             start_step=step if self.ctx.mode == "timed" else 0,
             engine=self.ctx.engine,
+            encoding=self.ctx.encoding,
             workdir=self.ctx.model_dir("new_path"),
             timeout=self.ctx.engine_timeout,
         )

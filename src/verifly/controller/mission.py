@@ -319,6 +319,7 @@ def run_mission(
                 state.world.copy(),
                 features,
                 engine=engine,
+                encoding=ctx.encoding,
                 workdir=ctx.model_dir("plan"),
                 timeout=ctx.engine_timeout,
             )

@@ -421,21 +421,25 @@ class ExplicitStormEngine(Engine):
         hi = float(bounded.upper) if bounded.has_upper else math.inf
         ph.done("check")
         path: list[Index3] = []
+        cost = 0.0  # the run's reward: its moves, or its weights (`ExplicitMdp.weights`)
+        reward = mdp.reward if mdp.weights is not None else None
         if math.isfinite(value):
             scheduler = result.get_scheduler()
             state, seen = mdp.start, {mdp.start}
             path.append(mdp.point(state))
             while state != mdp.goal:
                 choice = scheduler.get_choice(state).get_deterministic_choice()
+                if reward is not None:
+                    cost += float(reward[int(mdp.choice_start[state]) + int(choice)])
                 state, _ = mdp.successor(state, choice)
                 if state in seen:
                     raise EngineError(f"Storm's scheduler loops at {mdp.point(state)}")
                 seen.add(state)
                 path.append(mdp.point(state))
         ph.done("run")
-        moves = len(path) - 1
-        # The optimum is an integer (see module docstring): the bounds pin it when they
-        # hold exactly one integer, the path's length.
+        moves = len(path) - 1 if reward is None else round(cost)
+        # The optimum is an integer (see module docstring; integer weights keep it one):
+        # the bounds pin it when they hold exactly one integer, the path's reward.
         value_ok = math.isfinite(value) and moves - 1 < lo <= moves <= hi < moves + 1
         if d is not None:
             value_ok = value_ok and moves == d

@@ -71,6 +71,7 @@ class ExplicitMdp:
     goal: int | None
     exit: int | None = None
     labels: dict[str, np.ndarray] = field(default_factory=dict)
+    weights: np.ndarray | None = None  # reward per choice; None: 1 per move, 0 per STAY
 
     @property
     def states(self) -> int:
@@ -82,6 +83,9 @@ class ExplicitMdp:
 
     @property
     def reward(self) -> np.ndarray:
+        """The reward of every choice: `weights`, or 1 per move and 0 per self-loop."""
+        if self.weights is not None:
+            return np.asarray(self.weights, dtype=np.float64)
         return (self.move != STAY).astype(np.float64)
 
     def state_of(self, index: Index3) -> int | None:
@@ -317,8 +321,7 @@ def _umb_files(
         if name != "init":
             yield f"annotations/aps/{name}/states/values.bin", 0, _bits(states, n).tobytes()
     if rewards and not chain:
-        moves = (mdp.move != STAY).astype(np.float64)
-        yield f"annotations/rewards/{REWARD}/choices/values.bin", 8 * c, iter([moves])
+        yield f"annotations/rewards/{REWARD}/choices/values.bin", 8 * c, iter([mdp.reward])
 
 
 def write_umb(mdp: ExplicitMdp, path: Path, *, rewards: bool = True, chain: bool = False) -> Path:

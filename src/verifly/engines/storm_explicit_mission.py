@@ -1,0 +1,116 @@
+"""Storm on numpy-built mission models: battery and cost areas at the plain route's speed.
+
+What is certified (the plain route's argument, `verifly.engines.storm_explicit`, with
+weights). Let M be the lean grid MDP of the world from the start, every move into
+point q costing `cost(q) = 1 + wait(q)` time steps (`verifly.model.explicit_costs`):
+the mission model of `verifly.mission` without the battery, its wait counter folded
+into the weights (nothing else can happen during the owed `[noop]`s). Its
+`R{"moves"}min=? [ F "goal" ]` at the start is an integer d, the fewest time steps.
+
+1. **Upper bound and the plan (Storm).** Weighted distances from the start (ds) and to
+   the goal (dg) by a bucketed Dijkstra only choose the corridor C = {ds + dg = d}
+   (near one cheapest path where it is large). Storm computes Rmin with its sound
+   interval iteration on the sub-MDP of C and its scheduler; the bounds must hold d
+   and no other integer, and the scheduler's run must cost d. Its choices are M's.
+2. **Lower bound (numpy, not Storm).** phi = min(dg, d) satisfies phi(goal) = 0,
+   phi(start) = d and phi(x) <= phi(y) + cost(y) on every move x -> y between free
+   points (`weighted_potential_ok`, one vectorised pass): every path costs >= d.
+
+If a check fails the whole reachable M goes to Storm, fully Storm-certified.
+
+**The battery.** It only drains: one unit per time step, never recharged, and nothing
+else depends on the charge. A run of the product model (M times the charge) is a run of
+M with the same steps, and a run of M with T steps is a run of the product exactly when
+T <= the charge at the start (at step k the charge is level - (k - 1) >= 1). So the
+product's optimum is M's optimum d when d <= level, and infinite otherwise: the
+battery is the bound `value <= level`, checked on M, without the product blow-up. The
+certificate says so (`battery`).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from verifly.engines.storm_explicit import ExplicitResult, ExplicitStormEngine, _Phases, tube
+from verifly.model.explicit import STAY, ExplicitMdp, build, reachable_mask
+from verifly.model.explicit_costs import weighted_distances, weighted_potential_ok
+from verifly.wavefront import UNREACHED, FreeSpace
+from verifly.world import Index3
+
+
+def with_weights(mdp: ExplicitMdp, cost: np.ndarray) -> ExplicitMdp:
+    """`mdp` with each move's reward the entry cost of its target (self-loops 0)."""
+    w = np.zeros(mdp.choices, dtype=np.float64)
+    moves = mdp.move != STAY
+    w[moves] = cost[mdp.cells[mdp.target[moves]]]
+    mdp.weights = w
+    return mdp
+
+
+def _cheapest_path(space: FreeSpace, cost: np.ndarray, dg: np.ndarray, s: int) -> list[int]:
+    """Flats of one cheapest path from `s`: always into a neighbour y with dg[y] + cost[y] = dg."""
+    path, here = [s], s
+    while dg[here] > 0:
+        nbs = here + space.offsets
+        ok = (dg[nbs] != UNREACHED) & (dg[nbs] + cost[nbs] == dg[here])
+        here = int(nbs[int(np.argmax(ok))])
+        path.append(here)
+    return path
+
+
+def solve_costs(
+    engine: ExplicitStormEngine,
+    space: FreeSpace,
+    cost: np.ndarray,
+    s: Index3,
+    g: Index3,
+    *,
+    timeout: float,
+) -> ExplicitResult:
+    """The certified cheapest path from `s` to `g` when entering q costs `cost[q]` steps."""
+    ph = _Phases(timeout)
+    extra: dict[str, Any] = dict(space=space)
+    sf, gf = space.flat(s), space.flat(g)
+    if not (space.free[sf] and space.free[gf]):
+        return ExplicitResult(engine.name, math.inf, [], 0, 0, ph.timings,
+                              message="start or goal inside an obstacle: nothing to check",
+                              **extra)  # fmt: skip
+    dg = weighted_distances(space, gf, cost, backward=True)
+    if dg[sf] == UNREACHED:
+        ph.done("bfs")
+        reach = reachable_mask(space, s, g)
+        return engine._unreachable(space, reach, s, g, ph, extra)
+    d = int(dg[sf])
+    ds = weighted_distances(space, sf, cost, stop=gf)
+    ph.done("bfs")
+    on = (ds != UNREACHED) & (dg != UNREACHED) & (ds + dg == d)
+    scope = "the corridor sub-MDP (points on cheapest paths)"
+    if np.count_nonzero(on) > engine.corridor_cap:
+        path = _cheapest_path(space, cost, dg, sf)
+        on = tube(space, path, on, engine.tube_radius)
+        scope = (
+            "the corridor sub-MDP (points on cheapest paths within "
+            f"{engine.tube_radius} moves of one of them)"
+        )
+    corridor = with_weights(build(space, on, s, g), cost)
+    ph.done("build")
+    out = engine._plan_on(corridor, d, ph, extra, scope=scope)
+    lower_ok = out.certificate.get("value_ok") and weighted_potential_ok(space, cost, dg, sf, gf, d)
+    ph.done("check_lower")
+    if not lower_ok:
+        reach = reachable_mask(space, s, g)
+        full = engine._plan_on(with_weights(build(space, reach, s, g), cost), None, ph, extra,
+                               scope="")  # fmt: skip
+        full.message = f"corridor checks failed for cost {d}; solved on the full model"
+        return full
+    out.certificate.update(
+        lower_bound=d,
+        lower_method="potential",
+        lower_result="phi=min(dg,d) satisfies phi(x) <= phi(y) + cost(y) on every move "
+        "between free points (numpy check, not Storm)",
+    )
+    out.precision += f"; lower bound {d}: weighted potential check (numpy)"
+    return out
