@@ -42,3 +42,6 @@ def battery_costs(capacity: int = 120) -> tuple[World, Scenario]:
     ]
     sc = _scenario(data)
     return World.from_scenario(sc), sc
+
+
+WORLDS = {"battery_costs": battery_costs}

@@ -39,6 +39,10 @@ medians over `--repeat` runs; a method whose first run takes longer than 5 s is 
 repeated, and one that runs past `--limit` is killed and reported as timed out. Ratios
 are to ``bfs`` (``*-replan`` to ``bfs-replan``) of the same world in the same run.
 Results go to `--json` (default `bench/results/run.json`) for comparing runs.
+
+``--mission`` runs the mission-model section instead (issue 13, `bench/mission_bench.py`):
+battery and cost areas, a known drone, a probabilistic patrol drone and wind, each on
+the explicit route beside Storm on the PRISM text of the same model, in the same run.
 """
 
 from __future__ import annotations
@@ -191,6 +195,10 @@ def _timed(fn: Any, repeat: int) -> tuple[list[float], Any]:
 
 def run_case(spec: str, method: str, repeat: int, limit: float) -> dict[str, Any]:
     """One (world, method): medians, model size, path length, certificate, own peak memory."""
+    if spec.startswith("mission:"):
+        from mission_bench import run_mission_case
+
+        return run_mission_case(spec, method, repeat, limit)
     from verifly.engines.storm_explicit import ExplicitStormEngine, free_space
     from verifly.wavefront import FreeSpace, bfs, descend, wavefront_path
 
@@ -423,6 +431,10 @@ def choose(
     cases, notes = [], []
     for spec in worlds:
         methods = wanted or (QUICK_METHODS if quick else PLAN_METHODS + REPLAN_METHODS)
+        if spec.startswith("mission:"):
+            from mission_bench import MISSION_METHODS
+
+            methods = [m for m in (wanted or MISSION_METHODS) if m in MISSION_METHODS]
         big = (
             int(np.prod([int(v) for v in spec.split(":")[0].split("x")])) >= BIG_POINTS
             if "x" in spec
@@ -450,6 +462,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--worlds", default=None, help="comma-separated world specs")
     ap.add_argument("--methods", default=None, help="comma-separated methods (default: all)")
     ap.add_argument("--limit", type=float, default=120.0, help="seconds per planning run")
+    ap.add_argument(
+        "--mission",
+        action="store_true",
+        help="the mission-model section (issue 13): its worlds, explicit beside the text route",
+    )
     ap.add_argument("--case", nargs=2, metavar=("WORLD", "METHOD"), help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     repeat = args.repeat or (3 if args.quick else 5)
@@ -458,6 +475,10 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     default = "demo,demo:wall=1,200x200x50,200x200x50:wall=1,400x400x60,400x400x60:wall=1"
     worlds_arg = args.worlds or ("demo,demo:wall=1" if args.quick else default)
+    if args.mission:
+        from mission_bench import MISSION_WORLDS
+
+        worlds_arg = args.worlds or ",".join(MISSION_WORLDS)
     worlds = [w for w in worlds_arg.split(",") if w]
     wanted = [m for m in args.methods.split(",") if m] if args.methods else None
     cases, notes = choose(worlds, wanted, args.quick)
@@ -465,16 +486,31 @@ def main(argv: list[str] | None = None) -> int:
     for spec, method in cases:
         print(f"... {spec} {method}", file=sys.stderr, flush=True)
         results.append(spawn_case(spec, method, repeat, args.limit))
-    ratios(results)
-    print(table(results))
+    plain = [r for r in results if not r["world"].startswith("mission:")]
+    mission = [r for r in results if r["world"].startswith("mission:")]
+    checked: list[dict[str, Any]] = []
+    if plain:
+        ratios(plain)
+        print(table(plain))
+        checked += targets(plain)
     for note in notes:
         print(f"  {note}")
-    checked = targets(results)
     if checked:
         print("\ntargets (issue 6):")
         for t in checked:
             mark = {True: "met", False: "NOT met", None: "n/a"}[t["met"]]
             print(f"  [{mark}] {t['target']}: {t['got']}")
+    if mission:
+        import mission_bench
+
+        mission_bench.ratios(mission)
+        print("\nmission models (issue 13): explicit route beside Storm on the PRISM text")
+        print(mission_bench.table(mission))
+        done = mission_bench.targets(mission)
+        print("\ntargets (issue 13):")
+        for t in done:
+            print(f"  [{'met' if t['met'] else 'NOT met'}] {t['target']}: {t['got']}")
+        checked += done
     report = {
         "repeat": repeat,
         "limit_s": args.limit,

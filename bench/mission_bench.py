@@ -1,0 +1,148 @@
+"""The mission-model section of `bench/run.py` (issue 13): each world on two routes.
+
+* ``explicit``: verifly's planner as a user runs it (`plan_mission` with
+  `encoding="auto"` and the Storm engine): numpy-built models handed to Storm, the
+  PRISM text still written to the run folder.
+* ``storm-text``: the same planner on the PRISM text of the same model
+  (`encoding="lean"`: Storm parses and builds the text; for wind and the patrol drone
+  `plan_stochastic` on the written model, as before issue 13).
+
+Worlds (`mission_worlds.py`): ``mission:battery_costs`` (demo world, battery 120, a
+cost area across the route), ``mission:known_drone`` (demo world, a drone crossing the
+route at the time the plain plan would be there), ``mission:patrol`` (demo world, a
+probabilistic drone on a 40-point route across the way), ``mission:wind50`` and
+``mission:wind100`` (10 % perpendicular slip, two walls). Ratios are text over explicit
+medians of the same world in the same run.
+"""
+
+from __future__ import annotations
+
+import math
+import resource
+import statistics
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import mission_worlds
+
+MISSION_WORLDS = ["mission:battery_costs", "mission:known_drone", "mission:patrol",
+                  "mission:wind50", "mission:wind100"]  # fmt: skip
+MISSION_METHODS = ["explicit", "storm-text"]
+NO_REPEAT_AFTER = 5.0
+TARGETS = [
+    ("mission:battery_costs", 0.1, "demo world + battery 120 + cost area <= 0.1 s"),
+    ("mission:known_drone", 0.5, "demo world + known drone (time-expanded) <= 0.5 s"),
+    ("mission:patrol", 5.0, "demo world + probabilistic patrol drone (40 points) <= 5 s"),
+    ("mission:wind50", 0.5, "wind 10 % slip, 50^3, two walls <= 0.5 s"),
+    ("mission:wind100", 3.0, "wind 10 % slip, 100^3, two walls <= 3 s"),
+]
+
+
+def make(spec: str) -> tuple[Any, Any]:
+    """(World, Scenario) of a `mission:NAME` spec."""
+    name = spec.removeprefix("mission:")
+    return mission_worlds.WORLDS[name]()
+
+
+def run_mission_case(spec: str, method: str, repeat: int, limit: float) -> dict[str, Any]:
+    """One (mission world, route): medians and what the plan says."""
+    from verifly.engines.storm import StormEngine
+    from verifly.mission import MissionFeatures, plan_mission
+
+    world, scenario = make(spec)
+    features = MissionFeatures.from_scenario(scenario)
+    encoding = "auto" if method == "explicit" else "lean"
+    engine = StormEngine()
+    times: list[float] = []
+    plan: Any = None
+    for i in range(repeat):
+        with tempfile.TemporaryDirectory(prefix="verifly-bench-") as tmp:
+            t = time.perf_counter()
+            plan = plan_mission(world.copy(), features, engine=engine, workdir=Path(tmp),
+                                timeout=limit, encoding=encoding)  # fmt: skip
+            times.append(time.perf_counter() - t)
+        if i == 0 and times[0] > NO_REPEAT_AFTER:
+            break
+    kb = max(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss,
+             resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss)  # fmt: skip
+    out: dict[str, Any] = {
+        "world": spec,
+        "method": method,
+        "shape": list(world.shape),
+        "median_s": statistics.median(times),
+        "runs": times,
+        "states": plan.states,
+        "transitions": plan.transitions,
+        "length": plan.length,
+        "peak_mb": kb / 1024.0,
+        "status": "ok",
+        "precision": plan.precision,
+        "phases": {k: round(float(v), 5) for k, v in plan.timings.items()},
+        "message": plan.message,
+    }
+    for key in ("time_steps", "battery_left", "probability", "pmax", "expected_moves"):
+        v = getattr(plan, key, None)
+        if v is not None:
+            out[key] = v if not isinstance(v, float) or math.isfinite(v) else None
+    return out
+
+
+def ratios(results: list[dict[str, Any]]) -> None:
+    """`x_text` on each explicit row: the text route's median over the explicit one."""
+    by = {(r["world"], r["method"]): r for r in results}
+    for r in results:
+        if r["method"] != "explicit" or r.get("status") != "ok":
+            continue
+        text = by.get((r["world"], "storm-text"))
+        if text and text.get("status") == "ok":
+            r["x_text"] = text["median_s"] / r["median_s"]
+
+
+def _fmt(v: Any, spec: str = "") -> str:
+    if v is None:
+        return "-"
+    return format(v, spec) if spec and isinstance(v, int | float) else str(v)
+
+
+def table(results: list[dict[str, Any]]) -> str:
+    head = ["world", "method", "median s", "runs", "states", "transitions", "steps / P",
+            "peak MB", "text / explicit", "status"]  # fmt: skip
+    rows = [head]
+    for r in results:
+        answer = r.get("time_steps")
+        stochastic = "wind" in r["world"] or "patrol" in r["world"]
+        if stochastic and r.get("probability") is not None:
+            answer = _fmt(r.get("probability"), ".10f")
+        rows.append([
+            r["world"], r["method"], _fmt(r.get("median_s"), ".4f"),
+            _fmt(len(r.get("runs", [])) or None), _fmt(r.get("states"), ","),
+            _fmt(r.get("transitions"), ","), _fmt(answer), _fmt(r.get("peak_mb"), ".0f"),
+            _fmt(r.get("x_text"), ".1f"), r.get("status", ""),
+        ])  # fmt: skip
+    widths = [max(len(str(row[i])) for row in rows) for i in range(len(head))]
+    lines = ["  ".join(str(c).ljust(w) for c, w in zip(row, widths, strict=True)) for row in rows]
+    lines.insert(1, "  ".join("-" * w for w in widths))
+    return "\n".join(lines)
+
+
+def targets(results: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Issue 13's targets against this run's explicit medians."""
+    by = {(r["world"], r["method"]): r for r in results}
+    out = []
+    for world, secs, what in TARGETS:
+        r = by.get((world, "explicit"))
+        if r is None:
+            continue
+        ok = r.get("status") == "ok" and r["median_s"] <= secs
+        got = (
+            f"{r['median_s']:.4f} s" if r.get("status") == "ok" else r.get("status", "not run")
+        )
+        text = by.get((world, "storm-text"))
+        if text is not None:
+            got += "; text route " + (
+                f"{text['median_s']:.2f} s" if text.get("status") == "ok" else text["status"]
+            )
+        out.append({"target": what, "met": ok, "got": got})
+    return out
