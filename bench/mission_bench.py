@@ -136,9 +136,7 @@ def targets(results: list[dict[str, Any]]) -> list[dict[str, Any]]:
         if r is None:
             continue
         ok = r.get("status") == "ok" and r["median_s"] <= secs
-        got = (
-            f"{r['median_s']:.4f} s" if r.get("status") == "ok" else r.get("status", "not run")
-        )
+        got = f"{r['median_s']:.4f} s" if r.get("status") == "ok" else r.get("status", "not run")
         text = by.get((world, "storm-text"))
         if text is not None:
             got += "; text route " + (

@@ -44,4 +44,39 @@ def battery_costs(capacity: int = 120) -> tuple[World, Scenario]:
     return World.from_scenario(sc), sc
 
 
-WORLDS = {"battery_costs": battery_costs}
+def box_data(
+    shape: tuple[int, int, int], start: tuple[int, int, int], goal: tuple[int, int, int]
+) -> dict[str, Any]:
+    """A scenario dict of an empty box of `shape` grid points, 1 m apart."""
+    data: dict[str, Any] = {"name": "bench", "discretization_factor": 100,
+                            "x_0": 0, "y_0": 0, "z_0": 0}  # fmt: skip
+    for axis, n, a, b in zip("xyz", shape, start, goal, strict=True):
+        data[f"{axis}_max"] = 100 * n
+        data[f"start_{axis}"] = 100 * a
+        data[f"goal_{axis}"] = 100 * b
+    data["objects"] = []
+    return data
+
+
+def wind(n: int = 50, success: float = 0.9) -> tuple[World, Scenario]:
+    """n^3 points, two walls across the way (every y, up to 5 points below the top).
+
+    The drone flies from (2, n/2, 1) to (n-3, n/2, 1) over both walls; a move succeeds
+    with `success`, else drifts to one of the four points at right angles.
+    """
+    h = n // 2
+    data = box_data((n, n, n), (2, h, 1), (n - 3, h, 1))
+    for i, x in enumerate((n // 3, 2 * n // 3)):
+        data["objects"].append({"name": f"TemplateCube_Rounded_wall{i}",
+                                "min": [100 * x - 25, -100, -100],
+                                "max": [100 * x + 25, 100 * n, 100 * (n - 6) + 25]})  # fmt: skip
+    data["wind"] = {"success": success, "drift": "perpendicular"}
+    sc = _scenario(data)
+    return World.from_scenario(sc), sc
+
+
+WORLDS = {
+    "battery_costs": battery_costs,
+    "wind50": lambda: wind(50),
+    "wind100": lambda: wind(100),
+}

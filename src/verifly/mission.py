@@ -274,6 +274,7 @@ def _plan_stochastic(
     engine: Engine,
     workdir: Path,
     timeout: float,
+    encoding: str | None = None,
 ) -> Any:
     try:
         from verifly import stochastic
@@ -297,6 +298,7 @@ def _plan_stochastic(
         workdir=workdir,
         timeout=timeout,
         battery_level=battery_level,
+        **({"encoding": encoding} if encoding else {}),
     )
 
 
@@ -352,6 +354,11 @@ def plan_mission(
             engine=engine,
             workdir=workdir,
             timeout=timeout,
+            encoding="explicit"
+            if encoding in ("auto", "explicit")
+            and _storm(engine)
+            and features.stochastic == ("wind",)
+            else None,
         )
     if features.empty:
         if battery_level is not None:
@@ -502,6 +509,12 @@ def plan_mission(
 # -- the explicit route: Storm on numpy-built models --------------------------------------
 
 
+def _storm(engine: Engine) -> bool:
+    from verifly.planner import auto_encoding
+
+    return auto_encoding(engine) == "explicit"
+
+
 def explicit_applies(features: MissionFeatures, engine: Engine) -> bool:
     """Whether the mission goes to Storm as a numpy-built model (`storm_explicit_mission`).
 
@@ -509,9 +522,7 @@ def explicit_applies(features: MissionFeatures, engine: Engine) -> bool:
     model is not built explicitly yet). Only a real Storm engine qualifies (as for
     `planner.auto_encoding`: a wrapper keeps every call going through its `solve`).
     """
-    from verifly.planner import auto_encoding
-
-    return not features.known_drones and auto_encoding(engine) == "explicit"
+    return not features.known_drones and _storm(engine)
 
 
 def _plan_mission_explicit(

@@ -125,6 +125,13 @@ class PolicyPlan:
             ),
             "policy": rows,
             "route": [list(p) for p in self.route],
+            "objective": self.extra.get("objective", OBJECTIVE),
+            "tie": self.extra.get("tie"),
+            # How far the policy flown may fall below Pmax (pmax - probability, where
+            # `pmax` is Storm's value or, on the explicit route, a certified upper bound).
+            "pmax_shortfall": self.extra.get(
+                "pmax_shortfall", max(0.0, self.pmax - self.probability)
+            ),
         }
 
 
@@ -239,19 +246,29 @@ def plan_stochastic(
     t0 = time.perf_counter()
     if battery_level is not None:
         raise InputError("a battery level cannot be combined with wind / probabilistic drones")
-    if not hasattr(engine, "solve_policy") and isinstance(engine, StormEngine):
+    if encoding == "explicit":
+        pass  # Storm on numpy-built models (wind); no text-route policy engine needed
+    elif not hasattr(engine, "solve_policy") and isinstance(engine, StormEngine):
         engine = StormPolicyEngine(
             isolate=engine.isolate,
             precision=min(engine.precision, POLICY_PRECISION),
             tie=TIE_TOLERANCE,
         )
     solve_policy = getattr(engine, "solve_policy", None)
-    if solve_policy is None:
+    if solve_policy is None and encoding != "explicit":
         raise EngineUnavailable(
             f"policies need Storm (engine {engine.name!r} has no policy export); the written "
             "model still checks in PRISM: prism MODEL.pm -pf 'Pmax=? [ F \"goal\" ]'"
         )
-    model, kind, route = build_stochastic_model(world, scenario, start=start, encoding=encoding)
+    explicit = encoding == "explicit"
+    if explicit and scenario.wind is None:
+        encoding = None  # the other drone keeps its text route
+        explicit = False
+    model, kind, route = build_stochastic_model(
+        world, scenario, start=start, encoding=None if explicit else encoding
+    )
+    if explicit:
+        return _plan_wind_explicit(world, scenario, model, engine, Path(workdir), timeout, t0)
     s = tuple(int(c) for c in model.meta["start"])  # type: ignore[union-attr]
     goal = world.goal_index
     enc = str(model.meta["encoding"])
@@ -314,6 +331,89 @@ def plan_stochastic(
             "kept_choices": out["kept_choices"],
             "tie": out.get("tie", 0.0),
             "rmin": out.get("rmin"),
+        },
+        **common,
+    )
+
+
+OBJECTIVE = (
+    "max probability of reaching the goal safely, choices within tie (relative) of the "
+    "best one-step probability counting as equal; then fewest expected moves"
+)
+
+
+def _plan_wind_explicit(
+    world: World,
+    scenario: Any,
+    model: PrismModel,
+    engine: Engine,
+    workdir: Path,
+    timeout: float,
+    t0: float,
+) -> PolicyPlan:
+    """`plan_stochastic` for wind on the numpy-built model (`storm_explicit_policy`).
+
+    The PRISM text (`model`) is still written to `workdir`: it is what a user opens.
+    """
+    from verifly.engines.storm_explicit_policy import solve_wind
+    from verifly.wavefront import FreeSpace
+
+    model_path, _ = model.write(workdir)
+    s = tuple(int(c) for c in model.meta["start"])  # type: ignore[union-attr]
+    goal = world.goal_index
+    generate = time.perf_counter() - t0
+    common: dict[str, Any] = dict(encoding="explicit", kind="wind", start=s, goal=goal,
+                                  route=(), model_file=str(model_path))  # fmt: skip
+    blocked = [what for what, p in (("start", s), ("goal", goal)) if not world.is_free(p)]
+    if blocked:
+        return PolicyPlan(
+            reachable=False, probability=0.0, expected_moves=None, policy={}, path=(),
+            path_ned=(), engine="storm", states=0, transitions=0,
+            timings={"generate": generate, "total": time.perf_counter() - t0}, precision="",
+            message=f"{' and '.join(blocked)} inside an obstacle: nothing to check", **common,
+        )  # fmt: skip
+    w = scenario.wind
+    tie = float(getattr(engine, "tie", TIE_TOLERANCE))
+    out = solve_wind(
+        FreeSpace.from_blocked(world.blocked), s, goal, success=w.success,  # type: ignore[arg-type]
+        drift=w.drift, direction=tuple(w.direction) if w.direction is not None else None,
+        tie=tie, timeout=max(1e-3, timeout - generate),
+    )  # fmt: skip
+    probability = float(out["probability"])
+    reachable = probability > 0.0
+    timings = {k: float(v) for k, v in out["timings"].items()}
+    timings["generate"] = generate + timings.pop("bfs", 0.0)
+    timings["total"] = time.perf_counter() - t0
+    shortfall = float(out.get("pmax_shortfall", 0.0))
+    precision = (
+        f"{out['precision']}; Pmax <= {out['pmax']:.12g} on {out['scope']} (an upper bound: "
+        f"a branch leaving the region counted as reaching the goal); the policy's own "
+        f"probability {probability:.12g} (its chain, sound), so it falls short of Pmax by "
+        f"at most {shortfall:.3g}"
+    )
+    path = tuple(out["run"]) if out["run_reaches_goal"] else ()
+    return PolicyPlan(
+        reachable=reachable,
+        probability=probability,
+        expected_moves=out["expected_moves"] if reachable else None,
+        policy=out["policy"],
+        path=path,
+        path_ned=tuple(_ned(world, p) for p in path),
+        engine="storm",
+        states=out["states"],
+        transitions=out["transitions"],
+        timings=timings,
+        precision=precision,
+        pmax=float(out["pmax"]),
+        message="" if reachable else "the goal cannot be reached safely",
+        extra={
+            "choices": out["choices"],
+            "kept_choices": out["kept_choices"],
+            "tie": out["tie"],
+            "rmin": out["rmin"],
+            "objective": OBJECTIVE,
+            "pmax_shortfall": shortfall,
+            "scope": out["scope"],
         },
         **common,
     )

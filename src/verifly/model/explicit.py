@@ -331,8 +331,13 @@ def write_umb(mdp: ExplicitMdp, path: Path, *, rewards: bool = True, chain: bool
     state are its choices, with uniform probabilities. It has the same paths, so the same
     answers to qualitative properties like `P>0 [ F<=k "exit" ]`; no rewards.
     """
+    return write_tar(path, _umb_files(mdp, rewards, chain))
+
+
+def write_tar(path: Path, members: Iterator[tuple[str, int, Iterator[np.ndarray] | bytes]]) -> Path:
+    """Write (name, bytes, content) members as an uncompressed tar, streaming arrays."""
     with open(path, "wb") as f:
-        for name, size, content in _umb_files(mdp, rewards, chain):
+        for name, size, content in members:
             info = tarfile.TarInfo(name)
             if isinstance(content, bytes):
                 info.size = len(content)
@@ -358,29 +363,41 @@ def _scratch_dir() -> str | None:
 
 
 @contextmanager
-def umb_file(mdp: ExplicitMdp, *, rewards: bool = True, chain: bool = False) -> Iterator[Path]:
-    """The model as a temporary UMB archive (in memory-backed /dev/shm where there is one)."""
-    fd, name = tempfile.mkstemp(prefix="verifly-", suffix=".umb", dir=_scratch_dir())
+def scratch_file(suffix: str = ".umb") -> Iterator[Path]:
+    """A temporary file name (in memory-backed /dev/shm where there is one), removed after."""
+    fd, name = tempfile.mkstemp(prefix="verifly-", suffix=suffix, dir=_scratch_dir())
     os.close(fd)
     try:
-        yield write_umb(mdp, Path(name), rewards=rewards, chain=chain)
+        yield Path(name)
     finally:
         with suppress(FileNotFoundError):
             os.unlink(name)
 
 
-def to_storm(mdp: ExplicitMdp, *, rewards: bool = True, chain: bool = False) -> Any:
-    """The model as a stormpy sparse MDP (or its graph as a DTMC, see `write_umb`)."""
+@contextmanager
+def umb_file(mdp: ExplicitMdp, *, rewards: bool = True, chain: bool = False) -> Iterator[Path]:
+    """The model as a temporary UMB archive (in memory-backed /dev/shm where there is one)."""
+    with scratch_file() as path:
+        yield write_umb(mdp, path, rewards=rewards, chain=chain)
+
+
+def load_umb(path: Path) -> Any:
+    """Storm's sparse model of a UMB archive (no valuations, no choice labels)."""
     import stormpy
     from stormpy.developer import storage
 
     options = storage.UmbImportOptions()
     options.build_state_valuations = False
     options.build_choice_labeling = False
-    with umb_file(mdp, rewards=rewards, chain=chain) as path:
-        try:
-            return stormpy.build_model_from_umb(str(path), options=options)
-        except RuntimeError as exc:
-            from verifly.errors import EngineError
+    try:
+        return stormpy.build_model_from_umb(str(path), options=options)
+    except RuntimeError as exc:
+        from verifly.errors import EngineError
 
-            raise EngineError(f"Storm could not read the model archive: {exc}") from None
+        raise EngineError(f"Storm could not read the model archive: {exc}") from None
+
+
+def to_storm(mdp: ExplicitMdp, *, rewards: bool = True, chain: bool = False) -> Any:
+    """The model as a stormpy sparse MDP (or its graph as a DTMC, see `write_umb`)."""
+    with umb_file(mdp, rewards=rewards, chain=chain) as path:
+        return load_umb(path)

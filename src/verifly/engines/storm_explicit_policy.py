@@ -1,0 +1,220 @@
+"""Wind policies on numpy-built models: Storm's sound values, numpy for everything else.
+
+What is computed (`solve_wind`), for the wind MDP M of `verifly.model.explicit_wind`:
+
+1. **A region S and a bracket on Pmax.** S is the free points within r moves (inside
+   the points reachable from the start) of one shortest path; Storm checks
+   ``Pmax=? [ F "goal" ]`` (lo) and ``Pmax=? [ F ("goal" | "out") ]`` (hi) on M over
+   S with its sound interval iteration. lo <= Pmax(M) <= hi (module doc of
+   `explicit_wind`). While hi - lo is above `gap`, r doubles; once S holds every
+   reachable point, `out` is unreachable and lo = hi = Pmax(M) up to Storm's precision.
+   Drifts rarely carry a drone far from where it means to be, so a tube a few points
+   wide already pins Pmax on big worlds.
+2. **The lexicographic policy** (as `verifly.engines.storm_policy` defines it, there
+   from the PRISM text): keep in each state the choices whose one-step value (numpy,
+   from lo's value vector) is within `tol = max(tie, 4 * precision) * v(s)` of v(s),
+   and Storm's ``R{"moves"}min=? [ F "stop" ]`` on that sub-MDP (`stop`: goal, crash,
+   out, or v = 0). The policy is greedy on Storm's Rmin values (numpy, one pass over
+   the sub-MDP's choices): with every move costing 1 and the values within far less
+   than 1 of the optimum, a greedy choice cannot close a loop that never stops.
+3. **The policy as evaluated.** Its induced chain goes back to Storm (sound):
+   ``P=? [ F "goal" ]`` and ``R=? [ F "stop" ]`` are the `probability` and
+   `expected_moves` reported. The shortfall from Pmax is at most `hi - probability`
+   (reported as `pmax_shortfall`): the tie tolerance, the bracket and Storm's
+   precision together, as evaluated rather than assumed.
+
+No step walks the model per state in Python: the policy's reachable states, their
+moves and the likeliest run (the most probable branch at every step) are numpy.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from verifly.engines.storm_explicit import _check, _environment, _Phases, tube
+from verifly.model.explicit import reachable_mask
+from verifly.model.explicit_sparse import (
+    SparseMdp,
+    induced,
+    one_step,
+    reachable,
+    restrict,
+    sparse_to_storm,
+)
+from verifly.model.explicit_wind import CRASH, GOAL, OUT, STAY, build_wind_mdp
+from verifly.wavefront import MOVE_DELTAS, UNREACHED, FreeSpace, bfs, descend
+from verifly.world import Index3
+
+STOP = "stop"
+DEFAULT_GAP = 1e-7
+DEFAULT_RADIUS = 8
+CHOOSE_PRECISION = 1e-12
+WHOLE_FINE_STATES = 20_000
+WHOLE_PRECISION = 1e-6
+
+
+def _fast_environment(precision: float) -> Any:
+    """Storm's plain value iteration: values that only *choose* (nothing certified by them)."""
+    import stormpy
+    import stormpy.environments as envs
+
+    env = envs.Environment()
+    mm = env.solver().min_max()
+    mm.method = envs.MinMaxMethod.VALUE_ITERATION
+    mm.precision = stormpy.Rational(precision)
+    return env
+
+
+def _values(model: Any, formula: str, env: Any) -> np.ndarray:
+    result = _check(model, formula, environment=env)
+    return np.asarray(result.get_value_vector(), dtype=np.float64)
+
+
+def _greedy(mdp: SparseMdp, r: np.ndarray) -> np.ndarray:
+    """Per state, the (global) choice of least `reward + sum P r` (first on ties)."""
+    with np.errstate(invalid="ignore"):
+        q = mdp.reward + one_step(mdp, np.where(np.isfinite(r), r, 1e300))
+    order = np.lexsort((q, mdp.state_of_choice()))
+    return order[mdp.choice_start[:-1]]
+
+
+def _likeliest_run(chain: SparseMdp, start: int, stop: np.ndarray, limit: int) -> list[int]:
+    """States along the most probable branch at every step, until `stop` or a repeat."""
+    run, seen = [start], {start}
+    bs, cs = chain.branch_start, chain.choice_start
+    while not stop[run[-1]] and len(run) <= limit:
+        c = int(cs[run[-1]])
+        lo, hi = int(bs[c]), int(bs[c + 1])
+        nxt = int(chain.target[lo + int(np.argmax(chain.prob[lo:hi]))])
+        if nxt in seen:
+            break
+        seen.add(nxt)
+        run.append(nxt)
+    return run
+
+
+def solve_wind(
+    space: FreeSpace,
+    start: Index3,
+    goal: Index3,
+    *,
+    success: float,
+    drift: str = "perpendicular",
+    direction: Index3 | None = None,
+    precision: float = 1e-10,
+    choose_precision: float = CHOOSE_PRECISION,
+    tie: float = 1e-6,
+    gap: float = DEFAULT_GAP,
+    radius: int = DEFAULT_RADIUS,
+    timeout: float = 120.0,
+) -> dict[str, Any]:
+    """The wind policy from `start` (see the module doc); plain data out."""
+    ph = _Phases(timeout)
+    sf, gf = space.flat(start), space.flat(goal)
+    reach = reachable_mask(space, start, goal)
+    n_reach = int(np.count_nonzero(reach))
+    env, desc = _environment(precision)
+    coarse = _fast_environment(choose_precision)
+    common = dict(tie=float(tie), precision=desc)
+    if not reach[gf]:
+        ph.done("bfs")
+        return dict(pmax=0.0, pmax_lower=0.0, probability=0.0, expected_moves=math.inf,
+                    rmin=math.inf, policy={}, run=[], run_reaches_goal=False, states=n_reach,
+                    transitions=0, choices=0, kept_choices=0, timings=ph.timings,
+                    scope=f"goal not among the {n_reach} points reachable from the start "
+                    "(graph search: no move or drift leads there)", **common)  # fmt: skip
+    dg = bfs(space, gf)
+    path = descend(space, dg, sf) if dg[sf] != UNREACHED else [sf]
+    ph.done("bfs")
+    r: int | None = radius
+    while True:
+        region = tube(space, path, reach, r) if r is not None else reach
+        whole = int(np.count_nonzero(region)) >= n_reach
+        mdp, cells = build_wind_mdp(space, region, sf, gf, success=success, drift=drift,
+                                    direction=direction)  # fmt: skip
+        ph.done("build")
+        model = sparse_to_storm(mdp)
+        ph.done("load")
+        # Values to choose by (coarse: they only pick choices) and the upper bound.
+        v = _values(model, f'Pmax=? [ F "{GOAL}" ]', coarse)
+        target = f'"{GOAL}"' if whole else f'("{GOAL}" | "{OUT}")'
+        # Sound at `precision`; on a whole big model that converges too slowly (a drone
+        # that keeps correcting loses probability very slowly), so it is checked coarser.
+        if whole and mdp.states > WHOLE_FINE_STATES:
+            bound_env, desc = _environment(WHOLE_PRECISION)
+        else:
+            bound_env = env
+        hi = float(_values(model, f"Pmax=? [ F {target} ]", bound_env)[mdp.init])
+        ph.done("check")
+        if whole or hi - float(v[mdp.init]) <= gap:  # the region holds what matters
+            break
+        r = r * 2 if r is not None and r * 2 < 3 * max(space.shape) else None
+    pol = _policy(mdp, v, tie, choose_precision, coarse, env)
+    ph.done("expected_moves")
+    p_pol, e_pol = pol["probability"], pol["expected_moves"]
+    shortfall = max(0.0, hi - p_pol)
+    scope = (
+        f"every point reachable from the start ({mdp.states - 2} states)"
+        if whole
+        else f"the points within {r} moves of one shortest path ({mdp.states - 2} of "
+        f'{n_reach}); a branch leaving them goes to "out"'
+    )
+    sub, chain, chosen, stop = pol["sub"], pol["chain"], pol["chosen"], pol["stop"]
+    # What the controller needs: a move for every state the policy can reach.
+    seen = reachable(chain, mdp.init, stop)
+    states = np.flatnonzero(seen & ~stop)
+    moves = sub.action[chosen[states]]
+    states, moves = states[moves != STAY], moves[moves != STAY]
+    points = space.indices(cells[states])
+    nxt = points + np.asarray(MOVE_DELTAS, dtype=np.int64)[moves]
+    policy = dict(zip(map(tuple, points.tolist()), map(tuple, nxt.tolist()), strict=True))
+    run = _likeliest_run(chain, mdp.init, stop, limit=4 * mdp.states)
+    on_grid = [s for s in run if s < cells.size]
+    path_points = [tuple(p) for p in space.indices(cells[on_grid]).tolist()]
+    ph.done("policy")
+    return dict(
+        pmax=hi,
+        pmax_lower=p_pol,
+        probability=p_pol,
+        pmax_shortfall=shortfall,
+        expected_moves=e_pol,
+        rmin=pol["rmin"],
+        policy=policy,
+        run=path_points,
+        run_reaches_goal=bool(mdp.mask(GOAL)[run[-1]]),
+        states=mdp.states,
+        transitions=mdp.branches,
+        choices=mdp.choices,
+        kept_choices=pol["kept"],
+        timings=ph.timings,
+        scope=scope,
+        **common,
+    )
+
+
+def _policy(
+    mdp: SparseMdp, v: np.ndarray, tie: float, choose_precision: float, coarse: Any, env: Any
+) -> dict[str, Any]:
+    """The lexicographic policy on `mdp` from Pmax values `v`, and its own values (env)."""
+    q = one_step(mdp, v)
+    owner = mdp.state_of_choice()
+    vs = v[owner]
+    counts = np.diff(mdp.choice_start)
+    qmax = np.maximum.reduceat(q, mdp.choice_start[:-1])
+    tol = max(tie, 4.0 * choose_precision) * vs
+    keep = (q >= vs - tol) | (q >= qmax[owner]) | (counts[owner] == 1)
+    stop = mdp.mask(GOAL) | mdp.mask(CRASH) | mdp.mask(OUT) | (v == 0.0)
+    labels = dict(mdp.labels, **{STOP: np.flatnonzero(stop)})
+    sub = restrict(mdp, keep, labels)
+    rvals = _values(sparse_to_storm(sub), f'R{{"moves"}}min=? [ F "{STOP}" ]', coarse)
+    chosen = _greedy(sub, rvals)
+    chain = induced(sub, chosen, labels)
+    cmodel = sparse_to_storm(chain)
+    p_pol = float(_values(cmodel, f'Pmax=? [ F "{GOAL}" ]', env)[mdp.init])
+    e_pol = float(_values(cmodel, f'R{{"moves"}}max=? [ F "{STOP}" ]', env)[mdp.init])
+    return dict(sub=sub, chain=chain, chosen=chosen, stop=stop, kept=int(keep.sum()),
+                rmin=float(rvals[mdp.init]), probability=p_pol,
+                expected_moves=e_pol if math.isfinite(e_pol) else math.inf)  # fmt: skip
