@@ -75,7 +75,28 @@ def wind(n: int = 50, success: float = 0.9) -> tuple[World, Scenario]:
     return World.from_scenario(sc), sc
 
 
+def crosser_route(x: int, z: int, y_from: int, y_to: int, hover: int) -> list[list[int]]:
+    """Hover `hover` steps at (x, y_from, z), then one point a step along y to y_to."""
+    step = 1 if y_to >= y_from else -1
+    ys = [y_from] * hover + list(range(y_from, y_to + step, step))
+    return [[x, y, z] for y in ys]
+
+
+def known_drone(small: bool = False) -> tuple[World, Scenario]:
+    """Demo world; a drone crosses the route along grid x = 55 at the height of the flight.
+
+    It hovers at (55, 52, 2) for 14 steps, then flies to (55, 28, 2), one point a step,
+    safety distance 1: it passes where the plain plan is about when it gets there.
+    """
+    data = demo_data()
+    data["other_drones"] = [{"name": "crosser", "mode": "known", "safety_distance": 1,
+                             "grid_path": crosser_route(55, 2, 52, 28, 14)}]  # fmt: skip
+    sc = _scenario(data)
+    return World.from_scenario(sc), sc
+
+
 WORLDS = {
+    "known_drone": known_drone,
     "battery_costs": battery_costs,
     "wind50": lambda: wind(50),
     "wind100": lambda: wind(100),

@@ -518,11 +518,11 @@ def _storm(engine: Engine) -> bool:
 def explicit_applies(features: MissionFeatures, engine: Engine) -> bool:
     """Whether the mission goes to Storm as a numpy-built model (`storm_explicit_mission`).
 
-    Battery and cost areas do; known drones keep the text route (their time-expanded
-    model is not built explicitly yet). Only a real Storm engine qualifies (as for
+    Battery, cost areas, and known drones (time-expanded) do; known drones together
+    with cost areas keep the text route. Only a real Storm engine qualifies (as for
     `planner.auto_encoding`: a wrapper keeps every call going through its `solve`).
     """
-    return not features.known_drones and _storm(engine)
+    return not (features.known_drones and features.cost_areas) and _storm(engine)
 
 
 def _plan_mission_explicit(
@@ -557,6 +557,11 @@ def _plan_mission_explicit(
     generate = clock.total()
     explicit = engine if isinstance(engine, ExplicitStormEngine) else ExplicitStormEngine()
     space = FreeSpace.from_blocked(world.blocked)
+    if features.known_drones:
+        return _plan_known_drones_explicit(
+            world, features, space, s, level, start_step, str(model_path), clock, generate,
+            timeout,
+        )  # fmt: skip
     areas = cost_areas_of(world, features.cost_areas)
     cost = entry_costs(space, areas, space.flat(goal))
     result = solve_costs(explicit, space, cost, s, goal, timeout=clock.left(timeout))
@@ -633,6 +638,79 @@ def _plan_mission_explicit(
         expected_moves=float(len(path) - 1),
         **common,
     )
+
+
+def _plan_known_drones_explicit(
+    world: World,
+    features: MissionFeatures,
+    space: Any,
+    s: Index3,
+    level: int | None,
+    start_step: int,
+    model_file: str,
+    clock: _Clock,
+    generate: float,
+    timeout: float,
+) -> MissionPlan:
+    """Known drones on the time-expanded numpy model (`storm_explicit_mission`)."""
+    from verifly.engines.storm_explicit_mission import solve_known_drones
+
+    goal = world.goal_index
+    drones = list(known_drones_of(features.known_drones))
+    common: dict[str, Any] = dict(
+        encoding="explicit", kind="mission", start=s, goal=goal, start_step=start_step,
+        battery_capacity=features.battery.capacity if features.battery else None,
+        battery_start=level, features=features.names, engine="storm", model_file=model_file,
+    )  # fmt: skip
+
+    def done(out: dict[str, Any] | None) -> dict[str, float]:
+        t = out["timings"] if out else {}
+        return {"generate": generate + t.get("bfs", 0.0),
+                "build": t.get("build", 0.0) + t.get("load", 0.0),
+                "check": t.get("check", 0.0) + t.get("run", 0.0), "total": clock.total()}  # fmt: skip
+
+    def unreachable(message: str, out: dict[str, Any] | None, **more: Any) -> MissionPlan:
+        return MissionPlan(reachable=False, length=None, path=(), path_ned=(),
+                           states=out["states"] if out else 0,
+                           transitions=out["transitions"] if out else 0, timings=done(out),
+                           precision=out["precision"] if out else "", value=math.inf,
+                           message=message, **common, **more)  # fmt: skip
+
+    problems = [what for what, p in (("start", s), ("goal", goal)) if not world.is_free(p)]
+    if problems:
+        return unreachable(f"{' and '.join(problems)} inside an obstacle: nothing to check", None)
+    for d in drones:
+        if d.too_close(s, start_step):
+            return unreachable(
+                f"the start {s} is within the safety distance ({d.safety_distance}) of "
+                f"drone {d.name!r} at {d.at(start_step)} at step {start_step}", None)  # fmt: skip
+    out = solve_known_drones(space, drones, s, goal, start_step=start_step,
+                             timeout=clock.left(timeout))  # fmt: skip
+    steps = out["steps"]
+    precision = out["precision"]
+    if steps is not None and level is not None:
+        holds = steps <= level
+        precision += (
+            f"; battery: drains one unit per step, never recharged, so the product's optimum "
+            f"is the battery-free one ({steps}) when it is <= the charge ({level}): "
+            + ("holds" if holds else "fails, goal out of reach")
+        )
+    if steps is None:
+        return unreachable("no safe path to the goal", out)
+    if level is not None and steps > level:
+        return unreachable(
+            f"goal out of reach on the battery: the fastest way takes {steps} steps, the "
+            f"battery has {level} (capacity {features.battery.capacity})",  # type: ignore[union-attr]
+            out, battery_limited=True)  # fmt: skip
+    path, waits, times = _schedule(out["positions"], start_step)
+    return MissionPlan(
+        reachable=True, length=len(path) - 1, path=tuple(path),
+        path_ned=tuple(_ned(world, p) for p in path), states=out["states"],
+        transitions=out["transitions"], timings=done(out), precision=precision,
+        value=float(steps), waits=tuple(waits), times=tuple(times), time_steps=steps,
+        battery_left=level - steps if level is not None else None, probability=1.0,
+        expected_moves=float(len(path) - 1), **common,
+    )  # fmt: skip
 
 
 # -- the check model -----------------------------------------------------------------------

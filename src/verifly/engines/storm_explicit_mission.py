@@ -34,10 +34,18 @@ from typing import Any
 
 import numpy as np
 
-from verifly.engines.storm_explicit import ExplicitResult, ExplicitStormEngine, _Phases, tube
+from verifly.engines.storm_explicit import (
+    ExplicitResult,
+    ExplicitStormEngine,
+    _environment,
+    _Phases,
+    tube,
+)
+from verifly.errors import EngineError
 from verifly.model.explicit import STAY, ExplicitMdp, build, reachable_mask
 from verifly.model.explicit_costs import weighted_distances, weighted_potential_ok
-from verifly.wavefront import UNREACHED, FreeSpace
+from verifly.model.known_drone import KnownDrone
+from verifly.wavefront import UNREACHED, FreeSpace, bfs
 from verifly.world import Index3
 
 
@@ -114,3 +122,89 @@ def solve_costs(
     )
     out.precision += f"; lower bound {d}: weighted potential check (numpy)"
     return out
+
+
+def solve_known_drones(
+    space: FreeSpace,
+    drones: list[KnownDrone],
+    s: Index3,
+    g: Index3,
+    *,
+    start_step: int,
+    precision: float = 1e-6,
+    slack: int = 8,
+    timeout: float = 120.0,
+) -> dict[str, Any]:
+    """Fewest time steps past drones on known routes (`verifly.model.explicit_timed`).
+
+    The bound U starts at the static distance plus `slack` and doubles its slack until
+    the restricted model's optimum V is <= U (then V is the optimum), or until the
+    restriction keeps every state (then V is the optimum, infinite included).
+    """
+    from verifly.engines.storm_explicit_policy import _values
+    from verifly.model.explicit_sparse import one_step, sparse_to_storm
+    from verifly.model.explicit_timed import GOAL, WAIT_CODE, build_timed_mdp, distances_ok
+
+    ph = _Phases(timeout)
+    sf, gf = space.flat(s), space.flat(g)
+    ds, dg = bfs(space, sf), bfs(space, gf)
+    if not (distances_ok(space, ds, sf) and distances_ok(space, dg, gf)):
+        raise EngineError("the distance fields failed their check")  # a BFS bug
+    ph.done("bfs")
+    horizon = max(len(d.route) for d in drones) - 1
+    last = max(0, horizon - start_step)
+    reached = dg[space.free & (dg != UNREACHED)]
+    widest = last + (int(reached.max()) if reached.size else 0) + 1
+    env, desc = _environment(precision)
+    if dg[sf] == UNREACHED:
+        return dict(steps=None, positions=[], states=0, transitions=0, timings=ph.timings,
+                    precision="exact: the goal is not connected to the start", bound=None)  # fmt: skip
+    extra = slack
+    while True:
+        bound = int(dg[sf]) + extra
+        mdp, layers = build_timed_mdp(space, ds, dg, sf, gf, drones, start_step, bound)
+        ph.done("build")
+        model = sparse_to_storm(mdp)
+        ph.done("load")
+        r = _values(model, f'R{{"moves"}}min=? [ F "{GOAL}" ]', env)
+        ph.done("check")
+        v = float(r[mdp.init])
+        whole = bound >= widest
+        if (math.isfinite(v) and v <= bound + 0.5) or whole:
+            break
+        extra *= 2
+    scope = (
+        f"every state (bound {bound} >= horizon + farthest distance)"
+        if whole
+        else f"the states on runs of at most U = {bound} steps ({mdp.states} states)"
+    )
+    if not math.isfinite(v):
+        return dict(steps=None, positions=[], states=mdp.states, transitions=mdp.branches,
+                    timings=ph.timings, bound=bound,
+                    precision=f"{desc}; Rmin infinite on {scope}")  # fmt: skip
+    # Follow the greedy choice on Storm's values from the start (one step per loop).
+    q = mdp.reward + one_step(mdp, np.where(np.isfinite(r), r, 1e300))
+    # The values are integers: round, and on a tie hover rather than fly back and forth.
+    key = np.round(q) * 16 + np.where(mdp.action == WAIT_CODE, 0, 1 + mdp.action)
+    cells = np.concatenate(layers)
+    goal_mask = mdp.mask(GOAL)
+    state, positions = mdp.init, [space.index(int(cells[mdp.init]))]
+    while not goal_mask[state] and len(positions) <= bound + 1:
+        lo, hi = int(mdp.choice_start[state]), int(mdp.choice_start[state + 1])
+        c = lo + int(np.argmin(key[lo:hi]))
+        state = int(mdp.target[c])
+        positions.append(space.index(int(cells[state])))
+    steps = len(positions) - 1
+    if not goal_mask[state] or abs(steps - v) > 0.5:
+        raise EngineError(f"the scheduler's run takes {steps} steps, Storm's value is {v:g}")
+    ph.done("run")
+    return dict(
+        steps=steps,
+        positions=positions,
+        states=mdp.states,
+        transitions=mdp.branches,
+        timings=ph.timings,
+        bound=bound,
+        precision=f"{desc}; Rmin {v:.9g} on {scope}; exact optimum {steps} (an integer, "
+        f"<= U, so no run left out is shorter; ds and dg checked as lower bounds)",
+    )
