@@ -354,11 +354,7 @@ def plan_mission(
             engine=engine,
             workdir=workdir,
             timeout=timeout,
-            encoding="explicit"
-            if encoding in ("auto", "explicit")
-            and _storm(engine)
-            and features.stochastic == ("wind",)
-            else None,
+            encoding="explicit" if encoding in ("auto", "explicit") and _storm(engine) else None,
         )
     if features.empty:
         if battery_level is not None:

@@ -261,14 +261,12 @@ def plan_stochastic(
             "model still checks in PRISM: prism MODEL.pm -pf 'Pmax=? [ F \"goal\" ]'"
         )
     explicit = encoding == "explicit"
-    if explicit and scenario.wind is None:
-        encoding = None  # the other drone keeps its text route
-        explicit = False
     model, kind, route = build_stochastic_model(
         world, scenario, start=start, encoding=None if explicit else encoding
     )
     if explicit:
-        return _plan_wind_explicit(world, scenario, model, engine, Path(workdir), timeout, t0)
+        return _plan_explicit(world, scenario, model, kind, route, engine, Path(workdir),
+                              timeout, t0)  # fmt: skip
     s = tuple(int(c) for c in model.meta["start"])  # type: ignore[union-attr]
     goal = world.goal_index
     enc = str(model.meta["encoding"])
@@ -342,29 +340,37 @@ OBJECTIVE = (
 )
 
 
-def _plan_wind_explicit(
+def _plan_explicit(
     world: World,
     scenario: Any,
     model: PrismModel,
+    kind: str,
+    route: tuple[Index3, ...],
     engine: Engine,
     workdir: Path,
     timeout: float,
     t0: float,
 ) -> PolicyPlan:
-    """`plan_stochastic` for wind on the numpy-built model (`storm_explicit_policy`).
+    """`plan_stochastic` on the numpy-built model (`storm_explicit_policy`).
 
     The PRISM text (`model`) is still written to `workdir`: it is what a user opens.
     """
-    from verifly.engines.storm_explicit_policy import solve_wind
+    from verifly.engines.storm_explicit_policy import solve_prob_drone, solve_wind
+    from verifly.model.stochastic import drone_chain
     from verifly.wavefront import FreeSpace
 
     model_path, _ = model.write(workdir)
     s = tuple(int(c) for c in model.meta["start"])  # type: ignore[union-attr]
     goal = world.goal_index
     generate = time.perf_counter() - t0
-    common: dict[str, Any] = dict(encoding="explicit", kind="wind", start=s, goal=goal,
-                                  route=(), model_file=str(model_path))  # fmt: skip
+    common: dict[str, Any] = dict(encoding="explicit", kind=kind, start=s, goal=goal,
+                                  route=route, model_file=str(model_path))  # fmt: skip
     blocked = [what for what, p in (("start", s), ("goal", goal)) if not world.is_free(p)]
+    drone = next((d for d in scenario.other_drones if d.mode == "probabilistic"), None)
+    if drone is not None and route:
+        near = max(abs(a - b) for a, b in zip(s, route[0], strict=True))
+        if near <= drone.safety_distance:
+            blocked.append("start (within the other drone's safety distance)")
     if blocked:
         return PolicyPlan(
             reachable=False, probability=0.0, expected_moves=None, policy={}, path=(),
@@ -372,13 +378,22 @@ def _plan_wind_explicit(
             timings={"generate": generate, "total": time.perf_counter() - t0}, precision="",
             message=f"{' and '.join(blocked)} inside an obstacle: nothing to check", **common,
         )  # fmt: skip
-    w = scenario.wind
     tie = float(getattr(engine, "tie", TIE_TOLERANCE))
-    out = solve_wind(
-        FreeSpace.from_blocked(world.blocked), s, goal, success=w.success,  # type: ignore[arg-type]
-        drift=w.drift, direction=tuple(w.direction) if w.direction is not None else None,
-        tie=tie, timeout=max(1e-3, timeout - generate),
-    )  # fmt: skip
+    space = FreeSpace.from_blocked(world.blocked)
+    left = max(1e-3, timeout - generate)
+    if kind == "wind":
+        w = scenario.wind
+        out = solve_wind(
+            space, s, goal, success=w.success,  # type: ignore[arg-type]
+            drift=w.drift, direction=tuple(w.direction) if w.direction is not None else None,
+            tie=tie, timeout=left,
+        )  # fmt: skip
+    else:
+        assert drone is not None
+        chain = drone_chain(route, (~world.blocked).tolist(), world.shape, drone.p_advance,
+                            drone.p_hover, drone.p_drift)  # fmt: skip
+        out = solve_prob_drone(space, s, goal, chain=chain, safety=drone.safety_distance,  # type: ignore[arg-type]
+                               tie=tie, timeout=left)  # fmt: skip
     probability = float(out["probability"])
     reachable = probability > 0.0
     timings = {k: float(v) for k, v in out["timings"].items()}

@@ -104,6 +104,47 @@ def solve_wind(
     success: float,
     drift: str = "perpendicular",
     direction: Index3 | None = None,
+    **kw: Any,
+) -> dict[str, Any]:
+    """The wind policy from `start` (see the module doc); plain data out."""
+    sf, gf = space.flat(start), space.flat(goal)
+
+    def build(region: np.ndarray) -> tuple[SparseMdp, np.ndarray, int]:
+        mdp, cells = build_wind_mdp(space, region, sf, gf, success=success, drift=drift,
+                                    direction=direction)  # fmt: skip
+        return mdp, cells, 1
+
+    return solve_region(space, start, goal, build, progress=False, **kw)
+
+
+def solve_prob_drone(
+    space: FreeSpace,
+    start: Index3,
+    goal: Index3,
+    *,
+    chain: Any,
+    safety: int,
+    **kw: Any,
+) -> dict[str, Any]:
+    """The policy past a probabilistic drone (`verifly.model.explicit_drone`), keyed (x, k)."""
+    from verifly.model.explicit_drone import build_drone_mdp
+
+    sf, gf = space.flat(start), space.flat(goal)
+
+    def build(region: np.ndarray) -> tuple[SparseMdp, np.ndarray, int]:
+        mdp, cells = build_drone_mdp(space, region, sf, gf, chain, safety)
+        return mdp, cells, len(chain)
+
+    return solve_region(space, start, goal, build, progress=True, **kw)
+
+
+def solve_region(
+    space: FreeSpace,
+    start: Index3,
+    goal: Index3,
+    build: Any,
+    *,
+    progress: bool,
     precision: float = 1e-10,
     choose_precision: float = CHOOSE_PRECISION,
     tie: float = 1e-6,
@@ -111,7 +152,11 @@ def solve_wind(
     radius: int = DEFAULT_RADIUS,
     timeout: float = 120.0,
 ) -> dict[str, Any]:
-    """The wind policy from `start` (see the module doc); plain data out."""
+    """Bracket, policy and evaluation (module doc) on the models `build(region)` gives.
+
+    `build` returns (mdp, the region's padded flat points, K): state s is point s // K
+    with progress s % K (K = 1 without another drone), then crash and out.
+    """
     ph = _Phases(timeout)
     sf, gf = space.flat(start), space.flat(goal)
     reach = reachable_mask(space, start, goal)
@@ -124,6 +169,7 @@ def solve_wind(
         return dict(pmax=0.0, pmax_lower=0.0, probability=0.0, expected_moves=math.inf,
                     rmin=math.inf, policy={}, run=[], run_reaches_goal=False, states=n_reach,
                     transitions=0, choices=0, kept_choices=0, timings=ph.timings,
+                    pmax_shortfall=0.0,
                     scope=f"goal not among the {n_reach} points reachable from the start "
                     "(graph search: no move or drift leads there)", **common)  # fmt: skip
     dg = bfs(space, gf)
@@ -133,20 +179,19 @@ def solve_wind(
     while True:
         region = tube(space, path, reach, r) if r is not None else reach
         whole = int(np.count_nonzero(region)) >= n_reach
-        mdp, cells = build_wind_mdp(space, region, sf, gf, success=success, drift=drift,
-                                    direction=direction)  # fmt: skip
+        mdp, cells, kk = build(region)
         ph.done("build")
         model = sparse_to_storm(mdp)
         ph.done("load")
-        # Values to choose by (coarse: they only pick choices) and the upper bound.
+        # Values to choose by (plain value iteration: they only pick choices) and the
+        # sound upper bound.
         v = _values(model, f'Pmax=? [ F "{GOAL}" ]', coarse)
         target = f'"{GOAL}"' if whole else f'("{GOAL}" | "{OUT}")'
-        # Sound at `precision`; on a whole big model that converges too slowly (a drone
-        # that keeps correcting loses probability very slowly), so it is checked coarser.
+        # On a whole big model the sound bound converges too slowly (a drone that keeps
+        # correcting loses probability very slowly), so it is checked coarser there.
+        bound_env = env
         if whole and mdp.states > WHOLE_FINE_STATES:
             bound_env, desc = _environment(WHOLE_PRECISION)
-        else:
-            bound_env = env
         hi = float(_values(model, f"Pmax=? [ F {target} ]", bound_env)[mdp.init])
         ph.done("check")
         if whole or hi - float(v[mdp.init]) <= gap:  # the region holds what matters
@@ -156,24 +201,31 @@ def solve_wind(
     ph.done("expected_moves")
     p_pol, e_pol = pol["probability"], pol["expected_moves"]
     shortfall = max(0.0, hi - p_pol)
+    n_points = cells.size
     scope = (
-        f"every point reachable from the start ({mdp.states - 2} states)"
+        f"every point reachable from the start ({n_points} points, {mdp.states} states)"
         if whole
-        else f"the points within {r} moves of one shortest path ({mdp.states - 2} of "
-        f'{n_reach}); a branch leaving them goes to "out"'
+        else f"the points within {r} moves of one shortest path ({n_points} of "
+        f'{n_reach} points, {mdp.states} states); a branch leaving them goes to "out"'
     )
     sub, chain, chosen, stop = pol["sub"], pol["chain"], pol["chosen"], pol["stop"]
     # What the controller needs: a move for every state the policy can reach.
     seen = reachable(chain, mdp.init, stop)
     states = np.flatnonzero(seen & ~stop)
-    moves = sub.action[chosen[states]]
-    states, moves = states[moves != STAY], moves[moves != STAY]
-    points = space.indices(cells[states])
-    nxt = points + np.asarray(MOVE_DELTAS, dtype=np.int64)[moves]
-    policy = dict(zip(map(tuple, points.tolist()), map(tuple, nxt.tolist()), strict=True))
+    moves = sub.action[chosen[states]].astype(np.int64)
+    states, moves = states[moves <= STAY], moves[moves <= STAY]
+    points = space.indices(cells[states // kk])
+    deltas = np.asarray([*MOVE_DELTAS, (0, 0, 0)], dtype=np.int64)
+    nxt = points + deltas[moves]
+    at = map(tuple, points.tolist())
+    if progress:
+        keys: Any = zip(at, (states % kk).tolist(), strict=True)
+    else:
+        keys = at
+    policy = dict(zip(keys, map(tuple, nxt.tolist()), strict=True))
     run = _likeliest_run(chain, mdp.init, stop, limit=4 * mdp.states)
-    on_grid = [s for s in run if s < cells.size]
-    path_points = [tuple(p) for p in space.indices(cells[on_grid]).tolist()]
+    on_grid = np.asarray([s for s in run if s < n_points * kk], dtype=np.int64)
+    path_points = [tuple(p) for p in space.indices(cells[on_grid // kk]).tolist()]
     ph.done("policy")
     return dict(
         pmax=hi,
@@ -191,7 +243,7 @@ def solve_wind(
         kept_choices=pol["kept"],
         timings=ph.timings,
         scope=scope,
-        **common,
+        **{**common, "precision": desc},
     )
 
 
