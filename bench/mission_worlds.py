@@ -95,7 +95,23 @@ def known_drone(small: bool = False) -> tuple[World, Scenario]:
     return World.from_scenario(sc), sc
 
 
+def patrol() -> tuple[World, Scenario]:
+    """Demo world; a probabilistic patrol drone on a 40-point route across the way.
+
+    Along grid x = 55 at the flight's height from y = 52 to y = 13, one point a step
+    when it advances (0.7), else it hovers (0.2) or is blown to a neighbour for a step
+    (0.1); safety distance 1.
+    """
+    data = demo_data()
+    data["other_drones"] = [{"name": "patrol", "mode": "probabilistic", "safety_distance": 1,
+                             "p_advance": 0.7, "p_hover": 0.2, "p_drift": 0.1,
+                             "grid_path": crosser_route(55, 2, 52, 13, 0)}]  # fmt: skip
+    sc = _scenario(data)
+    return World.from_scenario(sc), sc
+
+
 WORLDS = {
+    "patrol": patrol,
     "known_drone": known_drone,
     "battery_costs": battery_costs,
     "wind50": lambda: wind(50),

@@ -33,7 +33,12 @@ def build_drone_mdp(
     chain: Sequence[Sequence[Outcome]],
     safety: int,
 ) -> tuple[SparseMdp, np.ndarray]:
-    """(the MDP over the region's points times the progress, the points' padded flats)."""
+    """(the MDP over the region's points times the progress, the points' padded flats).
+
+    Each choice has at most four branches, in the order of their targets: (q, k),
+    (q, k + 1), crash, out; their step's outcomes are summed into them (hovering and
+    every drift keep the progress k), so no branch list needs sorting or merging.
+    """
     free = space.free
     mask = mask & free
     cells = np.flatnonzero(mask)
@@ -43,61 +48,70 @@ def build_drone_mdp(
     index = np.full(free.size, -1, dtype=np.int64)
     index[cells] = np.arange(n)
     pts = space.indices(cells)
-    offsets = np.append(space.offsets, 0)
+    # The other drone's step as padded tables over (k, outcome).
     width = max(len(o) for o in chain)
-    blocks = []  # (state, code, targets (m, width), probs (m, width))
+    at = np.zeros((kk, width, 3), dtype=np.int64)
+    p = np.zeros((kk, width))
+    adv = np.zeros((kk, width), dtype=bool)
+    for k, outcomes in enumerate(chain):
+        for j, o in enumerate(outcomes):
+            at[k, j], p[k, j], adv[k, j] = o.at, o.p, o.k != k
     goal_i = int(index[goal]) if mask[goal] else -1
-    for code, off in enumerate(offsets):
+    codes = HALT_CODE + 1
+    tgt = np.zeros((n, kk, codes, 4), dtype=np.int64)
+    prob = np.zeros((n, kk, codes, 4))
+    on = np.zeros((n, kk, codes), dtype=bool)
+    ks = np.arange(kk, dtype=np.int64)
+    for code in range(HALT_CODE):
+        off = space.offsets[code] if code < WAIT_CODE else 0
+        delta = np.asarray(MOVE_DELTAS[code] if code < WAIT_CODE else (0, 0, 0))
         ok = free[cells + off]
         if goal_i >= 0:
             ok[goal_i] = False
-        src = np.flatnonzero(ok)
-        q_flat = cells[src] + off
-        q_idx = index[q_flat]
-        delta = MOVE_DELTAS[code] if code < WAIT_CODE else (0, 0, 0)
-        q_pts = pts[src] + np.asarray(delta, dtype=np.int64)
-        for k, outcomes in enumerate(chain):
-            tgt = np.full((src.size, width), np.iinfo(np.int64).max, dtype=np.int64)
-            prob = np.zeros((src.size, width), dtype=np.float64)
-            for j, o in enumerate(outcomes):
-                at = np.asarray(o.at, dtype=np.int64)
-                hit = np.max(np.abs(q_pts - at), axis=1) <= safety
-                t = np.where(q_idx >= 0, q_idx * kk + o.k, out)
-                tgt[:, j] = np.where(hit, crash, t)
-                prob[:, j] = o.p
-            blocks.append((src * kk + k, np.full(src.size, code), tgt, prob))
-    # Goal states, crash and out: one self-loop each (reward 0).
-    loops = np.concatenate([goal_i * kk + np.arange(kk) if goal_i >= 0 else
-                            np.zeros(0, np.int64), [crash, out]]).astype(np.int64)  # fmt: skip
-    ltgt = np.full((loops.size, width), np.iinfo(np.int64).max, dtype=np.int64)
-    lprob = np.zeros((loops.size, width))
-    ltgt[:, 0], lprob[:, 0] = loops, 1.0
-    blocks.append((loops, np.full(loops.size, HALT_CODE), ltgt, lprob))
-    state = np.concatenate([b[0] for b in blocks])
-    code = np.concatenate([b[1] for b in blocks])
-    tgt = np.concatenate([b[2] for b in blocks])
-    prob = np.concatenate([b[3] for b in blocks])
-    order = np.lexsort((code, state))
-    state, code, tgt, prob = state[order], code[order], tgt[order], prob[order]
-    srt = np.argsort(tgt, axis=1, kind="stable")
-    tgt = np.take_along_axis(tgt, srt, axis=1)
-    prob = np.take_along_axis(prob, srt, axis=1)
-    for j in range(width - 1, 0, -1):  # merge equal targets (crash, several drifts)
-        dup = (tgt[:, j] == tgt[:, j - 1]) & (prob[:, j] > 0)
-        prob[dup, j - 1] += prob[dup, j]
-        prob[dup, j] = 0.0
+        q_idx = index[cells + off]
+        q_pts = pts + delta
+        # hit[i, k, j]: our point after the move is within `safety` of their outcome j.
+        hit = np.max(np.abs(q_pts[:, None, None, :] - at[None]), axis=3) <= safety
+        safe_p = np.where(hit, 0.0, p[None])
+        p_stay = (safe_p * ~adv[None]).sum(axis=2)
+        p_adv = (safe_p * adv[None]).sum(axis=2)
+        p_hit = np.where(hit, p[None], 0.0).sum(axis=2)
+        inside = (q_idx >= 0)[:, None]
+        base = np.maximum(q_idx, 0)[:, None] * kk + ks[None]
+        tgt[:, :, code, 0] = base
+        tgt[:, :, code, 1] = np.minimum(base + 1, total - 1)
+        tgt[:, :, code, 2] = crash
+        tgt[:, :, code, 3] = out
+        prob[:, :, code, 0] = np.where(inside, p_stay, 0.0)
+        prob[:, :, code, 1] = np.where(inside, p_adv, 0.0)
+        prob[:, :, code, 2] = p_hit
+        prob[:, :, code, 3] = np.where(inside, 0.0, p_stay + p_adv)
+        on[:, :, code] = ok[:, None]
+    if goal_i >= 0:  # the goal (every k) is absorbing
+        on[goal_i, :, HALT_CODE] = True
+        tgt[goal_i, :, HALT_CODE, 0] = goal_i * kk + ks
+        prob[goal_i, :, HALT_CODE, 0] = 1.0
+    on = on.reshape(total, codes)
+    tgt = tgt.reshape(total, codes, 4)[on]
+    prob = prob.reshape(total, codes, 4)[on]
+    code = np.broadcast_to(np.arange(codes, dtype=np.int8), on.shape)[on]
+    # crash and out: one self-loop each, last.
+    tgt = np.concatenate([tgt, [[crash, 0, 0, 0], [out, 0, 0, 0]]])
+    prob = np.concatenate([prob, [[1.0, 0, 0, 0], [1.0, 0, 0, 0]]])
+    code = np.concatenate([code, np.array([HALT_CODE, HALT_CODE], dtype=np.int8)])
     valid = prob > 0
-    branch_start = np.zeros(state.size + 1, dtype=np.int64)
+    branch_start = np.zeros(code.size + 1, dtype=np.int64)
     np.cumsum(valid.sum(axis=1), out=branch_start[1:])
+    counts = np.concatenate([on.sum(axis=1), [1, 1]])
     choice_start = np.zeros(total + 3, dtype=np.int64)
-    np.cumsum(np.bincount(state, minlength=total + 2), out=choice_start[1:])
+    np.cumsum(counts, out=choice_start[1:])
     labels = {
         "init": np.array([int(index[start]) * kk], dtype=np.int64),
         CRASH: np.array([crash], dtype=np.int64),
         OUT: np.array([out], dtype=np.int64),
     }
     if goal_i >= 0:
-        labels[GOAL] = goal_i * kk + np.arange(kk, dtype=np.int64)
+        labels[GOAL] = goal_i * kk + ks
     mdp = SparseMdp(choice_start, branch_start, tgt[valid], prob[valid],
-                    (code != HALT_CODE).astype(np.float64), code.astype(np.int8), labels)  # fmt: skip
+                    (code != HALT_CODE).astype(np.float64), code, labels)  # fmt: skip
     return mdp, cells

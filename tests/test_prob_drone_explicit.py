@@ -1,0 +1,227 @@
+"""The probabilistic other drone on the explicit route (issue 13), against numpy value
+iteration written here from the model's definition.
+
+The other drone on route r[0..n-1] at progress k advances to r[k+1] with p_advance,
+hovers with p_hover, or with p_drift is blown for one step to a uniformly chosen free
+neighbour of r[k] (keeping k); at r[n-1] it stays. We move to a free neighbour or wait;
+both step together, and our new point within the safety distance (Chebyshev) of theirs
+is a crash; the goal ends the run. States (our point, k), dense numpy matrices per
+action, Pmax by value iteration, then the fewest expected steps among the choices
+within `tie` of the best (as `verifly.engines.storm_policy` defines the objective).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from verifly.engines.storm import StormEngine
+from verifly.engines.storm_policy import TIE_TOLERANCE, StormPolicyEngine
+from verifly.scenario import OtherDroneSpec
+from verifly.stochastic import plan_stochastic
+from verifly.world import Box, Grid, World
+
+ACTIONS = [(1, 0, 0), (-1, 0, 0), (0, 1, 0), (0, -1, 0), (0, 0, 1), (0, 0, -1), (0, 0, 0)]
+
+
+def numpy_oracle(blocked, start, goal, route, pa, ph, pd, sd, tie=TIE_TOLERANCE):  # type: ignore[no-untyped-def]
+    shape = blocked.shape
+    pts = [tuple(int(c) for c in p) for p in np.argwhere(~blocked)]
+    n, kk = len(pts), len(route)
+    index = {p: i for i, p in enumerate(pts)}
+    crash = n * kk
+
+    def free(q):  # type: ignore[no-untyped-def]
+        return all(0 <= c < s for c, s in zip(q, shape, strict=True)) and not blocked[q]
+
+    steps = []
+    for k in range(kk):
+        if k == kk - 1:
+            steps.append([(1.0, k, route[k])])
+            continue
+        nbs = [tuple(a + b for a, b in zip(route[k], d, strict=True)) for d in ACTIONS[:6]]
+        nbs = [q for q in nbs if free(q)]
+        out = [(pa, k + 1, route[k + 1]), (ph, k, route[k])]
+        out += [(pd / len(nbs), k, q) for q in nbs] if nbs else [(pd, k, route[k])]
+        steps.append([o for o in out if o[0] > 0])
+    mats = []
+    for d in ACTIONS:
+        m = np.zeros((crash + 1, crash + 1))
+        valid = np.zeros(crash + 1, dtype=bool)
+        for p in pts:
+            q = tuple(a + b for a, b in zip(p, d, strict=True))
+            if p == goal or not free(q):
+                continue
+            for k in range(kk):
+                s = index[p] * kk + k
+                valid[s] = True
+                for prob, k2, o in steps[k]:
+                    hit = max(abs(a - b) for a, b in zip(q, o, strict=True)) <= sd
+                    m[s, crash if hit else index[q] * kk + k2] += prob
+        mats.append((m, valid))
+    goal_states = [index[goal] * kk + k for k in range(kk)]
+    v = np.zeros(crash + 1)
+    v[goal_states] = 1.0
+    for _ in range(100_000):
+        new = np.max([np.where(ok, m @ v, 0.0) for m, ok in mats], axis=0)
+        new[goal_states] = 1.0
+        new[crash] = 0.0
+        if np.max(np.abs(new - v)) < 1e-14:
+            v = new
+            break
+        v = new
+    qs = [np.where(ok, m @ v, -1.0) for m, ok in mats]
+    allowed = [(q >= v - max(tie, 1e-12) * v) & ok for q, (_, ok) in zip(qs, mats, strict=True)]
+    stop = v == 0.0
+    stop[goal_states] = True
+    stop[crash] = True
+    e = np.zeros(crash + 1)
+    for _ in range(1_000_000):
+        cand = [np.where(ok, 1.0 + m @ e, np.inf) for ok, (m, _) in zip(allowed, mats, strict=True)]
+        new = np.min(cand, axis=0)
+        new[stop] = 0.0
+        new[~np.isfinite(new)] = 0.0
+        if np.max(np.abs(new - e)) < 1e-12:
+            e = new
+            break
+        e = new
+    if max(abs(a - b) for a, b in zip(start, route[0], strict=True)) <= sd:
+        return 0.0, 0.0
+    s0 = index[start] * kk
+    return float(v[s0]), float(e[s0])
+
+
+def world_of(blocked: np.ndarray, start: tuple, goal: tuple) -> World:
+    grid = Grid(100.0, (0.0, 0.0, 0.0), blocked.shape)  # type: ignore[arg-type]
+    world = World(grid, tuple(100.0 * c for c in start), tuple(100.0 * c for c in goal))  # type: ignore[arg-type]
+    for p in np.argwhere(blocked):
+        corner = tuple(100.0 * float(c) for c in p)
+        world.add_object(Box(corner, corner))  # type: ignore[arg-type]
+    return world
+
+
+def random_case(seed: int):  # type: ignore[no-untyped-def]
+    rng = np.random.default_rng(seed)
+    while True:
+        shape = (int(rng.integers(3, 7)), int(rng.integers(2, 6)), 1)
+        blocked = rng.random(shape) < 0.15
+        free = [tuple(int(c) for c in p) for p in np.argwhere(~blocked)]
+        if len(free) < 3:
+            continue
+        a, b = rng.choice(len(free), 2, replace=False)
+        here = list(free[int(rng.integers(len(free)))])
+        route = [tuple(here)]
+        for _ in range(int(rng.integers(2, 7))):
+            axis = int(rng.integers(0, 2))
+            here[axis] = int(np.clip(here[axis] + rng.choice([-1, 1]), 0, shape[axis] - 1))
+            if blocked[tuple(here)]:
+                break
+            route.append(tuple(here))
+        return blocked, free[a], free[b], route, int(rng.integers(0, 2))
+
+
+def scenario(route, sd):  # type: ignore[no-untyped-def]
+    spec = OtherDroneSpec(name="other", grid_path=[list(p) for p in route], mode="probabilistic",
+                          p_advance=0.6, p_hover=0.3, p_drift=0.1, safety_distance=sd)  # fmt: skip
+    return SimpleNamespace(source="test", wind=None, other_drones=(spec,), battery=None,
+                           cost_areas=())  # fmt: skip
+
+
+@pytest.mark.parametrize("case", range(12))
+def test_random_worlds_match_the_numpy_oracle(case: int, tmp_path: Path) -> None:
+    blocked, start, goal, route, sd = random_case(7700 + case)
+    world = world_of(blocked, start, goal)
+    p = plan_stochastic(world, scenario(route, sd), engine=StormEngine(), workdir=tmp_path,
+                        encoding="explicit")  # fmt: skip
+    want_p, want_e = numpy_oracle(blocked, start, goal, route, 0.6, 0.3, 0.1, sd)
+    assert p.encoding == "explicit" and Path(p.model_file).exists()
+    assert p.pmax == pytest.approx(want_p, abs=1e-6)
+    if want_p == 0:
+        assert not p.reachable
+        return
+    assert p.expected_moves == pytest.approx(want_e, rel=1e-5, abs=1e-5)
+    d = p.to_dict()
+    assert p.probability <= p.pmax + 1e-9
+    assert d["pmax_shortfall"] <= TIE_TOLERANCE * p.expected_moves * p.pmax + 1e-8
+    # The policy answers for the start at progress 0, and only moves to free neighbours.
+    assert p.next_move(start, 0) is not None or start == goal
+    for (at, _k), nxt in p.policy.items():
+        assert sum(abs(a - b) for a, b in zip(at, nxt, strict=True)) <= 1
+        assert not blocked[nxt]
+
+
+@pytest.mark.parametrize("case", range(5))
+def test_explicit_and_prism_text_agree_in_storm(case: int, tmp_path: Path) -> None:
+    blocked, start, goal, route, sd = random_case(8800 + case)
+    world = world_of(blocked, start, goal)
+    sc = scenario(route, sd)
+    explicit = plan_stochastic(world, sc, engine=StormEngine(), workdir=tmp_path / "e",
+                               encoding="explicit")  # fmt: skip
+    text = plan_stochastic(world, sc, engine=StormPolicyEngine(isolate=False),
+                           workdir=tmp_path / "t")  # fmt: skip
+    assert text.encoding == "progress"
+    assert explicit.pmax == pytest.approx(text.pmax, abs=1e-8)
+    assert explicit.probability == pytest.approx(text.probability, abs=1e-7)
+    if text.expected_moves is not None and explicit.expected_moves is not None:
+        assert explicit.expected_moves == pytest.approx(text.expected_moves, rel=1e-5, abs=1e-6)
+
+
+SMALL_PATROL = """
+name = "patrol_small"
+discretization_factor = 100
+x_0 = 0
+y_0 = 0
+z_0 = 0
+x_max = 1200
+y_max = 900
+z_max = 300
+start_x = 100
+start_y = 700
+start_z = 100
+goal_x = 1100
+goal_y = 400
+goal_z = 100
+
+[[objects]]
+name = "TemplateCube_Rounded_tower"
+min = [300, 100, -100]
+max = [400, 400, 300]
+
+[[other_drones]]
+name = "patrol"
+mode = "probabilistic"
+safety_distance = 1
+p_advance = 0.7
+p_hover = 0.2
+p_drift = 0.1
+grid_path = [[7, 8, 1], [7, 7, 1], [7, 6, 1], [7, 5, 1], [7, 4, 1], [7, 3, 1], [7, 2, 1],
+             [7, 1, 1], [7, 0, 1]]
+
+[sim]
+clock_speed = 10.0
+
+[fly]
+discovery = "scene"
+"""
+
+
+def test_verifly_fly_small_patrol_world(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """The bench's patrol drone in small: the policy reads its progress while flying."""
+    from verifly.cli.main import main
+
+    path = tmp_path / "patrol_small.toml"
+    path.write_text(SMALL_PATROL, encoding="utf-8")
+    out = tmp_path / "run"
+    code = main(["fly", str(path), "--out", str(out), "--json"])
+    captured = capsys.readouterr()
+    events = [json.loads(line) for line in (out / "events.jsonl").read_text().splitlines()]
+    plan = next(e for e in events if e["kind"] == "plan")
+    assert (Path(plan["model_file"]).parent / "prob_drone_model.pm").exists()
+    summary = json.loads((out / "summary.json").read_text())
+    # Waiting for the patrol to pass is safe for sure: the policy promises 1 and gets there.
+    assert plan["probability"] == pytest.approx(1.0, abs=1e-9)
+    assert summary["outcome"] == "goal" and code == 0, captured.err
