@@ -1,4 +1,7 @@
-"""Benchmark the probabilistic-drone encodings: `progress` (verifly's) vs `product` (seed).
+"""Benchmark the probabilistic-drone encodings: `explicit` and `progress` vs `product` (seed).
+
+`explicit` is the numpy-built progress model handed to Storm (issue 13,
+`verifly.engines.storm_explicit_policy`); `progress` and `product` are PRISM text.
 
     python bench/bench_stochastic.py [--sizes 6,10,16,24,32,48] [--limit SECONDS]
                                      [--max-states N] [--json FILE]
@@ -57,7 +60,7 @@ def run(sizes: list[int], limit: float, max_states: int) -> list[dict[str, Any]]
     for n in sizes:
         world, sc, m = case(n)
         points = n * n * 2
-        for enc, per_k in (("progress", 1), ("product", 7)):
+        for enc, per_k in (("explicit", 1), ("progress", 1), ("product", 7)):
             est = points * m * per_k
             row: dict[str, Any] = {"size": f"{n}x{n}x2", "route": m, "encoding": enc,
                                    "estimated_states": est}  # fmt: skip

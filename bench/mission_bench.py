@@ -11,7 +11,8 @@ Worlds (`mission_worlds.py`): ``mission:battery_costs`` (demo world, battery 120
 cost area across the route), ``mission:known_drone`` (demo world, a drone crossing the
 route at the time the plain plan would be there), ``mission:patrol`` (demo world, a
 probabilistic drone on a 40-point route across the way), ``mission:wind50`` and
-``mission:wind100`` (10 % perpendicular slip, two walls). Ratios are text over explicit
+``mission:wind100`` (10 % perpendicular slip, two walls), ``mission:stochastic32``
+(`bench_stochastic.py`'s 32 x 32 x 2 case). Ratios are text over explicit
 medians of the same world in the same run.
 """
 
@@ -28,13 +29,14 @@ from typing import Any
 import mission_worlds
 
 MISSION_WORLDS = ["mission:battery_costs", "mission:known_drone", "mission:patrol",
-                  "mission:wind50", "mission:wind100"]  # fmt: skip
+                  "mission:stochastic32", "mission:wind50", "mission:wind100"]  # fmt: skip
 MISSION_METHODS = ["explicit", "storm-text"]
 NO_REPEAT_AFTER = 5.0
 TARGETS = [
     ("mission:battery_costs", 0.1, "demo world + battery 120 + cost area <= 0.1 s"),
     ("mission:known_drone", 0.5, "demo world + known drone (time-expanded) <= 0.5 s"),
     ("mission:patrol", 5.0, "demo world + probabilistic patrol drone (40 points) <= 5 s"),
+    ("mission:stochastic32", 0.5, "bench_stochastic 32 x 32 x 2 <= 0.5 s"),
     ("mission:wind50", 0.5, "wind 10 % slip, 50^3, two walls <= 0.5 s"),
     ("mission:wind100", 3.0, "wind 10 % slip, 100^3, two walls <= 3 s"),
 ]
@@ -112,7 +114,7 @@ def table(results: list[dict[str, Any]]) -> str:
     rows = [head]
     for r in results:
         answer = r.get("time_steps")
-        stochastic = "wind" in r["world"] or "patrol" in r["world"]
+        stochastic = any(w in r["world"] for w in ("wind", "patrol", "stochastic"))
         if stochastic and r.get("probability") is not None:
             answer = _fmt(r.get("probability"), ".10f")
         rows.append([

@@ -110,7 +110,16 @@ def patrol() -> tuple[World, Scenario]:
     return World.from_scenario(sc), sc
 
 
+def stochastic32() -> tuple[World, Any]:
+    """`bench/bench_stochastic.py`'s 32 x 32 x 2 case (a 63-point diagonal route)."""
+    from bench_stochastic import case
+
+    world, scenario, _ = case(32)
+    return world, scenario
+
+
 WORLDS = {
+    "stochastic32": stochastic32,
     "patrol": patrol,
     "known_drone": known_drone,
     "battery_costs": battery_costs,

@@ -9,12 +9,12 @@ so only on small grids; the PRISM text in Storm covers somewhat larger ones.
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from fly_helpers import fly_toml
 from oracles import STEPS
 from test_mission_oracle import Mission, schedule_problems, to_verifly
 from verifly.engines.storm import StormEngine
@@ -151,22 +151,11 @@ def test_verifly_fly_small_known_drone_world(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     """The bench's crossing drone in small: planned time-expanded, flown on the clock."""
-    from verifly.cli.main import main
-
-    path = tmp_path / "known_small.toml"
-    path.write_text(SMALL_KNOWN_DRONE, encoding="utf-8")
-    out = tmp_path / "run"
-    code = main(["fly", str(path), "--out", str(out), "--json"])
-    captured = capsys.readouterr()
-    assert code == 0, captured.err
-    events = [json.loads(line) for line in (out / "events.jsonl").read_text().splitlines()]
-    plan = next(e for e in events if e["kind"] == "plan")
+    code, plan, summary, err = fly_toml(tmp_path, capsys, SMALL_KNOWN_DRONE)
+    assert code == 0 and summary["outcome"] == "goal", err
     assert (Path(plan["model_file"]).parent / "mission_model.pm").exists()
-    route = [tuple(p) for p in json.loads(json.dumps(
-        [[8, 8, 1]] * 5 + [[8, y, 1] for y in range(7, -1, -1)]))]  # fmt: skip
+    route = [(8, 8, 1)] * 5 + [(8, y, 1) for y in range(7, -1, -1)]
     m = Mission((14, 9, 3), (1, 8, 1), (13, 5, 1), boxes=[((300, 100, -100), (500, 400, 300))],
-                drones=[(route, 1)])  # type: ignore[list-item]  # fmt: skip
+                drones=[(route, 1)])  # fmt: skip
     assert schedule_problems(m, [tuple(p) for p in plan["path"]], plan["waits"],
                              plan["times"]) == []  # fmt: skip
-    summary = json.loads((out / "summary.json").read_text())
-    assert summary["outcome"] == "goal", summary.get("message")

@@ -10,13 +10,13 @@ points, nothing shared with verifly's numpy code.
 from __future__ import annotations
 
 import heapq
-import json
 import math
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from fly_helpers import fly_toml
 from oracles import ALPHA, STEPS
 from test_mission_oracle import Mission, schedule_problems, to_verifly
 from verifly.engines.storm import StormEngine
@@ -200,16 +200,8 @@ def test_verifly_fly_small_battery_costs_world(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     """The demo layout in small (a tower, a cost area across the way, a battery), flown."""
-    from verifly.cli.main import main
-
-    scenario = tmp_path / "small.toml"
-    scenario.write_text(SMALL_BATTERY_COSTS, encoding="utf-8")
-    out = tmp_path / "run"
-    code = main(["fly", str(scenario), "--out", str(out), "--json"])
-    captured = capsys.readouterr()
-    assert code == 0, captured.err
-    events = [json.loads(line) for line in (out / "events.jsonl").read_text().splitlines()]
-    plan = next(e for e in events if e["kind"] == "plan")
+    code, plan, summary, err = fly_toml(tmp_path, capsys, SMALL_BATTERY_COSTS)
+    assert code == 0 and summary["outcome"] == "goal", err
     m = Mission((14, 9, 4), (1, 7, 1), (12, 2, 1),
                 boxes=[((400, 300, -100), (600, 600, 300))],
                 areas=[((850, -100, -100), (950, 1000, 500), 2)], level=40)  # fmt: skip

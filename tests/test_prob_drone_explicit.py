@@ -12,18 +12,18 @@ within `tie` of the best (as `verifly.engines.storm_policy` defines the objectiv
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
+from fly_helpers import fly_toml
+from test_wind_explicit import world_of
 from verifly.engines.storm import StormEngine
 from verifly.engines.storm_policy import TIE_TOLERANCE, StormPolicyEngine
 from verifly.scenario import OtherDroneSpec
 from verifly.stochastic import plan_stochastic
-from verifly.world import Box, Grid, World
 
 ACTIONS = [(1, 0, 0), (-1, 0, 0), (0, 1, 0), (0, -1, 0), (0, 0, 1), (0, 0, -1), (0, 0, 0)]
 
@@ -93,15 +93,6 @@ def numpy_oracle(blocked, start, goal, route, pa, ph, pd, sd, tie=TIE_TOLERANCE)
         return 0.0, 0.0
     s0 = index[start] * kk
     return float(v[s0]), float(e[s0])
-
-
-def world_of(blocked: np.ndarray, start: tuple, goal: tuple) -> World:
-    grid = Grid(100.0, (0.0, 0.0, 0.0), blocked.shape)  # type: ignore[arg-type]
-    world = World(grid, tuple(100.0 * c for c in start), tuple(100.0 * c for c in goal))  # type: ignore[arg-type]
-    for p in np.argwhere(blocked):
-        corner = tuple(100.0 * float(c) for c in p)
-        world.add_object(Box(corner, corner))  # type: ignore[arg-type]
-    return world
 
 
 def random_case(seed: int):  # type: ignore[no-untyped-def]
@@ -211,17 +202,8 @@ discovery = "scene"
 
 def test_verifly_fly_small_patrol_world(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     """The bench's patrol drone in small: the policy reads its progress while flying."""
-    from verifly.cli.main import main
-
-    path = tmp_path / "patrol_small.toml"
-    path.write_text(SMALL_PATROL, encoding="utf-8")
-    out = tmp_path / "run"
-    code = main(["fly", str(path), "--out", str(out), "--json"])
-    captured = capsys.readouterr()
-    events = [json.loads(line) for line in (out / "events.jsonl").read_text().splitlines()]
-    plan = next(e for e in events if e["kind"] == "plan")
+    code, plan, summary, err = fly_toml(tmp_path, capsys, SMALL_PATROL)
     assert (Path(plan["model_file"]).parent / "prob_drone_model.pm").exists()
-    summary = json.loads((out / "summary.json").read_text())
     # Waiting for the patrol to pass is safe for sure: the policy promises 1 and gets there.
     assert plan["probability"] == pytest.approx(1.0, abs=1e-9)
-    assert summary["outcome"] == "goal" and code == 0, captured.err
+    assert summary["outcome"] == "goal" and code == 0, err

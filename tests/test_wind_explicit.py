@@ -11,13 +11,13 @@ code is used; the returned policy is also run on the oracle's own model.
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
+from fly_helpers import fly_toml
 from stochastic_oracles import policy_value, wind_transitions
 from verifly.engines.storm import StormEngine
 from verifly.engines.storm_explicit_policy import solve_wind
@@ -250,17 +250,6 @@ def test_verifly_fly_small_two_wall_wind_world(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     """The bench's two-wall wind world in small, flown with seeded drifts injected."""
-    from verifly.cli.main import main
-
-    path = tmp_path / "wind_small.toml"
-    path.write_text(SMALL_WIND, encoding="utf-8")
-    out = tmp_path / "run"
-    code = main(["fly", str(path), "--out", str(out), "--gust-seed", "3", "--json"])
-    captured = capsys.readouterr()
-    assert code == 0, captured.err
-    events = [json.loads(line) for line in (out / "events.jsonl").read_text().splitlines()]
-    plan = next(e for e in events if e["kind"] == "plan")
-    assert plan.get("encoding") in (None, "explicit")
+    code, plan, summary, err = fly_toml(tmp_path, capsys, SMALL_WIND, "--gust-seed", "3")
     assert (Path(plan["model_file"]).parent / "wind_model.pm").exists()
-    summary = json.loads((out / "summary.json").read_text())
-    assert summary["outcome"] == "goal", summary.get("message")
+    assert summary["outcome"] == "goal" and code == 0, err

@@ -326,6 +326,38 @@ def _note(message: str, features: MissionFeatures) -> str:
     return message
 
 
+def _plan_fields(
+    encoding: str,
+    s: Index3,
+    goal: Index3,
+    start_step: int,
+    features: MissionFeatures,
+    level: int | None,
+) -> dict[str, Any]:
+    """The `MissionPlan` fields every route fills the same way."""
+    return dict(
+        encoding=encoding,
+        kind="mission",
+        start=s,
+        goal=goal,
+        start_step=start_step,
+        battery_capacity=features.battery.capacity if features.battery else None,
+        battery_start=level,
+        features=features.names,
+    )
+
+
+def _battery_note(steps: int, level: int | None) -> str:
+    """What the drain-only battery bound says about a battery-free optimum of `steps`."""
+    if level is None:
+        return ""
+    return (
+        f"; battery: drains one unit per step, never recharged, so the product's optimum "
+        f"is the battery-free one ({steps}) when it is <= the charge ({level}): "
+        + ("holds" if steps <= level else "fails, goal out of reach")
+    )
+
+
 def plan_mission(
     world: World,
     features: MissionFeatures,
@@ -400,16 +432,7 @@ def plan_mission(
         world, features, start=s, battery_level=level, start_step=start_step
     )
     generate = clock.total()
-    common: dict[str, Any] = dict(
-        encoding="lean",
-        kind="mission",
-        start=s,
-        goal=goal,
-        start_step=start_step,
-        battery_capacity=features.battery.capacity if features.battery else None,
-        battery_start=level,
-        features=features.names,
-    )
+    common = _plan_fields("lean", s, goal, start_step, features, level)
 
     def unreachable(message: str, result: EngineResult | None, **more: Any) -> MissionPlan:
         return MissionPlan(
@@ -568,15 +591,8 @@ def _plan_mission_explicit(
         "check": t.get("check", 0.0) + t.get("check_lower", 0.0) + t.get("run", 0.0),
         "total": clock.total(),
     }
-    common: dict[str, Any] = dict(
-        encoding="explicit",
-        kind="mission",
-        start=s,
-        goal=goal,
-        start_step=start_step,
-        battery_capacity=features.battery.capacity if features.battery else None,
-        battery_start=level,
-        features=features.names,
+    common = dict(
+        _plan_fields("explicit", s, goal, start_step, features, level),
         engine=result.engine,
         states=result.states,
         transitions=result.transitions,
@@ -587,11 +603,7 @@ def _plan_mission_explicit(
     battery_note = ""
     if level is not None and steps is not None:
         holds = steps <= level
-        battery_note = (
-            f"; battery: drains one unit per step, never recharged, so the product's "
-            f"optimum is the battery-free one ({steps}) when it is <= the charge ({level}): "
-            + ("holds" if holds else "fails, goal out of reach")
-        )
+        battery_note = _battery_note(steps, level)
         result.certificate["battery"] = (
             f"value {steps} {'<=' if holds else '>'} charge {level}: certified on the "
             "model without the battery (the battery only drains)"
@@ -653,11 +665,8 @@ def _plan_known_drones_explicit(
 
     goal = world.goal_index
     drones = list(known_drones_of(features.known_drones))
-    common: dict[str, Any] = dict(
-        encoding="explicit", kind="mission", start=s, goal=goal, start_step=start_step,
-        battery_capacity=features.battery.capacity if features.battery else None,
-        battery_start=level, features=features.names, engine="storm", model_file=model_file,
-    )  # fmt: skip
+    common = dict(_plan_fields("explicit", s, goal, start_step, features, level),
+                  engine="storm", model_file=model_file)  # fmt: skip
 
     def done(out: dict[str, Any] | None) -> dict[str, float]:
         t = out["timings"] if out else {}
@@ -684,13 +693,8 @@ def _plan_known_drones_explicit(
                              timeout=clock.left(timeout))  # fmt: skip
     steps = out["steps"]
     precision = out["precision"]
-    if steps is not None and level is not None:
-        holds = steps <= level
-        precision += (
-            f"; battery: drains one unit per step, never recharged, so the product's optimum "
-            f"is the battery-free one ({steps}) when it is <= the charge ({level}): "
-            + ("holds" if holds else "fails, goal out of reach")
-        )
+    if steps is not None:
+        precision += _battery_note(steps, level)
     if steps is None:
         return unreachable("no safe path to the goal", out)
     if level is not None and steps > level:
