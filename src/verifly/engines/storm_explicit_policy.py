@@ -35,7 +35,6 @@ from typing import Any
 import numpy as np
 
 from verifly.engines.storm_explicit import _check, _environment, _Phases, tube
-from verifly.model.explicit import reachable_mask
 from verifly.model.explicit_sparse import (
     SparseMdp,
     induced,
@@ -54,6 +53,15 @@ DEFAULT_RADIUS = 8
 CHOOSE_PRECISION = 1e-12
 WHOLE_FINE_STATES = 20_000
 WHOLE_PRECISION = 1e-6
+
+
+def _closed(space: FreeSpace, region: np.ndarray) -> bool:
+    """Whether no move leads from `region` to a free point outside it (then it holds
+    every point reachable from its own, and "out" is unreachable)."""
+    cells = np.flatnonzero(region)
+    return not any(
+        np.any(space.free[nb] & ~region[nb]) for nb in (cells + off for off in space.offsets)
+    )
 
 
 def _fast_environment(precision: float) -> Any:
@@ -159,26 +167,25 @@ def solve_region(
     """
     ph = _Phases(timeout)
     sf, gf = space.flat(start), space.flat(goal)
-    reach = reachable_mask(space, start, goal)
-    n_reach = int(np.count_nonzero(reach))
     env, desc = _environment(precision)
     coarse = _fast_environment(choose_precision)
     common = dict(tie=float(tie), precision=desc)
-    if not reach[gf]:
+    dg = bfs(space, gf, stop=sf)
+    if dg[sf] == UNREACHED:
         ph.done("bfs")
         return dict(pmax=0.0, pmax_lower=0.0, probability=0.0, expected_moves=math.inf,
-                    rmin=math.inf, policy={}, run=[], run_reaches_goal=False, states=n_reach,
+                    rmin=math.inf, policy={}, run=[], run_reaches_goal=False, states=0,
                     transitions=0, choices=0, kept_choices=0, timings=ph.timings,
                     pmax_shortfall=0.0,
-                    scope=f"goal not among the {n_reach} points reachable from the start "
-                    "(graph search: no move or drift leads there)", **common)  # fmt: skip
-    dg = bfs(space, gf)
-    path = descend(space, dg, sf) if dg[sf] != UNREACHED else [sf]
+                    scope="goal not connected to the start (graph search: no move or drift "
+                    "leads there)", **common)  # fmt: skip
+    path = descend(space, dg, sf)
     ph.done("bfs")
     r: int | None = radius
     while True:
-        region = tube(space, path, reach, r) if r is not None else reach
-        whole = int(np.count_nonzero(region)) >= n_reach
+        around = tube(space, path, space.free, r) if r is not None else None
+        region = around if around is not None else bfs(space, sf) != UNREACHED
+        whole = _closed(space, region)
         mdp, cells, kk = build(region)
         ph.done("build")
         model = sparse_to_storm(mdp)
@@ -206,7 +213,8 @@ def solve_region(
         f"every point reachable from the start ({n_points} points, {mdp.states} states)"
         if whole
         else f"the points within {r} moves of one shortest path ({n_points} of "
-        f'{n_reach} points, {mdp.states} states); a branch leaving them goes to "out"'
+        f"{int(np.count_nonzero(space.free))} free points, {mdp.states} states); a branch "
+        'leaving them goes to "out"'
     )
     sub, chain, chosen, stop = pol["sub"], pol["chain"], pol["chosen"], pol["stop"]
     # What the controller needs: a move for every state the policy can reach.
