@@ -400,11 +400,16 @@ def _plan_explicit(
     timings["generate"] = generate + timings.pop("bfs", 0.0)
     timings["total"] = time.perf_counter() - t0
     shortfall = float(out.get("pmax_shortfall", 0.0))
+    whole = str(out["scope"]).startswith("every point")
+    bound = (
+        f"Pmax {out['pmax']:.12g} on {out['scope']}"
+        if whole
+        else f"Pmax <= {out['pmax']:.12g}, an upper bound from {out['scope']} (counted as "
+        "reaching the goal)"
+    )
     precision = (
-        f"{out['precision']}; Pmax <= {out['pmax']:.12g} on {out['scope']} (an upper bound: "
-        f"a branch leaving the region counted as reaching the goal); the policy's own "
-        f"probability {probability:.12g} (its chain, sound), so it falls short of Pmax by "
-        f"at most {shortfall:.3g}"
+        f"{out['precision']}; {bound}; the policy's own probability {probability:.12g} "
+        f"(its chain, sound), so it falls short of Pmax by at most {shortfall:.3g}"
     )
     path = tuple(out["run"]) if out["run_reaches_goal"] else ()
     return PolicyPlan(
