@@ -56,6 +56,7 @@ def build_drone_mdp(
     for k, outcomes in enumerate(chain):
         for j, o in enumerate(outcomes):
             at[k, j], p[k, j], adv[k, j] = o.at, o.p, o.k != k
+    at16 = at.astype(np.int16)
     goal_i = int(index[goal]) if mask[goal] else -1
     codes = HALT_CODE + 1
     tgt = np.zeros((n, kk, codes, 4), dtype=np.int64)
@@ -70,8 +71,12 @@ def build_drone_mdp(
             ok[goal_i] = False
         q_idx = index[cells + off]
         q_pts = pts + delta
-        # hit[i, k, j]: our point after the move is within `safety` of their outcome j.
-        hit = np.max(np.abs(q_pts[:, None, None, :] - at[None]), axis=3) <= safety
+        # hit[i, k, j]: our point after the move is within `safety` of their outcome j
+        # (axis by axis on small integers: far less memory traffic than one 4-d array).
+        hit = np.ones((n, kk, width), dtype=bool)
+        for axis in range(3):
+            d = q_pts[:, axis].astype(np.int16)[:, None, None] - at16[None, :, :, axis]
+            hit &= (d <= safety) & (d >= -safety)
         safe_p = np.where(hit, 0.0, p[None])
         p_stay = (safe_p * ~adv[None]).sum(axis=2)
         p_adv = (safe_p * adv[None]).sum(axis=2)
