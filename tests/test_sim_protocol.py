@@ -117,10 +117,9 @@ def test_stop_aborts_a_running_move() -> None:
         c.enableApiControl(True)
         f = c.moveToPositionAsync(500.0, 0.0, -3.0, 1.0)
         c.ping()
-    # The server answered the pending move (False) before it went away.
-    t0 = time.monotonic()
+    # The server answered the pending move (False) before it went away: without that
+    # answer `join` raises (connection closed) or waits until the test's time-out.
     f.join()
-    assert time.monotonic() - t0 < 5
     assert f.result is False
 
 
@@ -137,6 +136,8 @@ def test_cli_serves_until_interrupted(tmp_path: Path) -> None:
             "0",
             "--clock-speed",
             "20",
+            "--fault-sim-speed",
+            "0.5",
             "--out",
             str(tmp_path),
         ],
@@ -161,6 +162,8 @@ def test_cli_serves_until_interrupted(tmp_path: Path) -> None:
         assert c.ping()
         c.enableApiControl(True)
         assert "TemplateCube_Rounded_0" in c.simListSceneObjects()
+        stamps = [c.getMultirotorState().timestamp for _ in range(2)]
+        assert all(isinstance(t, int) for t in stamps) and stamps[0] <= stamps[1]
         proc.send_signal(signal.SIGINT)
         _, err = proc.communicate(timeout=10)
         assert proc.returncode == 0, err

@@ -422,6 +422,7 @@ class Simulator:
                     run_unpaced()
                     return
                 with world.lock:
+                    pacer.clock_speed = world.config.clock_speed * self.faults.sim_speed
                     due = pacer.due()
                     if world.clock.paused:
                         pacer.hold()
