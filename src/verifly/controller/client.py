@@ -148,6 +148,10 @@ class AirSimClient:
                         f"{self._where()}: no answer to {method} by its simulated deadline"
                     )
                 left = min(left, EXPIRY_POLL)
+                if future._set_flag:
+                    # `expired` may itself call through this client; the loop it ran can
+                    # have taken our answer (and its stop), so do not sit out `left`.
+                    break
             handle = io.call_later(left, io.stop)
             try:
                 io.start()
