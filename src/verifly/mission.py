@@ -274,6 +274,7 @@ def _plan_stochastic(
     engine: Engine,
     workdir: Path,
     timeout: float,
+    encoding: str | None = None,
 ) -> Any:
     try:
         from verifly import stochastic
@@ -297,6 +298,7 @@ def _plan_stochastic(
         workdir=workdir,
         timeout=timeout,
         battery_level=battery_level,
+        **({"encoding": encoding} if encoding else {}),
     )
 
 
@@ -322,6 +324,38 @@ def _note(message: str, features: MissionFeatures) -> str:
     if (features.battery or features.known_drones) and "deadlock state(s)" in message:
         return "; ".join(m for m in message.split("; ") if "deadlock state(s)" not in m)
     return message
+
+
+def _plan_fields(
+    encoding: str,
+    s: Index3,
+    goal: Index3,
+    start_step: int,
+    features: MissionFeatures,
+    level: int | None,
+) -> dict[str, Any]:
+    """The `MissionPlan` fields every route fills the same way."""
+    return dict(
+        encoding=encoding,
+        kind="mission",
+        start=s,
+        goal=goal,
+        start_step=start_step,
+        battery_capacity=features.battery.capacity if features.battery else None,
+        battery_start=level,
+        features=features.names,
+    )
+
+
+def _battery_note(steps: int, level: int | None) -> str:
+    """What the drain-only battery bound says about a battery-free optimum of `steps`."""
+    if level is None:
+        return ""
+    return (
+        f"; battery: drains one unit per step, never recharged, so the product's optimum "
+        f"is the battery-free one ({steps}) when it is <= the charge ({level}): "
+        + ("holds" if steps <= level else "fails, goal out of reach")
+    )
 
 
 def plan_mission(
@@ -352,6 +386,7 @@ def plan_mission(
             engine=engine,
             workdir=workdir,
             timeout=timeout,
+            encoding="explicit" if encoding in ("auto", "explicit") and _storm(engine) else None,
         )
     if features.empty:
         if battery_level is not None:
@@ -367,6 +402,22 @@ def plan_mission(
             timeout=timeout,
         )
         return MissionPlan.from_plan(plan, start_step=start_step)
+    if encoding in ("auto", "explicit") and explicit_applies(features, engine):
+        return _plan_mission_explicit(
+            world,
+            features,
+            start=start,
+            battery_level=battery_level,
+            start_step=start_step,
+            engine=engine,
+            workdir=Path(workdir),
+            timeout=timeout,
+        )
+    if encoding == "explicit":
+        raise InputError(
+            f"the explicit encoding has no {', '.join(features.names)} with engine "
+            f"{engine.name}; use the lean encoding"
+        )
     if encoding == "auto":
         encoding = "lean"  # the mission parts exist in the lean text encoding only
     if encoding != "lean":
@@ -381,16 +432,7 @@ def plan_mission(
         world, features, start=s, battery_level=level, start_step=start_step
     )
     generate = clock.total()
-    common: dict[str, Any] = dict(
-        encoding="lean",
-        kind="mission",
-        start=s,
-        goal=goal,
-        start_step=start_step,
-        battery_capacity=features.battery.capacity if features.battery else None,
-        battery_start=level,
-        features=features.names,
-    )
+    common = _plan_fields("lean", s, goal, start_step, features, level)
 
     def unreachable(message: str, result: EngineResult | None, **more: Any) -> MissionPlan:
         return MissionPlan(
@@ -481,6 +523,194 @@ def plan_mission(
         expected_moves=float(len(path) - 1),
         **common,
     )
+
+
+# -- the explicit route: Storm on numpy-built models --------------------------------------
+
+
+def _storm(engine: Engine) -> bool:
+    from verifly.planner import auto_encoding
+
+    return auto_encoding(engine) == "explicit"
+
+
+def explicit_applies(features: MissionFeatures, engine: Engine) -> bool:
+    """Whether the mission goes to Storm as a numpy-built model (`storm_explicit_mission`).
+
+    Battery, cost areas, and known drones (time-expanded) do; known drones together
+    with cost areas keep the text route. Only a real Storm engine qualifies (as for
+    `planner.auto_encoding`: a wrapper keeps every call going through its `solve`).
+    """
+    return not (features.known_drones and features.cost_areas) and _storm(engine)
+
+
+def _plan_mission_explicit(
+    world: World,
+    features: MissionFeatures,
+    *,
+    start: Index3 | None,
+    battery_level: int | None,
+    start_step: int,
+    engine: Engine,
+    workdir: Path,
+    timeout: float,
+) -> MissionPlan:
+    """`plan_mission` on the battery-free weighted grid model (see `storm_explicit_mission`).
+
+    The mission's PRISM text (with the battery and the wait counter) is still written to
+    `workdir`: it is the model a user opens; the explicit one is equivalent (a test).
+    """
+    from verifly.engines.storm_explicit import ExplicitStormEngine
+    from verifly.engines.storm_explicit_mission import solve_costs
+    from verifly.model.explicit_costs import entry_costs
+    from verifly.wavefront import FreeSpace
+
+    clock = _Clock()
+    s = _point(world, world.start_index if start is None else start, "start")
+    goal = world.goal_index
+    level = _level(features, battery_level)
+    model = build_mission_model(
+        world, features, start=s, battery_level=level, start_step=start_step
+    )
+    model_path, _ = model.write(workdir)
+    generate = clock.total()
+    explicit = engine if isinstance(engine, ExplicitStormEngine) else ExplicitStormEngine()
+    space = FreeSpace.from_blocked(world.blocked)
+    if features.known_drones:
+        return _plan_known_drones_explicit(
+            world, features, space, s, level, start_step, str(model_path), clock, generate,
+            timeout,
+        )  # fmt: skip
+    areas = cost_areas_of(world, features.cost_areas)
+    cost = entry_costs(space, areas, space.flat(goal))
+    result = solve_costs(explicit, space, cost, s, goal, timeout=clock.left(timeout))
+    t = result.timings
+    timings = {
+        "generate": generate + t.get("bfs", 0.0),
+        "build": t.get("build", 0.0) + t.get("load", 0.0),
+        "check": t.get("check", 0.0) + t.get("check_lower", 0.0) + t.get("run", 0.0),
+        "total": clock.total(),
+    }
+    common = dict(
+        _plan_fields("explicit", s, goal, start_step, features, level),
+        engine=result.engine,
+        states=result.states,
+        transitions=result.transitions,
+        timings=timings,
+        model_file=str(model_path),
+    )
+    steps = round(result.value) if result.finite else None
+    battery_note = ""
+    if level is not None and steps is not None:
+        holds = steps <= level
+        battery_note = _battery_note(steps, level)
+        result.certificate["battery"] = (
+            f"value {steps} {'<=' if holds else '>'} charge {level}: certified on the "
+            "model without the battery (the battery only drains)"
+        )
+    precision = result.precision + battery_note
+    if steps is None or (level is not None and steps > level):
+        limited = steps is not None
+        message = (
+            f"goal out of reach on the battery: the fastest way takes {steps} steps, the "
+            f"battery has {level} (capacity {features.battery.capacity})"  # type: ignore[union-attr]
+            if limited
+            else result.message or "no safe path to the goal"
+        )
+        return MissionPlan(
+            reachable=False, length=None, path=(), path_ned=(), precision=precision,
+            value=math.inf, message=message, battery_limited=limited, **common,
+        )  # fmt: skip
+    path = tuple(result.path)
+    waits = [0] * len(path)
+    for i in range(1, len(path) - 1):
+        waits[i] = int(cost[space.flat(path[i])]) - 1
+    times = [start_step]
+    for w in waits[:-1]:
+        times.append(times[-1] + w + 1)
+    if times[-1] - start_step != steps:
+        raise EngineError(f"the plan's schedule takes {times[-1] - start_step} steps, not {steps}")
+    return MissionPlan(
+        reachable=True,
+        length=len(path) - 1,
+        path=path,
+        path_ned=tuple(_ned(world, p) for p in path),
+        precision=precision,
+        value=float(steps),
+        message=result.message,
+        waits=tuple(waits),
+        times=tuple(times),
+        time_steps=steps,
+        battery_left=level - steps if level is not None else None,
+        probability=1.0,
+        expected_moves=float(len(path) - 1),
+        **common,
+    )
+
+
+def _plan_known_drones_explicit(
+    world: World,
+    features: MissionFeatures,
+    space: Any,
+    s: Index3,
+    level: int | None,
+    start_step: int,
+    model_file: str,
+    clock: _Clock,
+    generate: float,
+    timeout: float,
+) -> MissionPlan:
+    """Known drones on the time-expanded numpy model (`storm_explicit_mission`)."""
+    from verifly.engines.storm_explicit_mission import solve_known_drones
+
+    goal = world.goal_index
+    drones = list(known_drones_of(features.known_drones))
+    common = dict(_plan_fields("explicit", s, goal, start_step, features, level),
+                  engine="storm", model_file=model_file)  # fmt: skip
+
+    def done(out: dict[str, Any] | None) -> dict[str, float]:
+        t = out["timings"] if out else {}
+        return {"generate": generate + t.get("bfs", 0.0),
+                "build": t.get("build", 0.0) + t.get("load", 0.0),
+                "check": t.get("check", 0.0) + t.get("run", 0.0), "total": clock.total()}  # fmt: skip
+
+    def unreachable(message: str, out: dict[str, Any] | None, **more: Any) -> MissionPlan:
+        return MissionPlan(reachable=False, length=None, path=(), path_ned=(),
+                           states=out["states"] if out else 0,
+                           transitions=out["transitions"] if out else 0, timings=done(out),
+                           precision=out["precision"] if out else "", value=math.inf,
+                           message=message, **common, **more)  # fmt: skip
+
+    problems = [what for what, p in (("start", s), ("goal", goal)) if not world.is_free(p)]
+    if problems:
+        return unreachable(f"{' and '.join(problems)} inside an obstacle: nothing to check", None)
+    for d in drones:
+        if d.too_close(s, start_step):
+            return unreachable(
+                f"the start {s} is within the safety distance ({d.safety_distance}) of "
+                f"drone {d.name!r} at {d.at(start_step)} at step {start_step}", None)  # fmt: skip
+    out = solve_known_drones(space, drones, s, goal, start_step=start_step,
+                             timeout=clock.left(timeout))  # fmt: skip
+    steps = out["steps"]
+    precision = out["precision"]
+    if steps is not None:
+        precision += _battery_note(steps, level)
+    if steps is None:
+        return unreachable("no safe path to the goal", out)
+    if level is not None and steps > level:
+        return unreachable(
+            f"goal out of reach on the battery: the fastest way takes {steps} steps, the "
+            f"battery has {level} (capacity {features.battery.capacity})",  # type: ignore[union-attr]
+            out, battery_limited=True)  # fmt: skip
+    path, waits, times = _schedule(out["positions"], start_step)
+    return MissionPlan(
+        reachable=True, length=len(path) - 1, path=tuple(path),
+        path_ned=tuple(_ned(world, p) for p in path), states=out["states"],
+        transitions=out["transitions"], timings=done(out), precision=precision,
+        value=float(steps), waits=tuple(waits), times=tuple(times), time_steps=steps,
+        battery_left=level - steps if level is not None else None, probability=1.0,
+        expected_moves=float(len(path) - 1), **common,
+    )  # fmt: skip
 
 
 # -- the check model -----------------------------------------------------------------------

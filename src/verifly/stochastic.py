@@ -125,6 +125,13 @@ class PolicyPlan:
             ),
             "policy": rows,
             "route": [list(p) for p in self.route],
+            "objective": self.extra.get("objective", OBJECTIVE),
+            "tie": self.extra.get("tie"),
+            # How far the policy flown may fall below Pmax (pmax - probability, where
+            # `pmax` is Storm's value or, on the explicit route, a certified upper bound).
+            "pmax_shortfall": self.extra.get(
+                "pmax_shortfall", max(0.0, self.pmax - self.probability)
+            ),
         }
 
 
@@ -239,19 +246,27 @@ def plan_stochastic(
     t0 = time.perf_counter()
     if battery_level is not None:
         raise InputError("a battery level cannot be combined with wind / probabilistic drones")
-    if not hasattr(engine, "solve_policy") and isinstance(engine, StormEngine):
+    if encoding == "explicit":
+        pass  # Storm on numpy-built models (wind); no text-route policy engine needed
+    elif not hasattr(engine, "solve_policy") and isinstance(engine, StormEngine):
         engine = StormPolicyEngine(
             isolate=engine.isolate,
             precision=min(engine.precision, POLICY_PRECISION),
             tie=TIE_TOLERANCE,
         )
     solve_policy = getattr(engine, "solve_policy", None)
-    if solve_policy is None:
+    if solve_policy is None and encoding != "explicit":
         raise EngineUnavailable(
             f"policies need Storm (engine {engine.name!r} has no policy export); the written "
             "model still checks in PRISM: prism MODEL.pm -pf 'Pmax=? [ F \"goal\" ]'"
         )
-    model, kind, route = build_stochastic_model(world, scenario, start=start, encoding=encoding)
+    explicit = encoding == "explicit"
+    model, kind, route = build_stochastic_model(
+        world, scenario, start=start, encoding=None if explicit else encoding
+    )
+    if explicit:
+        return _plan_explicit(world, scenario, model, kind, route, engine, Path(workdir),
+                              timeout, t0)  # fmt: skip
     s = tuple(int(c) for c in model.meta["start"])  # type: ignore[union-attr]
     goal = world.goal_index
     enc = str(model.meta["encoding"])
@@ -314,6 +329,111 @@ def plan_stochastic(
             "kept_choices": out["kept_choices"],
             "tie": out.get("tie", 0.0),
             "rmin": out.get("rmin"),
+        },
+        **common,
+    )
+
+
+OBJECTIVE = (
+    "max probability of reaching the goal safely, choices within tie (relative) of the "
+    "best one-step probability counting as equal; then fewest expected moves"
+)
+
+
+def _plan_explicit(
+    world: World,
+    scenario: Any,
+    model: PrismModel,
+    kind: str,
+    route: tuple[Index3, ...],
+    engine: Engine,
+    workdir: Path,
+    timeout: float,
+    t0: float,
+) -> PolicyPlan:
+    """`plan_stochastic` on the numpy-built model (`storm_explicit_policy`).
+
+    The PRISM text (`model`) is still written to `workdir`: it is what a user opens.
+    """
+    from verifly.engines.storm_explicit_policy import solve_prob_drone, solve_wind
+    from verifly.model.stochastic import drone_chain
+    from verifly.wavefront import FreeSpace
+
+    model_path, _ = model.write(workdir)
+    s = tuple(int(c) for c in model.meta["start"])  # type: ignore[union-attr]
+    goal = world.goal_index
+    generate = time.perf_counter() - t0
+    common: dict[str, Any] = dict(encoding="explicit", kind=kind, start=s, goal=goal,
+                                  route=route, model_file=str(model_path))  # fmt: skip
+    blocked = [what for what, p in (("start", s), ("goal", goal)) if not world.is_free(p)]
+    drone = next((d for d in scenario.other_drones if d.mode == "probabilistic"), None)
+    if drone is not None and route:
+        near = max(abs(a - b) for a, b in zip(s, route[0], strict=True))
+        if near <= drone.safety_distance:
+            blocked.append("start (within the other drone's safety distance)")
+    if blocked:
+        return PolicyPlan(
+            reachable=False, probability=0.0, expected_moves=None, policy={}, path=(),
+            path_ned=(), engine="storm", states=0, transitions=0,
+            timings={"generate": generate, "total": time.perf_counter() - t0}, precision="",
+            message=f"{' and '.join(blocked)} inside an obstacle: nothing to check", **common,
+        )  # fmt: skip
+    tie = float(getattr(engine, "tie", TIE_TOLERANCE))
+    space = FreeSpace.from_blocked(world.blocked)
+    left = max(1e-3, timeout - generate)
+    if kind == "wind":
+        w = scenario.wind
+        out = solve_wind(
+            space, s, goal, success=w.success,  # type: ignore[arg-type]
+            drift=w.drift, direction=tuple(w.direction) if w.direction is not None else None,
+            tie=tie, timeout=left,
+        )  # fmt: skip
+    else:
+        assert drone is not None
+        chain = drone_chain(route, (~world.blocked).tolist(), world.shape, drone.p_advance,
+                            drone.p_hover, drone.p_drift)  # fmt: skip
+        out = solve_prob_drone(space, s, goal, chain=chain, safety=drone.safety_distance,  # type: ignore[arg-type]
+                               tie=tie, timeout=left)  # fmt: skip
+    probability = float(out["probability"])
+    reachable = probability > 0.0
+    timings = {k: float(v) for k, v in out["timings"].items()}
+    timings["generate"] = generate + timings.pop("bfs", 0.0)
+    timings["total"] = time.perf_counter() - t0
+    shortfall = float(out.get("pmax_shortfall", 0.0))
+    whole = str(out["scope"]).startswith("every point")
+    bound = (
+        f"Pmax {out['pmax']:.12g} on {out['scope']}"
+        if whole
+        else f"Pmax <= {out['pmax']:.12g}, an upper bound from {out['scope']} (counted as "
+        "reaching the goal)"
+    )
+    precision = (
+        f"{out['precision']}; {bound}; the policy's own probability {probability:.12g} "
+        f"(its chain, sound), so it falls short of Pmax by at most {shortfall:.3g}"
+    )
+    path = tuple(out["run"]) if out["run_reaches_goal"] else ()
+    return PolicyPlan(
+        reachable=reachable,
+        probability=probability,
+        expected_moves=out["expected_moves"] if reachable else None,
+        policy=out["policy"],
+        path=path,
+        path_ned=tuple(_ned(world, p) for p in path),
+        engine="storm",
+        states=out["states"],
+        transitions=out["transitions"],
+        timings=timings,
+        precision=precision,
+        pmax=float(out["pmax"]),
+        message="" if reachable else "the goal cannot be reached safely",
+        extra={
+            "choices": out["choices"],
+            "kept_choices": out["kept_choices"],
+            "tie": out["tie"],
+            "rmin": out["rmin"],
+            "objective": OBJECTIVE,
+            "pmax_shortfall": shortfall,
+            "scope": out["scope"],
         },
         **common,
     )

@@ -649,6 +649,7 @@ class Checker(Loop):
             battery_level=level,
             start_step=step if self.ctx.mode == "timed" else 0,
             engine=self.ctx.engine,
+            encoding=self.ctx.encoding,
             workdir=self.ctx.model_dir("new_path"),
             timeout=self.ctx.engine_timeout,
         )
@@ -707,8 +708,7 @@ class Checker(Loop):
                 path_id=s.path_id,
                 length=plan.length,
                 path=[list(p) for p in plan.path],
-                **plan_figures(plan),
-                **common,
+                **{**plan_figures(plan), **common},  # both name start_step: the replan's wins
             )
             s.cond.notify_all()
 

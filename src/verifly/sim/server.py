@@ -34,6 +34,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import msgpack
 import msgpackrpc
 import tornado.ioloop
 import tornado.netutil
@@ -54,6 +55,9 @@ log = logging.getLogger("verifly.sim")
 
 DEFAULT_HOST = "127.0.0.1"
 DEFAULT_PORT = 41451
+# The largest request a client may send. AirSim's requests are small (names, poses, a
+# voxel grid's size); the big payloads (images) travel from the server to the client.
+MAX_REQUEST_BYTES = 16 * 1024 * 1024
 TRAJECTORY_FILE = "trajectory.jsonl"
 # Polled state queries are logged at debug level only; commands at info level.
 _QUIET = frozenset(
@@ -91,11 +95,23 @@ class _Connection(rpc_tcp.ServerSocket):
     def __init__(self, stream: Any, transport: Any, peer: str) -> None:
         self._peer = peer
         super().__init__(stream, transport)
+        # The library's unpacker would buffer up to msgpack's default (100 MiB) and then
+        # raise BufferFull out of the read loop, killing the handler with the socket open.
+        self._unpacker = msgpack.Unpacker(max_buffer_size=MAX_REQUEST_BYTES)
 
     async def on_read(self, data: bytes) -> None:
         if not data:
             return
-        self._unpacker.feed(data)
+        try:
+            self._unpacker.feed(data)
+        except msgpack.BufferFull:
+            log.warning(
+                "closing connection from %s: a request of more than %d MiB",
+                self._peer,
+                MAX_REQUEST_BYTES >> 20,
+            )
+            self.close()
+            return
         while True:
             try:
                 msg = next(self._unpacker)
@@ -267,6 +283,11 @@ class Simulator:
     scene's. With `out_dir`, the trajectory goes to `out_dir/trajectory.jsonl` and relative
     voxel-grid file names resolve there. A host other than loopback needs
     `allow_remote=True` (and remote clients may then write voxel grids only in `out_dir`).
+    `unpaced=True` (the sweep's lockstep): while any vehicle runs a command the world is
+    stepped as fast as the CPU allows and the command answers at the simulated instant
+    it ends; with no command running, time passes at `clock_speed` as usual (hovers and
+    timed waits still come). A flown command then does not depend on the wall clock; the
+    idle time between commands does.
     """
 
     def __init__(
@@ -275,11 +296,13 @@ class Simulator:
         host: str = DEFAULT_HOST,
         port: int = DEFAULT_PORT,
         *,
+        unpaced: bool = False,
         clock_speed: float | None = None,
         out_dir: str | Path | None = None,
         allow_remote: bool = False,
         tick: float = 0.005,
         keep_samples: bool = True,
+        voxel_anywhere: bool = False,
     ) -> None:
         if not is_loopback(host) and not allow_remote:
             raise SimulatorError(
@@ -299,6 +322,7 @@ class Simulator:
         self._requested_port = port
         self.port = port
         self.allow_remote = allow_remote
+        self.voxel_anywhere = voxel_anywhere
         self.out_dir = Path(out_dir) if out_dir is not None else None
         self.trajectory_path = self.out_dir / TRAJECTORY_FILE if self.out_dir else None
         self._tick = tick
@@ -311,6 +335,9 @@ class Simulator:
         self._failure: BaseException | None = None
         self._listener: _Listener | None = None
         self.faults = Faults()  # fault injection (see verifly.sim.faults); all off
+        self.unpaced = unpaced
+        self._kick: Callable[[], None] | None = None  # run a tick now (set by the thread)
+        self._commands: dict[str, str] = {}  # vehicle -> its latest command's name
 
     # -- lifecycle ----------------------------------------------------------------------
 
@@ -336,6 +363,7 @@ class Simulator:
         if self.world is None:  # a restart keeps the world it had
             recorder = TrajectoryRecorder(self.trajectory_path, keep=self._keep)
             self.world = SimWorld(self.scene, recorder)
+            self.world.listeners.append(self._on_note)
         self._thread = threading.Thread(
             target=self._run, args=(sockets,), name=f"verifly-sim:{self.port}", daemon=True
         )
@@ -365,7 +393,7 @@ class Simulator:
                 world,
                 self._schedule,
                 voxel_dir=self.out_dir,
-                voxel_dir_only=not is_loopback(self.host),
+                voxel_anywhere=self.voxel_anywhere,
             )
             table = {n: getattr(api, n) for n in API_METHODS}
             self._listener = _Listener(sockets, self.faults)
@@ -380,7 +408,19 @@ class Simulator:
             )
             last_flush = [time.monotonic()]
 
+            def busy() -> bool:
+                # A take-off is not waited for (the controller supersedes it with its
+                # first move at once), so it runs paced like idle time: flown un-paced,
+                # it would climb its full 3 m before that move arrived.
+                return any(
+                    v.command is not None and self._commands.get(v.name) != "takeoff"
+                    for v in world.vehicles.values()
+                )
+
             def tick() -> None:
+                if self.unpaced and not world.clock.paused and busy():
+                    run_unpaced()
+                    return
                 with world.lock:
                     pacer.clock_speed = world.config.clock_speed * self.faults.sim_speed
                     due = pacer.due()
@@ -408,6 +448,26 @@ class Simulator:
                         world.recorder.flush()
                         last_flush[0] = now
 
+            def run_unpaced() -> None:
+                # Lockstep: a running command is flown as fast as the CPU allows and
+                # answered at the simulated instant it ends; the controller's next
+                # request finds the clock where the move left it.
+                with world.lock:
+                    limit = time.perf_counter() + 0.05
+                    done_before = world.completions
+                    n = world.clock.allowed(1 << 30)
+                    for i in range(n):
+                        world.step()
+                        if world.completions != done_before or not busy():
+                            break
+                        if (i & 63) == 63 and time.perf_counter() > limit:
+                            io.add_callback(tick)  # serve requests, then carry on
+                            break
+                    pacer.hold()  # the wall time spent here is not owed to idle time
+                    self.faults.watchdog(world)
+
+            self._kick = lambda: io.add_callback(tick)
+
             def setup() -> None:
                 server.listen(msgpackrpc.Address(self.host, self.port))
                 self._periodic = tornado.ioloop.PeriodicCallback(tick, self._tick * 1000.0)
@@ -427,6 +487,15 @@ class Simulator:
             self._ready.set()
         finally:
             self._stopped.set()
+
+    def _on_note(self, kind: str, data: dict) -> None:
+        """Un-paced: a new command starts flying at once, not at the next tick."""
+        kick = self._kick
+        if kind == "command":
+            self._commands[str(data.get("vehicle"))] = str(data.get("command"))
+        if self.unpaced and kind == "command" and kick is not None:
+            with contextlib.suppress(RuntimeError):  # the loop is closing
+                kick()
 
     def _schedule(self, fn: Callable[..., Any], *args: Any) -> None:
         """Run `fn(*args)` (may be a coroutine function) on the server loop; thread-safe."""
