@@ -28,7 +28,12 @@ from sim_helpers import (
     wait_until,
 )
 from test_fly_e2e import WALL_CLOCK, clearance, events, fly
-from verifly.controller.flight import min_segment_time, path_min_time, segment_end
+from verifly.controller.flight import (
+    corner_speed,
+    min_segment_time,
+    path_min_time,
+    segment_end,
+)
 from verifly.controller.mission import REACTION_WALL
 from verifly.scenario import load_scenario
 from verifly.scenarios import resolve
@@ -39,6 +44,22 @@ DROP_SEEDS = range(8)  # the benchmark flies 50 (bench/bench_flight.py)
 REACTION = 0.1 + REACTION_WALL * CLOCK  # the controller's, as mission.py sets it
 
 
+def profile_time(runs: list[float], v: float, a: float, v_turn: float, n: int = 4000) -> float:
+    """The oracle: time-optimal speed along the runs by a forward and a backward pass on a
+    fine grid (speed at most v, at most v_turn at each turn, 0 at both ends), integrated."""
+    limit, dx = [0.0], []
+    for k, d in enumerate(runs):
+        step = d / n
+        dx += [step] * n
+        limit += [v] * (n - 1) + [0.0 if k == len(runs) - 1 else v_turn]
+    speed = list(limit)
+    for i in range(1, len(speed)):
+        speed[i] = min(speed[i], math.sqrt(speed[i - 1] ** 2 + 2 * a * dx[i - 1]))
+    for i in range(len(speed) - 2, -1, -1):
+        speed[i] = min(speed[i], math.sqrt(speed[i + 1] ** 2 + 2 * a * dx[i]))
+    return sum(2 * h / (speed[i] + speed[i + 1]) for i, h in enumerate(dx))
+
+
 def test_trapezoid_and_triangle_by_hand() -> None:
     # 30 m at 5 m/s, 6.3 m/s^2: 30/5 + 5/6.3 (accelerate and brake cost v/a extra).
     assert min_segment_time(30.0, 5.0, 6.3) == pytest.approx(6.0 + 5.0 / 6.3)
@@ -47,11 +68,25 @@ def test_trapezoid_and_triangle_by_hand() -> None:
     # The two agree at the boundary d = v^2/a.
     d = 25.0 / 6.3
     assert min_segment_time(d, 5.0, 6.3) == pytest.approx(2.0 * math.sqrt(d / 6.3))
+    # Entering at 2 m/s, leaving at rest, over 10 m: (5-2)/a + 5/a + (10 - (50-4)/2a)/5.
+    assert min_segment_time(10.0, 5.0, 6.3, 2.0, 0.0) == pytest.approx(
+        3 / 6.3 + 5 / 6.3 + (10 - 46 / 12.6) / 5
+    )
     # An L-shaped path is two segments; a grid point in a straight run is no stop.
     pts = [(float(x), 0.0, 0.0) for x in range(31)] + [(30.0, float(y), 0.0) for y in range(1, 10)]
-    assert path_min_time(pts, 5.0, 6.3) == pytest.approx(
+    assert path_min_time(pts, 5.0, 6.3, v_turn=0.0) == pytest.approx(
         min_segment_time(30.0, 5.0, 6.3) + min_segment_time(9.0, 5.0, 6.3)
     )
+    # Through the turn at the corner speed, against the numeric oracle.
+    vc = corner_speed(6.3)
+    assert vc == pytest.approx(math.sqrt(2 * 6.3 * 0.25))
+    assert path_min_time(pts, 5.0, 6.3) == pytest.approx(profile_time([30, 9], 5, 6.3, vc), 1e-3)
+    stairs = [1.0, 1.0, 1.0, 2.0, 1.0, 5.0]
+    pts = [(0.0, 0.0, 0.0)]
+    for k, n in enumerate(stairs):
+        x, y, z = pts[-1]
+        pts.append((x + n, y, z) if k % 2 == 0 else (x, y, z + n))
+    assert path_min_time(pts, 5.0, 6.3) == pytest.approx(profile_time(stairs, 5, 6.3, vc), 1e-3)
 
 
 def test_segments_merge_collinear_moves_and_end_at_turns_and_blocks() -> None:
@@ -79,7 +114,7 @@ def test_demo_flies_within_1_3_of_its_minimum_time(tmp_path: Path) -> None:
             n = 1
     runs.append(n)
     v, a = min(sc.fly.velocity, sc.sim.max_speed), sc.sim.max_acceleration
-    bound = sum(d / v + v / a if d >= v * v / a else 2 * math.sqrt(d / a) for d in runs)
+    bound = profile_time(runs, v, a, math.sqrt(2 * a * 0.25))
     arrival = next(e for e in evs if e["kind"] == "arrival")
     assert result.min_time_bound_s == pytest.approx(bound, rel=1e-3)
     assert result.mission_time_s == pytest.approx(arrival["sim_t"], abs=1e-3)

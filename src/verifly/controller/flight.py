@@ -38,20 +38,35 @@ def segment_end(path: Sequence[Index3], i: int, free: Callable[[Index3], bool]) 
     return j
 
 
-def min_segment_time(length: float, v_max: float, a_max: float) -> float:
-    """The fastest rest-to-rest flight over one straight `length` (m) at the limits.
+def min_segment_time(
+    length: float, v_max: float, a_max: float, v_in: float = 0.0, v_out: float = 0.0
+) -> float:
+    """The fastest flight over one straight `length` (m) at the limits, entering at
+    `v_in` and leaving at `v_out` (m/s; 0, 0: rest to rest).
 
     A trapezoidal velocity profile: accelerate at `a_max` to `v_max`, cruise, brake at
-    `a_max`; when `length` is too short to reach `v_max` (length < v_max²/a_max) the
-    profile is triangular, peaking at sqrt(length·a_max). No controller flying a
-    segment from rest to rest within those limits can be faster, so this is a lower
-    bound on the flight time, to measure the pilot against.
+    `a_max`; when `length` is too short to reach `v_max` the profile is triangular,
+    peaking at sqrt(a·length + (v_in² + v_out²)/2). No controller flying the segment
+    within those limits can be faster, so this is a lower bound on its flight time.
     """
     if length <= 0:
         return 0.0
-    if length < v_max * v_max / a_max:
-        return 2.0 * math.sqrt(length / a_max)
-    return length / v_max + v_max / a_max
+    v_in, v_out = min(v_in, v_max), min(v_out, v_max)
+    v_out = min(v_out, math.sqrt(v_in * v_in + 2.0 * a_max * length))  # reachable
+    v_in = min(v_in, math.sqrt(v_out * v_out + 2.0 * a_max * length))
+    peak = math.sqrt(a_max * length + (v_in * v_in + v_out * v_out) / 2.0)
+    if peak <= v_max:
+        return (2.0 * peak - v_in - v_out) / a_max
+    ramps = (2.0 * v_max * v_max - v_in * v_in - v_out * v_out) / (2.0 * a_max)
+    return (2.0 * v_max - v_in - v_out) / a_max + (length - ramps) / v_max
+
+
+def corner_speed(a_max: float, slack: float = 0.25) -> float:
+    """The most speed a drone can carry into a right-angle turn and stay within `slack`
+    (m) of the grid lines: it must shed its speed along the old line within `slack`,
+    so sqrt(2·a·slack). The default is the controller's own "at a grid point" tolerance
+    (the simulator's follower carries about 0.8 m/s round a turn, within 5 cm)."""
+    return math.sqrt(2.0 * a_max * slack)
 
 
 def straight_runs(points: Sequence[Sequence[float]]) -> list[float]:
@@ -71,9 +86,19 @@ def straight_runs(points: Sequence[Sequence[float]]) -> list[float]:
     return runs
 
 
-def path_min_time(points: Sequence[Sequence[float]], v_max: float, a_max: float) -> float:
-    """The minimum-time bound of a path flown as straight segments, rest at every turn."""
-    return sum(min_segment_time(n, v_max, a_max) for n in straight_runs(points))
+def path_min_time(
+    points: Sequence[Sequence[float]], v_max: float, a_max: float, v_turn: float | None = None
+) -> float:
+    """The minimum-time bound of a path flown as straight segments: from rest, through
+    every turn at no more than `v_turn` (default `corner_speed(a_max)`; 0: rest to rest
+    at every turn), to rest at its end."""
+    runs = straight_runs(points)
+    turn = corner_speed(a_max) if v_turn is None else v_turn
+    last = len(runs) - 1
+    return sum(
+        min_segment_time(n, v_max, a_max, 0.0 if k == 0 else turn, 0.0 if k == last else turn)
+        for k, n in enumerate(runs)
+    )
 
 
 def stop_distance(speed: float, a_max: float, reaction: float, v_max: float) -> float:
