@@ -8,8 +8,9 @@ loopback, the real controller) and prints the simulated mission time (take-off t
 arrival), the average speed, the minimum-time bound of the flown path at the vehicle's
 limits (`verifly.controller.flight.path_min_time`: a trapezoidal or triangular profile
 per straight segment, through each turn at no more than the corner speed) and their
-ratio, medians over `--repeat` runs. The same run flies `demo` stop-and-go as well (`MissionOptions(segments=False)`: one grid move at a time
-from rest to rest, as every mission flew before issue 16): the baseline.
+ratio, medians over `--repeat` runs. The same run flies `demo` stop-and-go as well
+(`MissionOptions(segments=False)`: one grid move at a time from rest to rest, as every
+mission flew before issue 16): the baseline.
 Timed plans and policies fly one move per time step by design; their ratio shows the
 schedule, not the pilot.
 
