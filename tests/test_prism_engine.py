@@ -82,15 +82,14 @@ def test_timeout_kills_the_child_process_group(tmp_path: Path) -> None:
 
     This tests the subprocess machinery honestly (time-out, process-group kill, the
     error raised), not PRISM: the script starts a grandchild `sleep` as PRISM's launcher
-    starts a JVM, and both must be gone afterwards.
+    starts a JVM, and both must be gone afterwards. No wall-clock bound: had the engine
+    waited for the script, the 600 s sleep would outlast the test's own time-out.
     """
     pidfile = tmp_path / "child.pid"
-    slow = _script(tmp_path / "slow-prism", f"sleep 60 &\necho $! > {pidfile}\nwait\n")
+    slow = _script(tmp_path / "slow-prism", f"sleep 600 &\necho $! > {pidfile}\nwait\n")
     engine = PrismEngine(str(slow), java_max_mem=None)
-    start = time.monotonic()
     with pytest.raises(EngineTimeout, match="within 1 s"):
         engine.solve(CORRIDOR, workdir=tmp_path / "run", timeout=1.0)
-    assert time.monotonic() - start < 10
     child = int(pidfile.read_text())
     for _ in range(50):
         try:
