@@ -18,7 +18,8 @@ step-by-step run share every line of mission logic.
   from the committed point with the new-path model (5.7) and publishes it; when there is
   none, the drone holds and the checker tries again on the next change, until
   `hold_timeout` passes without a path (the goal is then unreachable).
-* `Pilot` flies the path one grid point at a time with `moveToPosition`. Before each
+* `Pilot` flies a plain path as straight segments (issue 16, `flight`): one
+  `moveToPosition` to the end of the run of collinear free points ahead. Before each
   move it checks the next point is free in the current world (its own guard, so a box
   that appears between two checker rounds is never flown into). It adopts a new path at
   its first point, which is where the drone is or is about to be, so it never flies back
@@ -32,10 +33,15 @@ observed progress) and, off the policy, asks the checker for a new plan. The che
 re-checks with `mission.check_mission` (every feature on) and re-plans with
 `mission.plan_mission` from the committed point, the battery left and the time step.
 
-The committed point: while the pilot flies from path[i] to path[i+1], it is committed to
-path[i+1] if that point is still free (a unit move between free points never crosses a
-box); otherwise to path[i], and the checker preempts the move (`cancelLastTask`) so the
-drone stops before the new box and returns to path[i].
+The committed point: while the pilot flies a segment, the drone is committed to every
+point it can no longer stop before (`Checker.braking`: v·t + v²/2a ahead); a block
+beyond those: the checker preempts the segment with a newer `moveToPosition` to the
+first point it can stop at and replans from there; a block among them: it brakes at
+once (`hover`) and says so. One move at a time (timed plans, policies, the synchronous
+twin): while the pilot flies from path[i] to path[i+1], it is committed to path[i+1] if
+that point is still free (a unit move between free points never crosses a box);
+otherwise to path[i], and the checker preempts the move (`cancelLastTask`) so the drone
+stops before the new box and returns to path[i].
 """
 
 from __future__ import annotations
@@ -51,6 +57,7 @@ from typing import TYPE_CHECKING, Any
 from verifly.controller.client import NS, AirSimClient, ClientFactory, Telemetry, to_ns
 from verifly.controller.discovery import Change, diff
 from verifly.controller.failsafe import safe_landing
+from verifly.controller.flight import segment_end, stop_distance
 from verifly.controller.state import MissionState
 from verifly.controller.timing import StepClock
 from verifly.errors import (
@@ -127,6 +134,13 @@ class MissionContext:
     battery_capacity: int | None = None
     plan_wall: float = 0.0  # wall seconds the last engine call took (re-plan lead time)
     pilot_factory: ClientFactory | None = None  # the pilot's link, if not `factory`
+    # Issue 16: the vehicle's braking limit and a re-check's latency (simulated s) on
+    # top of the reading's age, for the braking horizon (see `Checker.braking`).
+    max_acceleration: float = 6.3
+    # Segments need a checker running while the pilot flies; the synchronous twin (one
+    # thread) flies one grid move at a time instead.
+    segments: bool = True
+    reaction: float = 0.1
     _model_seq: int = 0
     _model_lock: threading.Lock = field(default_factory=threading.Lock)
 
@@ -329,6 +343,16 @@ class Watcher(Loop):
         )
 
 
+@dataclass(frozen=True)
+class Braking:
+    """The braking horizon of a drone flying a segment (path indices on its path)."""
+
+    stop: int  # the first point it can still stop at
+    ahead: int  # the first point ahead of it
+    speed: float  # m/s at the reading
+    distance: float  # m it flies before it is at rest
+
+
 def plan_figures(plan: Any) -> dict[str, Any]:
     """What a plan promises besides its path, for the events (JSON-ready)."""
     out: dict[str, Any] = {}
@@ -413,7 +437,36 @@ class Checker(Loop):
             return i, target
         return i, None
 
-    def _block(self, k: int, version: int, first_blocked: Index3 | None) -> None:
+    def braking(self) -> Braking | None:
+        """Where a drone flying a segment can still stop (lock held); None when it is not
+        flying one (at rest, rejoining, timed plans and policies: one move at a time).
+
+        At speed v with deceleration a it flies v·t + v²/2a more (t: the age of the
+        newest reading plus `ctx.reaction`), so it is committed to every path point up
+        to the first one at least that far ahead, `stop`, the point it can stop at.
+        """
+        s = self.state
+        seg, tel = s.pilot_segment, s.telemetry
+        if seg is None or tel is None or s.pilot_target is None or s.pilot_path_id != s.path_id:
+            return None
+        i, j = seg
+        grid = s.world.grid_to_ned
+        a = grid(s.path[i])
+        end = grid(s.path[j])
+        length = _dist(a, end)
+        unit = tuple((q - p) / length for p, q in zip(a, end, strict=True))
+        along = sum((p - q) * u for p, q, u in zip(tel.position, a, unit, strict=True))
+        speed = math.sqrt(sum(v * v for v in tel.velocity))
+        now = s.clock.estimate_ns()
+        age = 0.0 if now is None else max(0.0, (now - tel.stamp_ns) / NS)
+        reach = stop_distance(speed, self.ctx.max_acceleration, age + self.ctx.reaction,
+                              self.ctx.velocity)  # fmt: skip
+        at = [_dist(a, grid(s.path[m])) for m in range(i, j + 1)]
+        stop = next((i + n for n, d in enumerate(at) if d >= along + reach), j)
+        ahead = next((i + n for n, d in enumerate(at) if d > along), j)
+        return Braking(stop=stop, ahead=ahead, speed=speed, distance=reach)
+
+    def _block(self, k: int, version: int, first_blocked: Index3 | None, **more: Any) -> None:
         s = self.state
         if not s.blocked:
             s.blocked = True
@@ -422,9 +475,38 @@ class Checker(Loop):
                 at=list(s.path[k]),
                 first_blocked=None if first_blocked is None else list(first_blocked),
                 version=version,
+                **more,
             )
         s.commit = s.path[k]
         s.cond.notify_all()
+
+    def _stop_segment(self, brk: Braking, first_bad: Index3 | None, version: int) -> None:
+        """Stop a drone flying a segment (under the lock, then the RPC): at `brk.stop`, a newer
+        moveToPosition when the block lies beyond the braking horizon; inside it, brake
+        at once (hover) and re-plan from the last free point before the block."""
+        assert self.client is not None
+        s = self.state
+        with s.cond:
+            seg = s.pilot_segment or (brk.stop, brk.stop)
+            committed = s.path[brk.ahead : brk.stop + 1]
+            bad_in = next((p for p in committed if not s.world.is_free(p)), None)
+            figures = {"speed": round(brk.speed, 3), "braking_distance": round(brk.distance, 3)}
+            if bad_in is None:
+                k = brk.stop
+                self._block(k, version, first_bad, inside_braking_distance=False, **figures)
+            else:
+                b = s.path.index(bad_in, seg[0])
+                k = next((m for m in range(b - 1, seg[0] - 1, -1) if s.world.is_free(s.path[m])),
+                         seg[0])  # fmt: skip
+                self._block(k, version, bad_in, inside_braking_distance=True, **figures)
+            target = s.path[k]
+        if bad_in is None:
+            self.client.stop_at(s.world.grid_to_ned(target), self.ctx.velocity)
+            s.emit("preempt", target=list(target), how="stop", **figures)
+        else:
+            self.client.brake()
+            s.emit("brake", first_blocked=list(bad_in), rejoin=list(target), **figures,
+                   note="the path was blocked inside the braking distance: braking at once")  # fmt: skip
 
     def act(self) -> None:
         assert self.client is not None
@@ -446,13 +528,22 @@ class Checker(Loop):
         with s.cond:
             version = s.world_version
             snap = s.world.copy()
-            k, preempt = self.commit_point()
+            brk = None if s.blocked else self.braking()
+            if brk is not None:
+                k, preempt = brk.stop, None
+            elif s.blocked and self.ctx.mode == "path" and s.commit in s.path:
+                k, preempt = s.path.index(s.commit), None  # stopping there already
+            else:
+                k, preempt = self.commit_point()
             remaining = s.path[k:]
-            first_bad = next((p for p in remaining if not snap.is_free(p)), None)
+            first_bad = next((p for p in s.path[brk.ahead :] if not snap.is_free(p)), None) \
+                if brk is not None else next((p for p in remaining if not snap.is_free(p)), None)  # fmt: skip
             s.checked_version = version
-            if first_bad is not None:
+            if first_bad is not None and brk is None:
                 self._block(k, version, first_bad)
-            holding = s.blocked
+            holding = s.blocked or first_bad is not None
+        if brk is not None and first_bad is not None:
+            self._stop_segment(brk, first_bad, version)
         if preempt is not None and first_bad is not None:
             self.client.cancel()
             s.emit("preempt", target=list(preempt))
@@ -569,9 +660,13 @@ class Checker(Loop):
         assert self.client is not None
         s = self.state
         with s.cond:
-            if not s.blocked:  # the engine said no where the mask said yes: stop now
+            brk = None if s.blocked else self.braking()
+            if not s.blocked and brk is None:  # the engine said no where the mask said yes
                 k, _ = self.commit_point()
                 self._block(k, s.world_version, None)
+        if brk is not None:  # ... while the drone flies a segment: stop it first
+            self._stop_segment(brk, None, s.world_version)
+        with s.cond:
             start = s.commit
             assert start is not None
             version = s.world_version
@@ -619,7 +714,8 @@ class Checker(Loop):
 
 
 class Pilot(Loop):
-    """Flight control: one grid point at a time; hover while blocked; adopt new paths."""
+    """Flight control: segments (or one grid move at a time); hover while blocked; adopt
+    new paths."""
 
     name = "pilot"
 
@@ -779,6 +875,12 @@ class Pilot(Loop):
                 self.guard_version = s.world_version
                 return None
         self.guard_version = None
+        s.pilot_segment = None
+        if kind == "step" and self.ctx.mode == "path" and self.ctx.segments:
+            # Issue 16: the straight run of free points ahead, as one move.
+            j = segment_end(path, i, world.is_free)
+            s.pilot_segment = (i, j)
+            target = path[j]
         s.pilot_target = target
         return target, kind
 
@@ -979,8 +1081,9 @@ class Pilot(Loop):
                 self._spend()
             elif ok or _dist(tel.position, ned) <= ARRIVE_TOLERANCE:
                 if kind == "step":
-                    s.pilot_index += 1
-                    s.steps_flown += 1
+                    moves = 1 if s.pilot_segment is None else s.pilot_segment[1] - s.pilot_index
+                    s.pilot_index += moves
+                    s.steps_flown += moves
                     if self.ctx.mode == "timed":
                         s.time_step = self.move_step + 1
                 s.pilot_arrived = True
@@ -1007,9 +1110,20 @@ class Pilot(Loop):
                     self._spend()
             else:
                 s.pilot_arrived = False
+                # Stopped part way along its path: rejoin at the nearest point (a new path,
+                # published meanwhile, is joined at its own first point instead).
+                if s.pilot_segment is not None and s.pilot_path_id == s.path_id:
+                    i, j = s.pilot_segment
+                    near = min(range(i, j + 1), key=lambda m: _dist(
+                        tel.position, s.world.grid_to_ned(s.path[m])))  # fmt: skip
+                    s.steps_flown += near - i
+                    s.pilot_index = near
+                same = s.pilot_path_id == s.path_id and s.pilot_index < len(s.path)
                 s.emit(
-                    "preempted", point=list(target), position=[round(v, 3) for v in tel.position]
-                )
+                    "preempted", point=list(target), position=[round(v, 3) for v in tel.position],
+                    rejoin=list(s.path[s.pilot_index] if same else s.path[0]),
+                )  # fmt: skip
+            s.pilot_segment = None
             s.cond.notify_all()
 
 

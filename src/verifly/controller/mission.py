@@ -32,7 +32,7 @@ import json
 import logging
 import threading
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -48,6 +48,7 @@ from verifly.controller.discovery import (
     populate,
 )
 from verifly.controller.failsafe import Failsafe
+from verifly.controller.flight import flight_figures
 from verifly.controller.loops import (
     Checker,
     Loop,
@@ -78,6 +79,8 @@ if TYPE_CHECKING:
     from verifly.scenario import Scenario
 
 log = logging.getLogger("verifly.controller")
+
+REACTION_WALL = 0.01  # wall s a re-check's calls take (braking horizon, issue 16)
 
 EXIT_CODES = {
     "goal": ExitCode.OK,
@@ -116,6 +119,7 @@ class MissionOptions:
     fly_others: bool = True  # fly the scenario's other drones (built-in simulator only)
     traffic_seed: int = 0  # the probabilistic drones' random moves
     gust_seed: int | None = None  # inject the [wind] model's drifts into the pilot's moves
+    segments: bool = True  # plain paths as straight segments (False: one grid move at a time)
 
 
 @dataclass
@@ -151,6 +155,11 @@ class MissionResult:
     expected_moves: float | None = None
     drifts: int = 0  # injected gusts that moved the drone to a neighbour
     off_policy: int = 0  # times the drone was where the policy had no move
+    # Issue 16: how fast it flew, against the fastest its flown path allows.
+    mission_time_s: float | None = None  # simulated s from take-off to arrival
+    average_speed: float | None = None  # m/s along the flown trajectory
+    min_time_bound_s: float | None = None  # rest-to-rest straight segments at the limits
+    time_ratio: float | None = None  # mission time / bound
 
     @property
     def ok(self) -> bool:
@@ -302,6 +311,11 @@ def run_mission(
         ctx.features = features
         ctx.battery_capacity = scenario.battery.capacity if scenario.battery else None
         ctx.step_duration = step_duration(scenario, opts, ctx.velocity)
+        ctx.max_acceleration = scenario.sim.max_acceleration
+        ctx.segments = opts.segments and opts.threaded
+        # A re-check's latency: 0.1 s simulated, plus about 10 ms of wall time for its
+        # calls, which a fast clock stretches into more flight.
+        ctx.reaction = 0.1 + REACTION_WALL * opts.clock_speed
         if opts.gust_seed is not None and scenario.wind is not None:
             gusts = Gusts(state.world, scenario.wind, opts.gust_seed)
             ctx.pilot_factory = gusty_factory(
@@ -521,6 +535,13 @@ def _report(
         drifts=len(gusts.drifts) if gusts is not None else 0,
         off_policy=sum(1 for e in events if e["kind"] == "off_policy"),
     )
+    if ctx is not None:
+        speed = flight_figures(
+            events, samples, None if zero_ns is None else zero_ns / NS,
+            state.world.grid_to_ned, min(ctx.velocity, scenario.sim.max_speed),
+            ctx.max_acceleration,
+        )  # fmt: skip
+        result = replace(result, **speed)
     if opts.figure:
         try:
             outcome = {"goal": "goal reached", "collision": "COLLISION"}.get(reason, reason)
@@ -535,6 +556,12 @@ def _report(
             )
             if clearance is not None:
                 sub += f", closest approach to an obstacle {clearance:.2f} m"
+            if result.time_ratio is not None:
+                sub += (
+                    f"\nmission {result.mission_time_s:.1f} s, average {result.average_speed:.2f}"
+                    f" m/s, minimum-time bound {result.min_time_bound_s:.1f} s"
+                    f" ({result.time_ratio:.2f}x)"
+                )
             files["figure"] = str(
                 draw_figure(
                     out / "figure.png",
@@ -548,6 +575,8 @@ def _report(
                     picture=pic,
                     samples=samples,
                     story=story_from_events(events),
+                    zero_s=None if zero_ns is None else zero_ns / NS,
+                    velocity=ctx.velocity if ctx is not None else None,
                 )
             )
         except Exception as exc:  # a failed figure must not hide the mission's outcome
