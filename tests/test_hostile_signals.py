@@ -29,6 +29,10 @@ def report(out: Path) -> tuple[dict, list[str]]:
     return summary, kinds
 
 
+# demo_fly mid-flight: its one replan (the wall), or any step after the first. Segments
+# make step lines few (one per straight run), so no fixed step number is waited for.
+FLYING = r"\] (replan 1:|step [1-9]\d*/)"
+
 def stop_lines(err: str) -> list[str]:
     """The command's own lines about how it ended (not the progress lines)."""
     return [
@@ -43,7 +47,7 @@ def test_fly_stops_on_any_stop_signal_as_on_ctrl_c(tmp_path: Path, sig: int) -> 
     out = tmp_path / "report"
     fly = Spawned("fly", "demo_fly", "--out", str(out))
     try:
-        fly.wait_line(r"\] step 5/")  # flying
+        fly.wait_line(FLYING)
         fly.signal(sig)
         code, _stdout, err = fly.finish()
     finally:
@@ -65,7 +69,7 @@ def test_a_second_and_third_ctrl_c_do_not_cut_the_shutdown_short(tmp_path: Path)
     out = tmp_path / "report"
     fly = Spawned("fly", "demo_fly", "--out", str(out))
     try:
-        fly.wait_line(r"\] step 5/")
+        fly.wait_line(FLYING)
         for _ in range(3):  # an impatient user, to the whole process group
             fly.signal(signal.SIGINT, group=True)
             time.sleep(0.05)
