@@ -162,6 +162,11 @@ def test_random_worlds_match_the_numpy_oracle(case: int, tmp_path: Path) -> None
     assert p.probability <= p.pmax + 1e-9
     assert d["pmax_shortfall"] <= TIE_TOLERANCE * p.expected_moves * p.pmax + 1e-8
     assert "tie" in d["objective"]
+    # The policy flown attains Pmax within the precision the JSON states, against the
+    # oracle's Pmax and on the test's own model.
+    assert 0 < d["pmax_precision"] <= 1e-6
+    assert p.pmax - p.probability <= d["pmax_precision"]
+    assert want_p - own_p <= d["pmax_precision"] + 1e-9
 
 
 @pytest.mark.parametrize("case", range(5))

@@ -132,6 +132,8 @@ class PolicyPlan:
             "pmax_shortfall": self.extra.get(
                 "pmax_shortfall", max(0.0, self.pmax - self.probability)
             ),
+            # What the explicit route promises: pmax_shortfall <= pmax_precision.
+            "pmax_precision": self.extra.get("pmax_precision"),
         }
 
 
@@ -409,7 +411,8 @@ def _plan_explicit(
     )
     precision = (
         f"{out['precision']}; {bound}; the policy's own probability {probability:.12g} "
-        f"(its chain, sound), so it falls short of Pmax by at most {shortfall:.3g}"
+        f"(its chain, sound), so it falls short of Pmax by at most {shortfall:.3g} "
+        f"(promised: at most {float(out.get('pmax_precision', 0.0)):.3g})"
     )
     path = tuple(out["run"]) if out["run_reaches_goal"] else ()
     return PolicyPlan(
@@ -433,6 +436,7 @@ def _plan_explicit(
             "rmin": out["rmin"],
             "objective": OBJECTIVE,
             "pmax_shortfall": shortfall,
+            "pmax_precision": float(out.get("pmax_precision", 0.0)),
             "scope": out["scope"],
         },
         **common,
