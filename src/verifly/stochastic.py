@@ -340,6 +340,11 @@ OBJECTIVE = (
     "max probability of reaching the goal safely, choices within tie (relative) of the "
     "best one-step probability counting as equal; then fewest expected moves"
 )
+EXPLICIT_OBJECTIVE = (
+    "max probability of reaching the goal safely, choices within tie (absolute, shrunk "
+    "until pmax - probability <= pmax_precision) of the best one-step probability "
+    "counting as equal; then fewest expected moves"
+)
 
 
 def _plan_explicit(
@@ -434,7 +439,7 @@ def _plan_explicit(
             "kept_choices": out["kept_choices"],
             "tie": out["tie"],
             "rmin": out["rmin"],
-            "objective": OBJECTIVE,
+            "objective": EXPLICIT_OBJECTIVE,
             "pmax_shortfall": shortfall,
             "pmax_precision": float(out.get("pmax_precision", 0.0)),
             "scope": out["scope"],
