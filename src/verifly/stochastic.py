@@ -11,7 +11,8 @@ compute the lexicographic policy (`verifly.engines.storm_policy`) and returns a
   over all policies) and at least `pmax - tie * expected_moves`: probabilities within
   `tie` (relative, default 1e-6) of the best in a state count as equal, or the policy
   would circle waiting for a favourable drift to gain 1e-7 (see
-  `verifly.engines.storm_policy`).
+  `verifly.engines.storm_policy`). The explicit route's tie is absolute and shrinks
+  until `pmax - probability <= pmax_precision` (`verifly.engines.storm_explicit_policy`).
 * `expected_moves`: among the policies that achieve that maximum (so understood), the
   fewest expected commands (moves, and waits for the other-drone model) until the run ends, a run
   ending at the goal, at a crash, or in a state from which the goal cannot be reached
