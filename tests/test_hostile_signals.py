@@ -33,6 +33,7 @@ def report(out: Path) -> tuple[dict, list[str]]:
 # make step lines few (one per straight run), so no fixed step number is waited for.
 FLYING = r"\] (replan 1:|step [1-9]\d*/)"
 
+
 def stop_lines(err: str) -> list[str]:
     """The command's own lines about how it ended (not the progress lines)."""
     return [
