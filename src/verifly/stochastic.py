@@ -11,8 +11,7 @@ compute the lexicographic policy (`verifly.engines.storm_policy`) and returns a
   over all policies) and at least `pmax - tie * expected_moves`: probabilities within
   `tie` (relative, default 1e-6) of the best in a state count as equal, or the policy
   would circle waiting for a favourable drift to gain 1e-7 (see
-  `verifly.engines.storm_policy`). The explicit route's tie is absolute and shrinks
-  until `pmax - probability <= pmax_precision` (`verifly.engines.storm_explicit_policy`).
+  `verifly.engines.storm_policy`).
 * `expected_moves`: among the policies that achieve that maximum (so understood), the
   fewest expected commands (moves, and waits for the other-drone model) until the run ends, a run
   ending at the goal, at a crash, or in a state from which the goal cannot be reached
@@ -133,8 +132,6 @@ class PolicyPlan:
             "pmax_shortfall": self.extra.get(
                 "pmax_shortfall", max(0.0, self.pmax - self.probability)
             ),
-            # What the explicit route promises: pmax_shortfall <= pmax_precision.
-            "pmax_precision": self.extra.get("pmax_precision"),
         }
 
 
@@ -341,11 +338,6 @@ OBJECTIVE = (
     "max probability of reaching the goal safely, choices within tie (relative) of the "
     "best one-step probability counting as equal; then fewest expected moves"
 )
-EXPLICIT_OBJECTIVE = (
-    "max probability of reaching the goal safely, choices within tie (absolute, shrunk "
-    "until pmax - probability <= pmax_precision) of the best one-step probability "
-    "counting as equal; then fewest expected moves"
-)
 
 
 def _plan_explicit(
@@ -417,8 +409,7 @@ def _plan_explicit(
     )
     precision = (
         f"{out['precision']}; {bound}; the policy's own probability {probability:.12g} "
-        f"(its chain, sound), so it falls short of Pmax by at most {shortfall:.3g} "
-        f"(promised: at most {float(out.get('pmax_precision', 0.0)):.3g})"
+        f"(its chain, sound), so it falls short of Pmax by at most {shortfall:.3g}"
     )
     path = tuple(out["run"]) if out["run_reaches_goal"] else ()
     return PolicyPlan(
@@ -440,9 +431,8 @@ def _plan_explicit(
             "kept_choices": out["kept_choices"],
             "tie": out["tie"],
             "rmin": out["rmin"],
-            "objective": EXPLICIT_OBJECTIVE,
+            "objective": OBJECTIVE,
             "pmax_shortfall": shortfall,
-            "pmax_precision": float(out.get("pmax_precision", 0.0)),
             "scope": out["scope"],
         },
         **common,

@@ -12,8 +12,8 @@ What is computed (`solve_wind`), for the wind MDP M of `verifly.model.explicit_w
    wide already pins Pmax on big worlds.
 2. **The lexicographic policy** (as `verifly.engines.storm_policy` defines it, there
    from the PRISM text): keep in each state the choices whose one-step value (numpy,
-   from Storm's sound Pmax vector on a whole model, else lo's) is within an absolute
-   `tol` of v(s), `tol` tied to the promised shortfall (`_policy`), and Storm's ``R{"moves"}min=? [ F "stop" ]`` on that sub-MDP (`stop`: goal, crash,
+   from lo's value vector) is within `tol = max(tie, 4 * precision) * v(s)` of v(s),
+   and Storm's ``R{"moves"}min=? [ F "stop" ]`` on that sub-MDP (`stop`: goal, crash,
    out, or v = 0). The policy is greedy on Storm's Rmin values (numpy, one pass over
    the sub-MDP's choices): with every move costing 1 and the values within far less
    than 1 of the optimum, a greedy choice cannot close a loop that never stops.
@@ -21,9 +21,7 @@ What is computed (`solve_wind`), for the wind MDP M of `verifly.model.explicit_w
    ``P=? [ F "goal" ]`` and ``R=? [ F "stop" ]`` are the `probability` and
    `expected_moves` reported. The shortfall from Pmax is at most `hi - probability`
    (reported as `pmax_shortfall`): the tie tolerance, the bracket and Storm's
-   precision together, as evaluated rather than assumed. It is at most
-   `pmax_precision` (Storm's precision or `gap` on a whole model, `2 * gap` on a
-   region): `tol` shrinks until it is.
+   precision together, as evaluated rather than assumed.
 
 No step walks the model per state in Python: the policy's reachable states, their
 moves and the likeliest run (the most probable branch at every step) are numpy.
@@ -178,7 +176,7 @@ def solve_region(
         return dict(pmax=0.0, pmax_lower=0.0, probability=0.0, expected_moves=math.inf,
                     rmin=math.inf, policy={}, run=[], run_reaches_goal=False, states=0,
                     transitions=0, choices=0, kept_choices=0, timings=ph.timings,
-                    pmax_shortfall=0.0, pmax_precision=0.0,
+                    pmax_shortfall=0.0,
                     scope="goal not connected to the start (graph search: no move or drift "
                     "leads there)", **common)  # fmt: skip
     path = descend(space, dg, sf)
@@ -194,26 +192,19 @@ def solve_region(
         ph.done("load")
         # Values to choose by (plain value iteration: they only pick choices) and the
         # sound upper bound.
+        v = _values(model, f'Pmax=? [ F "{GOAL}" ]', coarse)
+        target = f'"{GOAL}"' if whole else f'("{GOAL}" | "{OUT}")'
         # On a whole big model the sound bound converges too slowly (a drone that keeps
         # correcting loses probability very slowly), so it is checked coarser there.
-        bound_env, bound_precision = env, precision
+        bound_env = env
         if whole and mdp.states > WHOLE_FINE_STATES:
             bound_env, desc = _environment(WHOLE_PRECISION)
-            bound_precision = WHOLE_PRECISION
-        if whole:  # Storm's sound Pmax both bounds and chooses: one check, not two
-            v = _values(model, f'Pmax=? [ F "{GOAL}" ]', bound_env)
-            hi = float(v[mdp.init])
-        else:  # values to choose by (plain value iteration) and the sound upper bound
-            v = _values(model, f'Pmax=? [ F "{GOAL}" ]', coarse)
-            hi = float(_values(model, f'Pmax=? [ F ("{GOAL}" | "{OUT}") ]', env)[mdp.init])
+        hi = float(_values(model, f"Pmax=? [ F {target} ]", bound_env)[mdp.init])
         ph.done("check")
         if whole or hi - float(v[mdp.init]) <= gap:  # the region holds what matters
             break
         r = r * 2 if r is not None and r * 2 < 3 * max(space.shape) else None
-    # What the plan promises: pmax - probability <= stated, pmax being `hi` (Pmax
-    # itself, or an upper bound on it). The bracket may use `gap`, the policy as much.
-    stated = max(bound_precision, gap) if whole else 2.0 * gap
-    pol = _policy(mdp, v, hi, stated, len(path), choose_precision, coarse, env)
+    pol = _policy(mdp, v, tie, choose_precision, coarse, env)
     ph.done("expected_moves")
     p_pol, e_pol = pol["probability"], pol["expected_moves"]
     shortfall = max(0.0, hi - p_pol)
@@ -249,7 +240,6 @@ def solve_region(
         pmax_lower=p_pol,
         probability=p_pol,
         pmax_shortfall=shortfall,
-        pmax_precision=pol["stated"],
         expected_moves=e_pol,
         rmin=pol["rmin"],
         policy=policy,
@@ -261,51 +251,30 @@ def solve_region(
         kept_choices=pol["kept"],
         timings=ph.timings,
         scope=scope,
-        **{**common, "precision": desc, "tie": pol["tie"]},
+        **{**common, "precision": desc},
     )
 
 
 def _policy(
-    mdp: SparseMdp,
-    v: np.ndarray,
-    hi: float,
-    stated: float,
-    length: int,
-    choose_precision: float,
-    coarse: Any,
-    env: Any,
+    mdp: SparseMdp, v: np.ndarray, tie: float, choose_precision: float, coarse: Any, env: Any
 ) -> dict[str, Any]:
-    """The lexicographic policy on `mdp` from Pmax values `v`, and its own values (env).
-
-    A choice counts as of maximal probability when its one-step value is within an
-    absolute `tol` of v(s). A policy of such choices loses at most about tol per move
-    it makes, so `tol` starts at the promised shortfall spread over a few times the
-    shortest path's moves; if the policy's own probability (sound, on its chain) still
-    falls more than `stated` below `hi`, `tol` shrinks and the policy is chosen again.
-    Choosing among those choices by Storm's Rmin (greedy, every move costing 1) cannot
-    close a loop that never stops, however small `tol` is.
-    """
+    """The lexicographic policy on `mdp` from Pmax values `v`, and its own values (env)."""
     q = one_step(mdp, v)
     owner = mdp.state_of_choice()
     vs = v[owner]
     counts = np.diff(mdp.choice_start)
     qmax = np.maximum.reduceat(q, mdp.choice_start[:-1])
+    tol = max(tie, 4.0 * choose_precision) * vs
+    keep = (q >= vs - tol) | (q >= qmax[owner]) | (counts[owner] == 1)
     stop = mdp.mask(GOAL) | mdp.mask(CRASH) | mdp.mask(OUT) | (v == 0.0)
     labels = dict(mdp.labels, **{STOP: np.flatnonzero(stop)})
-    floor = 4.0 * choose_precision
-    tol = max(stated / (4.0 * max(length, 1)), floor)
-    while True:
-        keep = (q >= vs - tol) | (q >= qmax[owner]) | (counts[owner] == 1)
-        sub = restrict(mdp, keep, labels)
-        rvals = _values(sparse_to_storm(sub), f'R{{"moves"}}min=? [ F "{STOP}" ]', coarse)
-        chosen = _greedy(sub, rvals)
-        chain = induced(sub, chosen, labels)
-        cmodel = sparse_to_storm(chain)
-        p_pol = float(_values(cmodel, f'Pmax=? [ F "{GOAL}" ]', env)[mdp.init])
-        if hi - p_pol <= stated or tol <= floor:
-            break
-        tol = max(tol / 64.0, floor)
+    sub = restrict(mdp, keep, labels)
+    rvals = _values(sparse_to_storm(sub), f'R{{"moves"}}min=? [ F "{STOP}" ]', coarse)
+    chosen = _greedy(sub, rvals)
+    chain = induced(sub, chosen, labels)
+    cmodel = sparse_to_storm(chain)
+    p_pol = float(_values(cmodel, f'Pmax=? [ F "{GOAL}" ]', env)[mdp.init])
     e_pol = float(_values(cmodel, f'R{{"moves"}}max=? [ F "{STOP}" ]', env)[mdp.init])
     return dict(sub=sub, chain=chain, chosen=chosen, stop=stop, kept=int(keep.sum()),
-                rmin=float(rvals[mdp.init]), probability=p_pol, tie=tol, stated=stated,
+                rmin=float(rvals[mdp.init]), probability=p_pol,
                 expected_moves=e_pol if math.isfinite(e_pol) else math.inf)  # fmt: skip
