@@ -25,6 +25,53 @@ WAIT_CODE = 6
 HALT_CODE = 7
 
 
+def _step_sums(
+    q_pts: np.ndarray,
+    shape: tuple[int, int, int],
+    at: np.ndarray,
+    p: np.ndarray,
+    adv: np.ndarray,
+    safety: int,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(n, K) probabilities that their step keeps k / advances k and is safe, and that
+    it is a crash, for our points `q_pts` after the move, against their outcomes at
+    `at[k, j]` with probability `p[k, j]` (advancing where `adv`).
+
+    Only the few (point, k) pairs with an outcome within `safety` can differ from the
+    step's plain sums: the boxes around their outcomes are looked up in a grid of our
+    points (one gather of K x width x (2 safety + 1)^3 cells, not a test of every
+    point against every outcome), and those rows are summed exactly as the rest.
+    """
+    n, kk, width = q_pts.shape[0], at.shape[0], at.shape[1]
+    keep_p, adv_p = p * ~adv, p * adv
+    p_stay = np.broadcast_to(keep_p.sum(axis=1), (n, kk)).copy()
+    p_adv = np.broadcast_to(adv_p.sum(axis=1), (n, kk)).copy()
+    p_hit = np.zeros((n, kk))
+    # Our points by coordinate (moves may leave the grid by one: a margin of 1 + safety).
+    m = 1 + safety
+    grid = np.full(tuple(c + 2 * m for c in shape), -1, dtype=np.int64)
+    grid[tuple((q_pts + m).T)] = np.arange(n)
+    r = np.arange(-safety, safety + 1)
+    box = np.stack(np.meshgrid(r, r, r, indexing="ij"), axis=-1).reshape(-1, 3)
+    near = at[:, :, None, :] + box[None, None] + m  # (K, width, box, 3)
+    inside = np.all((near >= 0) & (near < np.asarray(grid.shape)), axis=-1)
+    kj = np.broadcast_to(np.arange(kk * width).reshape(kk, width, 1), inside.shape)
+    i = grid[tuple(near[inside].T)]
+    kj = kj[inside][i >= 0]
+    i = i[i >= 0]
+    if i.size == 0:
+        return p_stay, p_adv, p_hit
+    rows, inv = np.unique(i * kk + kj // width, return_inverse=True)
+    hit = np.zeros((rows.size, width), dtype=bool)
+    hit[inv, kj % width] = True
+    ri, rk = rows // kk, rows % kk
+    safe = np.where(hit, 0.0, 1.0)
+    p_stay[ri, rk] = (keep_p[rk] * safe).sum(axis=1)
+    p_adv[ri, rk] = (adv_p[rk] * safe).sum(axis=1)
+    p_hit[ri, rk] = np.where(hit, p[rk], 0.0).sum(axis=1)
+    return p_stay, p_adv, p_hit
+
+
 def build_drone_mdp(
     space: FreeSpace,
     mask: np.ndarray,
@@ -56,7 +103,6 @@ def build_drone_mdp(
     for k, outcomes in enumerate(chain):
         for j, o in enumerate(outcomes):
             at[k, j], p[k, j], adv[k, j] = o.at, o.p, o.k != k
-    at16 = at.astype(np.int16)
     goal_i = int(index[goal]) if mask[goal] else -1
     codes = HALT_CODE + 1
     tgt = np.zeros((n, kk, codes, 4), dtype=np.int64)
@@ -71,16 +117,7 @@ def build_drone_mdp(
             ok[goal_i] = False
         q_idx = index[cells + off]
         q_pts = pts + delta
-        # hit[i, k, j]: our point after the move is within `safety` of their outcome j
-        # (axis by axis on small integers: far less memory traffic than one 4-d array).
-        hit = np.ones((n, kk, width), dtype=bool)
-        for axis in range(3):
-            d = q_pts[:, axis].astype(np.int16)[:, None, None] - at16[None, :, :, axis]
-            hit &= (d <= safety) & (d >= -safety)
-        safe_p = np.where(hit, 0.0, p[None])
-        p_stay = (safe_p * ~adv[None]).sum(axis=2)
-        p_adv = (safe_p * adv[None]).sum(axis=2)
-        p_hit = np.where(hit, p[None], 0.0).sum(axis=2)
+        p_stay, p_adv, p_hit = _step_sums(q_pts, space.shape, at, p, adv, safety)
         inside = (q_idx >= 0)[:, None]
         base = np.maximum(q_idx, 0)[:, None] * kk + ks[None]
         tgt[:, :, code, 0] = base
