@@ -90,6 +90,9 @@ def resolve_executable(executable: str | None = None) -> str | None:
     return shutil.which(candidate)
 
 
+JVM_START_MARGIN = 5.0  # s a loaded machine may take to start PRISM's JVM
+
+
 @dataclass
 class _Run:
     output: str
@@ -204,9 +207,11 @@ class PrismEngine(Engine):
         cmd = [self._require()]
         cmd += ["-javamaxmem", self._memory()]
         if timeout is not None:
-            # PRISM's own time-out, a little before verifly's kill, so that the usual
-            # end of a slow run is PRISM's "Error: Timeout" with its log.
-            cmd += ["-timeout", str(max(1, int(timeout * 0.9) - 1))]
+            # PRISM's own time-out, before verifly's kill, so that the usual end of a
+            # slow run is PRISM's "Error: Timeout" with its log. PRISM's timer starts
+            # only once its JVM is up, so at least JVM_START_MARGIN is left for that.
+            own = min(int(timeout * 0.9) - 1, int(timeout - JVM_START_MARGIN))
+            cmd += ["-timeout", str(max(1, own))]
         return cmd
 
     @staticmethod
