@@ -1,0 +1,328 @@
+"""Plan any mix of battery, cost areas, known and probabilistic drones and wind.
+
+`plan_composed` solves the mission's one PRISM program (`model.composition`) and says
+what its value is the value of:
+
+* deterministic missions (no wind, no probabilistic drone): the fewest time steps
+  subject to the battery (`verifly.mission.plan_mission` on the lean text model, so the
+  file solved is the file written); the result has the path and its schedule;
+* stochastic missions: the policy of maximal probability of reaching the goal with
+  charge left, without a crash or a conflict, then the fewest expected time steps among
+  the policies that attain it (`engines.storm_policy` on the written file: Pmax, then
+  Rmin on the max-probability sub-MDP). The result has the policy over every state the
+  policy can reach, Pmax, the policy's own probability and expected time steps, and the
+  likeliest run as a path.
+
+A battery that cannot reach the goal is said, with the shortfall, as an unreachable
+plan with `battery_limited` (`require_reachable` raises it as `UnreachableGoal`, exit 3).
+"""
+
+from __future__ import annotations
+
+import heapq
+import math
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from verifly.engines.base import Engine
+from verifly.engines.storm import StormEngine
+from verifly.engines.storm_policy import POLICY_PRECISION, TIE_TOLERANCE, StormPolicyEngine
+from verifly.errors import EngineUnavailable, UnreachableGoal
+from verifly.mission import cost_areas_of, plan_mission
+from verifly.model.composition import Composition, build_composed_model
+from verifly.model.costs import wait_steps_at
+from verifly.scenario import Scenario
+from verifly.world import Index3, World
+
+PolicyRow = tuple[Mapping[str, int], str]  # (state valuation, action to take there)
+
+
+@dataclass(frozen=True)
+class ComposedPlan:
+    """The answer for one mission; `value` is the value of `objective`.
+
+    Deterministic: `value` = `time_steps` (inf when unreachable), `path` with `waits`
+    after and arrival step `times` at each point, `battery_left`. Stochastic: `value` =
+    `pmax`; `probability` and `expected_time_steps` are the returned policy's own (on its
+    induced chain); `policy` maps every state it reaches to an action; `path` is the
+    likeliest run, one point per time step.
+    """
+
+    reachable: bool
+    objective: str
+    objective_text: str
+    value: float
+    stochastic: bool
+    features: tuple[str, ...]
+    description: tuple[str, ...]
+    model_file: str
+    engine: str
+    states: int
+    transitions: int
+    precision: str
+    timings: Mapping[str, float]
+    start: Index3
+    goal: Index3
+    path: tuple[Index3, ...] = ()
+    message: str = ""
+    battery_limited: bool = False
+    waits: tuple[int, ...] = ()
+    times: tuple[int, ...] = ()
+    time_steps: int | None = None
+    battery_left: int | None = None
+    policy: tuple[PolicyRow, ...] = ()
+    pmax: float | None = None
+    probability: float | None = None
+    expected_time_steps: float | None = None
+    extra: Mapping[str, Any] = field(default_factory=dict)
+
+    def action_at(self, valuation: Mapping[str, int]) -> str | None:
+        """The policy's action in a state (all of its variables), None if never reached."""
+        want = {k: int(v) for k, v in valuation.items()}
+        return next((a for v, a in self.policy if dict(v) == want), None)
+
+    def require_reachable(self) -> ComposedPlan:
+        """The plan itself, or `UnreachableGoal` (exit 3) with the plan's reason."""
+        if not self.reachable:
+            raise UnreachableGoal(self.message or "the goal cannot be reached")
+        return self
+
+    def to_dict(self) -> dict[str, Any]:
+        em = self.expected_time_steps
+        return {
+            "reachable": self.reachable,
+            "objective": self.objective,
+            "objective_text": self.objective_text,
+            "value": self.value if math.isfinite(self.value) else None,
+            "stochastic": self.stochastic,
+            "features": list(self.features),
+            "description": list(self.description),
+            "model_file": self.model_file,
+            "engine": self.engine,
+            "states": self.states,
+            "transitions": self.transitions,
+            "precision": self.precision,
+            "timings": dict(self.timings),
+            "start": list(self.start),
+            "goal": list(self.goal),
+            "path": [list(p) for p in self.path],
+            "message": self.message,
+            "battery_limited": self.battery_limited,
+            "waits": list(self.waits),
+            "times": list(self.times),
+            "time_steps": self.time_steps,
+            "battery_left": self.battery_left,
+            "policy": [{"state": dict(v), "action": a} for v, a in self.policy],
+            "pmax": self.pmax,
+            "probability": self.probability,
+            "expected_time_steps": em if em is not None and math.isfinite(em) else None,
+        }
+
+
+def _policy_engine(engine: Engine) -> Any:
+    """An engine with `solve_policy` (Storm), or EngineUnavailable saying why not."""
+    if hasattr(engine, "solve_policy"):
+        return engine
+    if isinstance(engine, StormEngine) or engine.name == "storm":
+        return StormPolicyEngine(
+            isolate=getattr(engine, "isolate", True),
+            precision=min(float(getattr(engine, "precision", POLICY_PRECISION)), POLICY_PRECISION),
+            tie=TIE_TOLERANCE,
+        )
+    raise EngineUnavailable(
+        f"a policy needs Storm (engine {engine.name!r} has no policy export); the written "
+        "model still checks in PRISM: prism MODEL.pm -pf 'Pmax=? [ F \"goal\" ]'"
+    )
+
+
+def fewest_steps(world: World, composition: Composition, start: Index3) -> int | None:
+    """Time steps of the fastest way with every move exact and no other drone: moves
+    plus the cost areas' waits (a lower bound for every mission on this world)."""
+    areas = cost_areas_of(world, composition.cost_areas)
+    goal = world.goal_index
+    best = {start: 0}
+    heap = [(0, start)]
+    while heap:
+        d, p = heapq.heappop(heap)
+        if p == goal:
+            return d
+        if d > best[p]:
+            continue
+        for axis in range(3):
+            for delta in (-1, 1):
+                q = list(p)
+                q[axis] += delta
+                t: Index3 = (q[0], q[1], q[2])
+                if not world.grid.contains(t) or not world.is_free(t):
+                    continue
+                nd = d + 1 + (0 if t == goal else wait_steps_at(areas, t))
+                if nd < best.get(t, math.inf):
+                    best[t] = nd
+                    heapq.heappush(heap, (nd, t))
+    return None
+
+
+def plan_composed(
+    world: World,
+    mission: Scenario | Composition,
+    *,
+    engine: Engine,
+    workdir: Path,
+    start: Index3 | None = None,
+    battery_level: int | None = None,
+    start_step: int = 0,
+    timeout: float = 120.0,
+) -> ComposedPlan:
+    """Plan the mission on `world` from `start` (default: the world's start), see the doc."""
+    t0 = time.perf_counter()
+    c = mission if isinstance(mission, Composition) else Composition.from_scenario(mission)
+    s: Index3 = tuple(int(v) for v in (world.start_index if start is None else start))  # type: ignore[assignment]
+    level = battery_level
+    if c.battery is not None and level is None:
+        level = c.battery.capacity
+    common: dict[str, Any] = dict(
+        objective=c.objective, objective_text=c.objective_text, stochastic=c.stochastic,
+        features=c.names, description=tuple(c.describe(world, battery_level=level)),
+        start=s, goal=world.goal_index,
+    )  # fmt: skip
+    if not c.stochastic:
+        return _deterministic(world, c, s, battery_level, start_step, engine, Path(workdir),
+                              timeout, common)  # fmt: skip
+    model = build_composed_model(world, c, start=s, battery_level=battery_level,
+                                 start_step=start_step)  # fmt: skip
+    model_path, _ = model.write(Path(workdir))
+    solver = _policy_engine(engine)
+    generate = time.perf_counter() - t0
+    blocked = [what for what, p in (("start", s), ("goal", world.goal_index))
+               if not world.is_free(p)]  # fmt: skip
+    if blocked:
+        return ComposedPlan(
+            reachable=False, value=0.0, model_file=str(model_path), engine=solver.name,
+            states=0, transitions=0, precision="", pmax=0.0, probability=0.0,
+            timings={"generate": generate, "total": time.perf_counter() - t0},
+            message=f"{' and '.join(blocked)} inside an obstacle: nothing to check", **common,
+        )  # fmt: skip
+    out = solver.solve_policy(model, workdir=Path(workdir), timeout=max(1e-3, timeout - generate))
+    pmax = float(out["pmax"])
+    probability = float(out["probability"])
+    reachable = pmax > 0.0
+    message, limited = "", False
+    if not reachable:
+        message = "the goal cannot be reached safely"
+        if c.battery is not None:
+            message, limited = _battery_shortfall(world, c, s, level, start_step, solver,
+                                                  Path(workdir), timeout, t0) or (message, False)  # fmt: skip
+    timings = {k: float(v) for k, v in out["timings"].items()}
+    timings["generate"] = generate
+    timings["total"] = time.perf_counter() - t0
+    run = out["run"] if out["run_reaches_goal"] else []
+    em = float(out["expected_moves"]) if reachable else None
+    return ComposedPlan(
+        reachable=reachable,
+        value=pmax,
+        model_file=str(model_path),
+        engine=solver.name,
+        states=int(out["states"]),
+        transitions=int(out["transitions"]),
+        precision=str(out["precision"]),
+        timings=timings,
+        path=tuple(_point(v, s) for v in run),
+        message=message,
+        battery_limited=limited,
+        policy=tuple((dict(v), str(a)) for v, a in out["policy"]) if reachable else (),
+        pmax=pmax,
+        probability=probability,
+        expected_time_steps=em,
+        extra={
+            "tie": out.get("tie"),
+            "rmin": out.get("rmin"),
+            "choices": out.get("choices"),
+            "kept_choices": out.get("kept_choices"),
+        },  # fmt: skip
+        **common,
+    )
+
+
+def _point(valuation: Mapping[str, int], start: Index3) -> Index3:
+    """The drone's point in a state; Storm leaves out a variable no command changes."""
+    x, y, z = (int(valuation.get(n, c)) for n, c in zip("xyz", start, strict=True))
+    return (x, y, z)
+
+
+def _battery_shortfall(
+    world: World,
+    c: Composition,
+    s: Index3,
+    level: int | None,
+    start_step: int,
+    solver: Any,
+    workdir: Path,
+    timeout: float,
+    t0: float,
+) -> tuple[str, bool] | None:
+    """Why the goal is out of reach on the battery, if it is reachable without it."""
+    free = build_composed_model(world, c.without_battery(), start=s, start_step=start_step,
+                                name="composed_model_no_battery")  # fmt: skip
+    left = max(1e-3, timeout - (time.perf_counter() - t0))
+    other = solver.solve_policy(free, workdir=workdir, timeout=left)
+    if float(other["pmax"]) <= 0.0:
+        return None
+    assert c.battery is not None
+    need = fewest_steps(world, c, s)
+    have = f"the battery has {level} (capacity {c.battery.capacity})"
+    if need is not None and level is not None and need > level:
+        return (f"goal out of reach on the battery: the fastest way takes {need} time steps, "
+                f"{have}"), True  # fmt: skip
+    return (
+        f"goal out of reach on the battery: {have}; without it the goal is reached with "
+        f"probability {float(other['pmax']):.6g} (at least {need} time steps), but not "
+        "within the charge once the other drones or the drifts are counted",
+        True,
+    )
+
+
+def _deterministic(
+    world: World,
+    c: Composition,
+    s: Index3,
+    battery_level: int | None,
+    start_step: int,
+    engine: Engine,
+    workdir: Path,
+    timeout: float,
+    common: dict[str, Any],
+) -> ComposedPlan:
+    """The fewest time steps on the lean text model (`verifly.mission`)."""
+    from verifly.engines.storm_explicit import ExplicitStormEngine
+
+    text_engine: Engine = StormEngine() if isinstance(engine, ExplicitStormEngine) else engine
+    plan = plan_mission(
+        world, c.mission_features(), start=s if s != world.start_index else None,
+        battery_level=battery_level, start_step=start_step, engine=text_engine,
+        workdir=workdir, timeout=timeout, encoding="lean",
+    )  # fmt: skip
+    steps = plan.time_steps if plan.reachable else None
+    return ComposedPlan(
+        reachable=plan.reachable,
+        value=float(steps) if steps is not None else math.inf,
+        model_file=plan.model_file,
+        engine=plan.engine,
+        states=plan.states,
+        transitions=plan.transitions,
+        precision=plan.precision,
+        timings=dict(plan.timings),
+        path=tuple(plan.path),
+        message=plan.message,
+        battery_limited=plan.battery_limited,
+        waits=tuple(plan.waits),
+        times=tuple(plan.times),
+        time_steps=steps,
+        battery_left=plan.battery_left,
+        pmax=1.0 if plan.reachable else 0.0,
+        probability=1.0 if plan.reachable else 0.0,
+        expected_time_steps=float(steps) if steps is not None else None,
+        **common,
+    )
