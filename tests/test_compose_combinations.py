@@ -28,6 +28,7 @@ import os
 import re
 import subprocess
 from collections import deque
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -326,30 +327,46 @@ def test_combination_plans_and_matches_the_oracle(on: tuple[bool, ...], tmp_root
 
 
 def _prism_value(prism: str, model_file: str, prop: str) -> float:
+    """PRISM's own result for `prop` on the written file (C1 JIT only: a short run)."""
     out = subprocess.run(
         [prism, model_file, "-pf", prop, "-epsilon", "1e-10"],
-        capture_output=True, text=True, timeout=120,
-        env={**os.environ, "_JAVA_OPTIONS": "-Xss16m"},
-    )  # fmt: skip
+        capture_output=True,
+        text=True,
+        timeout=180,
+        env={**os.environ, "_JAVA_OPTIONS": "-XX:TieredStopAtLevel=1"},
+    )
     found = re.findall(r"^Result: (\S+)", out.stdout, re.M)
     assert out.returncode == 0 and found, out.stdout[-2000:] + out.stderr[-2000:]
     return math.inf if found[-1] == "Infinity" else float(found[-1])
 
 
+def _objective_of(plan: ComposedPlan) -> str:
+    """The property the plan's value answers: Pmax, or the `.props` file's objective."""
+    if plan.stochastic:
+        return 'Pmax=? [ F "goal" ]'
+    props = Path(plan.model_file).with_suffix(".props").read_text(encoding="utf-8")
+    return props.splitlines()[0]
+
+
+@pytest.fixture(scope="module")
+def prism_values(tmp_root: Path, prism_exe: str) -> dict[tuple[bool, ...], float]:
+    """PRISM on all 32 exported models, three JVMs at a time (JVM start-up dominates)."""
+    plans = {on: plan_of(on, tmp_root) for on in COMBOS}
+    with ThreadPoolExecutor(max_workers=3) as pool:
+        futures = {
+            on: pool.submit(_prism_value, prism_exe, p.model_file, _objective_of(p))
+            for on, p in plans.items()
+        }
+        return {on: f.result() for on, f in futures.items()}
+
+
 @pytest.mark.prism
 @pytest.mark.parametrize("on", COMBOS, ids=[combo_id(c) for c in COMBOS])
 def test_combination_model_opens_in_prism_with_storms_value(
-    on: tuple[bool, ...], tmp_root: Path, needs_prism: str
+    on: tuple[bool, ...], tmp_root: Path, prism_values: dict[tuple[bool, ...], float]
 ) -> None:
-    plan = plan_of(on, tmp_root)
-    prop = 'Pmax=? [ F "goal" ]' if plan.stochastic else _objective_of(plan.model_file)
-    got = _prism_value(needs_prism, plan.model_file, prop)
+    plan, got = plan_of(on, tmp_root), prism_values[on]
     if math.isinf(plan.value):
         assert math.isinf(got)
     else:
         assert got == pytest.approx(plan.value, abs=1e-6)
-
-
-def _objective_of(model_file: str) -> str:
-    props = Path(model_file).with_suffix(".props").read_text(encoding="utf-8").splitlines()
-    return props[0]
