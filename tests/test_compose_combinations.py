@@ -29,6 +29,7 @@ import re
 import subprocess
 from collections import deque
 from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -57,37 +58,68 @@ SUCCESS = 0.9
 TIE = 1e-6
 FEATURES = ("battery", "costs", "known", "prob", "wind")
 COMBOS = list(itertools.product((False, True), repeat=5))
+Known = tuple[tuple[Point, ...], int]  # (route, safety distance)
+Prob = tuple[tuple[Point, ...], float, float, float, int]  # route, advance, hover, drift, safety
+
+
+@dataclass(frozen=True)
+class Spec:
+    """One mission on the world above, as plain data."""
+
+    battery: int | None = None
+    costs: bool = False
+    known: tuple[Known, ...] = ()
+    prob: tuple[Prob, ...] = ()
+    wind: float | None = None
+
+    @classmethod
+    def of(cls, on: tuple[bool, ...]) -> Spec:
+        battery, costs, known, prob, wind = on
+        return cls(
+            CAPACITY if battery else None,
+            costs,
+            ((tuple(KNOWN), KNOWN_SAFETY),) if known else (),
+            ((tuple(PROB), P_ADVANCE, P_HOVER, P_DRIFT, PROB_SAFETY),) if prob else (),
+            SUCCESS if wind else None,
+        )
+
+    @property
+    def stochastic(self) -> bool:
+        return self.wind is not None or bool(self.prob)
+
+    @property
+    def horizon(self) -> int:
+        return max((len(r) - 1 for r, _ in self.known), default=0)
 
 
 def combo_id(on: tuple[bool, ...]) -> str:
     return "+".join(f for f, b in zip(FEATURES, on, strict=True) if b) or "none"
 
 
-def scenario_dict(on: tuple[bool, ...]) -> dict[str, Any]:
-    battery, costs, known, prob, wind = on
+def scenario_dict(spec: Spec) -> dict[str, Any]:
     d: dict[str, Any] = dict(
         discretization_factor=100, x_0=0, y_0=0, z_0=0, x_max=500, y_max=400, z_max=100,
         start_x=0, start_y=100, start_z=0, goal_x=400, goal_y=100, goal_z=0,
         objects=[dict(name="TemplateCube_Rounded_block", min=[200, 100, -50],
                       max=[300, 200, 50])],
     )  # fmt: skip
-    if battery:
-        d["battery"] = {"capacity": CAPACITY}
-    if costs:
+    if spec.battery is not None:
+        d["battery"] = {"capacity": spec.battery}
+    if spec.costs:
         d["cost_areas"] = [dict(name="park", min=[100, -50, -50], max=[200, 50, 50],
                                 wait_steps=2)]  # fmt: skip
-    drones = []
-    if known:
-        drones.append(dict(name="courier", mode="known", safety_distance=KNOWN_SAFETY,
-                           grid_path=[list(p) for p in KNOWN]))  # fmt: skip
-    if prob:
-        drones.append(dict(name="patrol", mode="probabilistic", safety_distance=PROB_SAFETY,
-                           p_advance=P_ADVANCE, p_hover=P_HOVER, p_drift=P_DRIFT,
-                           grid_path=[list(p) for p in PROB]))  # fmt: skip
+    drones: list[dict[str, Any]] = []
+    for i, (route, safety) in enumerate(spec.known):
+        drones.append(dict(name=f"courier{i}", mode="known", safety_distance=safety,
+                           grid_path=[list(p) for p in route]))  # fmt: skip
+    for i, (route, pa, ph, pd, safety) in enumerate(spec.prob):
+        drones.append(dict(name=f"patrol{i}", mode="probabilistic", safety_distance=safety,
+                           p_advance=pa, p_hover=ph, p_drift=pd,
+                           grid_path=[list(p) for p in route]))  # fmt: skip
     if drones:
         d["other_drones"] = drones
-    if wind:
-        d["wind"] = {"success": SUCCESS, "drift": "perpendicular"}
+    if spec.wind is not None:
+        d["wind"] = {"success": spec.wind, "drift": "perpendicular"}
     return d
 
 
@@ -112,66 +144,76 @@ def cheb(a: Point, b: Point) -> int:
     return max(abs(x - y) for x, y in zip(a, b, strict=True))
 
 
-def known_at(step: int) -> Point:
-    return KNOWN[min(step, len(KNOWN) - 1)]
+def at(route: tuple[Point, ...], step: int) -> Point:
+    return route[min(step, len(route) - 1)]
 
 
-def conflict(p: Point, q: Point, step: int) -> bool:
-    """A step p -> q from `step` to `step + 1` ends too close to the known drone or swaps."""
-    nxt, now = known_at(step + 1), known_at(step)
-    return cheb(q, nxt) <= KNOWN_SAFETY or (KNOWN_SAFETY == 0 and q == now and p == nxt)
+def conflict(spec: Spec, p: Point, q: Point, step: int) -> bool:
+    """A step p -> q from `step` to `step + 1` ends too close to a known drone or swaps."""
+    for route, safety in spec.known:
+        nxt, now = at(route, step + 1), at(route, step)
+        if cheb(q, nxt) <= safety or (safety == 0 and q == now and p == nxt):
+            return True
+    return False
 
 
-def other_step(k: int) -> list[tuple[float, int, Point]]:
-    """The probabilistic drone's step from progress k: (probability, progress, point)."""
-    here = PROB[k]
-    if k == len(PROB) - 1:
+def start_fails(spec: Spec) -> bool:
+    return any(cheb(START, r[0]) <= sd for r, sd in spec.known) or any(
+        cheb(START, d[0][0]) <= d[4] for d in spec.prob
+    )
+
+
+def other_step(drone: Prob, k: int) -> list[tuple[float, int, Point]]:
+    """A probabilistic drone's step from progress k: (probability, progress, point)."""
+    route, pa, ph, pd, _ = drone
+    here = route[k]
+    if k == len(route) - 1:
         return [(1.0, k, here)]
     nbrs = [add(here, d) for d in MOVES if free(add(here, d))]
-    out = [(P_ADVANCE, k + 1, PROB[k + 1]), (P_HOVER, k, here)]
-    out += [(P_DRIFT / len(nbrs), k, q) for q in nbrs]
-    return out
+    out = [(pa, k + 1, route[k + 1]), (ph, k, here)]
+    out += [(pd / len(nbrs), k, q) for q in nbrs]
+    return [o for o in out if o[0] > 0]
 
 
-def our_outcomes(p: Point, d: Point, wind: bool) -> list[tuple[float, Point, bool]]:
+def our_outcomes(p: Point, d: Point, wind: float | None) -> list[tuple[float, Point, bool]]:
     """A commanded move d from p: (probability, point reached, off the grid or blocked)."""
-    if not wind:
+    if wind is None:
         return [(1.0, add(p, d), False)]
     axis = next(i for i in range(3) if d[i])
     sideways = [m for m in MOVES if not m[axis] and SHAPE[next(i for i in range(3) if m[i])] > 1]
-    out = [(SUCCESS, add(p, d), False)]
-    out += [((1 - SUCCESS) / len(sideways), add(p, m), not free(add(p, m))) for m in sideways]
+    out = [(wind, add(p, d), False)]
+    out += [((1 - wind) / len(sideways), add(p, m), not free(add(p, m))) for m in sideways]
     return out
+
+
+def owed(spec: Spec, q: Point) -> int:
+    return PARK.get(q, 0) if spec.costs else 0
 
 
 # -- deterministic oracle: layered BFS over (point, waits owed, time step) ------------------
 
 
-def oracle_steps(on: tuple[bool, ...]) -> float:
-    battery, costs, known, _prob, _wind = on
-    horizon = len(KNOWN) - 1
-    if known and cheb(START, known_at(0)) <= KNOWN_SAFETY:
+def oracle_steps(spec: Spec) -> float:
+    if start_fails(spec):
         return math.inf
     layer = {(START, 0, 0)}
     for steps in range(0, 200):
         if any(p == GOAL for p, _, _ in layer):
             return float(steps)
-        if battery and steps >= CAPACITY:
+        if spec.battery is not None and steps >= spec.battery:
             return math.inf
         nxt = set()
         for p, w, t in layer:
-            tt = min(t + 1, horizon) if known else 0
+            tt = min(t + 1, spec.horizon)
             if w > 0:
                 options = [(p, w - 1)]
             else:
-                options = [(add(p, d), PARK.get(add(p, d), 0) if costs else 0)
-                           for d in MOVES if free(add(p, d))]  # fmt: skip
-                if known:
+                options = [(add(p, d), owed(spec, add(p, d))) for d in MOVES if free(add(p, d))]
+                if spec.known:
                     options.append((p, 0))
             for q, ww in options:
-                if known and conflict(p, q, t):
-                    continue
-                nxt.add((q, ww, tt))
+                if not conflict(spec, p, q, t):
+                    nxt.add((q, ww, tt))
         if not nxt:
             return math.inf
         layer = nxt
@@ -183,15 +225,11 @@ def oracle_steps(on: tuple[bool, ...]) -> float:
 SUCCESS_STATE, FAIL_STATE = "goal", "fail"
 
 
-def stochastic_oracle(on: tuple[bool, ...]) -> tuple[float, float]:
+def stochastic_oracle(spec: Spec) -> tuple[float, float]:
     """(Pmax, fewest expected time steps over the choices within TIE of Pmax)."""
-    battery, costs, known, prob, wind = on
-    horizon = len(KNOWN) - 1 if known else 0
-    hover = known or prob
-    init = (START, 0, 0, 0, CAPACITY if battery else 0)
-    if (known and cheb(START, known_at(0)) <= KNOWN_SAFETY) or (
-        prob and cheb(START, PROB[0]) <= PROB_SAFETY
-    ):
+    hover = bool(spec.known or spec.prob)
+    init = (START, 0, 0, (0,) * len(spec.prob), spec.battery or 0)
+    if start_fails(spec):
         return 0.0, 0.0
     index: dict[Any, int] = {SUCCESS_STATE: 0, FAIL_STATE: 1, init: 2}
     rows: list[tuple[int, list[tuple[float, int]]]] = []  # (state, [(p, target)])
@@ -205,35 +243,39 @@ def stochastic_oracle(on: tuple[bool, ...]) -> tuple[float, float]:
 
     while todo:
         s = todo.popleft()
-        p, w, t, k, b = s
-        if battery and b == 0:
+        p, w, t, ks, b = s
+        if spec.battery is not None and b == 0:
             continue  # nothing enabled: the run has failed
-        tt = min(t + 1, horizon)
+        tt = min(t + 1, spec.horizon)
         actions: list[tuple[list[tuple[float, Point, bool]], int]] = []
         if w > 0:
             actions.append(([(1.0, p, False)], w - 1))
         else:
             for d in MOVES:
                 if free(add(p, d)):
-                    actions.append((our_outcomes(p, d, wind), -1))
+                    actions.append((our_outcomes(p, d, spec.wind), -1))
             if hover:
                 actions.append(([(1.0, p, False)], 0))
-        others = other_step(k) if prob else [(1.0, 0, (-9, -9, -9))]
+        # The other drones step independently: every joint outcome, its probability.
+        joint = [(1.0, (), ())]
+        for drone, k in zip(spec.prob, ks, strict=True):
+            joint = [(pj * po, kk + (ko,), pts + (ao,)) for pj, kk, pts in joint
+                     for po, ko, ao in other_step(drone, k)]  # fmt: skip
         for ours, w_next in actions:
             dist: dict[int, float] = {}
             for po, q, off in ours:
-                bad = off or (known and conflict(p, q, t))
-                ww = (PARK.get(q, 0) if costs else 0) if w_next < 0 else w_next
-                for pk, kk, at in others:
-                    crash = bad or (prob and cheb(q, at) <= PROB_SAFETY)
-                    if crash:
+                bad = off or conflict(spec, p, q, t)
+                ww = owed(spec, q) if w_next < 0 else w_next
+                for pj, kk, pts in joint:
+                    hit = any(cheb(q, a) <= d[4] for a, d in zip(pts, spec.prob, strict=True))
+                    if bad or hit:
                         nxt: Any = FAIL_STATE
                     elif q == GOAL:
                         nxt = SUCCESS_STATE
                     else:
-                        nxt = (q, ww, tt, kk, b - 1 if battery else 0)
+                        nxt = (q, ww, tt, kk, b - 1 if spec.battery is not None else 0)
                     j = target(nxt)
-                    dist[j] = dist.get(j, 0.0) + po * pk
+                    dist[j] = dist.get(j, 0.0) + po * pj
             rows.append((index[s], list((pp, j) for j, pp in dist.items())))
     n = len(index)
     row_state = np.array([r[0] for r in rows], dtype=np.int64)
@@ -279,18 +321,30 @@ def stochastic_oracle(on: tuple[bool, ...]) -> tuple[float, float]:
 
 # -- planning each combination once ------------------------------------------------------------
 
-_PLANS: dict[tuple[bool, ...], ComposedPlan] = {}
+_PLANS: dict[str, ComposedPlan] = {}
+
+# Several drones of each mode: a second known drone with safety distance 1 along the far
+# side, a second probabilistic one patrolling it.
+COURIER2: Known = (((0, 3, 0), (1, 3, 0), (2, 3, 0), (3, 3, 0), (4, 3, 0), (4, 3, 0)), 1)
+PATROL2: Prob = (((4, 2, 0), (4, 3, 0), (3, 3, 0), (2, 3, 0)), 0.5, 0.4, 0.1, 0)
+CROWDS = {
+    "two_known+battery+costs": Spec(14, True, ((tuple(KNOWN), 0), COURIER2)),
+    "two_known+two_prob": Spec(None, False, ((tuple(KNOWN), 0), COURIER2),
+                               Spec.of((False,) * 3 + (True, False)).prob + (PATROL2,)),
+    "everything_twice": Spec(14, True, ((tuple(KNOWN), 0), COURIER2),
+                             Spec.of((False,) * 3 + (True, False)).prob + (PATROL2,), SUCCESS),
+}  # fmt: skip
 
 
-def plan_of(on: tuple[bool, ...], tmp_root: Path) -> ComposedPlan:
-    if on not in _PLANS:
-        scenario = scenario_from_dict(scenario_dict(on), source=f"{combo_id(on)}.toml")
+def plan_of(key: str, spec: Spec, tmp_root: Path) -> ComposedPlan:
+    if key not in _PLANS:
+        scenario = scenario_from_dict(scenario_dict(spec), source=f"{key}.toml")
         world = World.from_scenario(scenario)
         assert {tuple(int(c) for c in p) for p in np.argwhere(world.blocked)} == BLOCKED
-        _PLANS[on] = plan_composed(
-            world, scenario, engine=StormEngine(isolate=False), workdir=tmp_root / combo_id(on)
+        _PLANS[key] = plan_composed(
+            world, scenario, engine=StormEngine(isolate=False), workdir=tmp_root / key
         )
-    return _PLANS[on]
+    return _PLANS[key]
 
 
 @pytest.fixture(scope="module")
@@ -298,15 +352,13 @@ def tmp_root(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return tmp_path_factory.mktemp("compose")
 
 
-@pytest.mark.parametrize("on", COMBOS, ids=[combo_id(c) for c in COMBOS])
-def test_combination_plans_and_matches_the_oracle(on: tuple[bool, ...], tmp_root: Path) -> None:
-    plan = plan_of(on, tmp_root)
-    stochastic = on[3] or on[4]
-    assert plan.stochastic == stochastic
-    assert len(plan.description) == sum(on) + 1  # one line per feature, then the objective
+def check_against_oracle(plan: ComposedPlan, spec: Spec) -> None:
+    features = (spec.battery is not None) + spec.costs + len(spec.known) + len(spec.prob)
+    assert len(plan.description) == features + (spec.wind is not None) + 1  # + objective
+    assert plan.stochastic == spec.stochastic
     assert Path(plan.model_file).is_file()
-    if not stochastic:
-        want = oracle_steps(on)
+    if not spec.stochastic:
+        want = oracle_steps(spec)
         assert plan.objective == "min_time_steps"
         assert plan.value == want, plan.message
         assert plan.reachable == math.isfinite(want)
@@ -314,7 +366,7 @@ def test_combination_plans_and_matches_the_oracle(on: tuple[bool, ...], tmp_root
             assert plan.path[0] == START and plan.path[-1] == GOAL
             assert plan.time_steps == len(plan.path) - 1 + sum(plan.waits)
         return
-    pmax, steps = stochastic_oracle(on)
+    pmax, steps = stochastic_oracle(spec)
     assert plan.objective == "max_probability_then_min_expected_time_steps"
     assert plan.value == pytest.approx(pmax, abs=1e-8)
     assert plan.reachable == (pmax > 0)
@@ -324,6 +376,16 @@ def test_combination_plans_and_matches_the_oracle(on: tuple[bool, ...], tmp_root
         assert plan.value - plan.probability <= TIE * steps + 1e-8
         assert plan.expected_time_steps == pytest.approx(steps, rel=1e-6)
         assert plan.policy
+
+
+@pytest.mark.parametrize("on", COMBOS, ids=[combo_id(c) for c in COMBOS])
+def test_combination_plans_and_matches_the_oracle(on: tuple[bool, ...], tmp_root: Path) -> None:
+    check_against_oracle(plan_of(combo_id(on), Spec.of(on), tmp_root), Spec.of(on))
+
+
+@pytest.mark.parametrize("key", list(CROWDS))
+def test_several_drones_of_each_mode_match_the_oracle(key: str, tmp_root: Path) -> None:
+    check_against_oracle(plan_of(key, CROWDS[key], tmp_root), CROWDS[key])
 
 
 def _prism_value(prism: str, model_file: str, prop: str) -> float:
@@ -351,7 +413,7 @@ def _objective_of(plan: ComposedPlan) -> str:
 @pytest.fixture(scope="module")
 def prism_values(tmp_root: Path, prism_exe: str) -> dict[tuple[bool, ...], float]:
     """PRISM on all 32 exported models, three JVMs at a time (JVM start-up dominates)."""
-    plans = {on: plan_of(on, tmp_root) for on in COMBOS}
+    plans = {on: plan_of(combo_id(on), Spec.of(on), tmp_root) for on in COMBOS}
     with ThreadPoolExecutor(max_workers=3) as pool:
         futures = {
             on: pool.submit(_prism_value, prism_exe, p.model_file, _objective_of(p))
@@ -365,7 +427,7 @@ def prism_values(tmp_root: Path, prism_exe: str) -> dict[tuple[bool, ...], float
 def test_combination_model_opens_in_prism_with_storms_value(
     on: tuple[bool, ...], tmp_root: Path, prism_values: dict[tuple[bool, ...], float]
 ) -> None:
-    plan, got = plan_of(on, tmp_root), prism_values[on]
+    plan, got = plan_of(combo_id(on), Spec.of(on), tmp_root), prism_values[on]
     if math.isinf(plan.value):
         assert math.isinf(got)
     else:
