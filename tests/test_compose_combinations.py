@@ -411,9 +411,12 @@ def _objective_of(plan: ComposedPlan) -> str:
 
 
 @pytest.fixture(scope="module")
-def prism_values(tmp_root: Path, prism_exe: str) -> dict[tuple[bool, ...], float]:
-    """PRISM on all 32 exported models, three JVMs at a time (JVM start-up dominates)."""
-    plans = {on: plan_of(combo_id(on), Spec.of(on), tmp_root) for on in COMBOS}
+def prism_values(tmp_root: Path, prism_exe: str) -> dict[Any, float]:
+    """PRISM on all 35 exported models, three JVMs at a time (JVM start-up dominates)."""
+    plans: dict[Any, ComposedPlan] = {
+        on: plan_of(combo_id(on), Spec.of(on), tmp_root) for on in COMBOS
+    }
+    plans.update({key: plan_of(key, spec, tmp_root) for key, spec in CROWDS.items()})
     with ThreadPoolExecutor(max_workers=3) as pool:
         futures = {
             on: pool.submit(_prism_value, prism_exe, p.model_file, _objective_of(p))
@@ -423,11 +426,12 @@ def prism_values(tmp_root: Path, prism_exe: str) -> dict[tuple[bool, ...], float
 
 
 @pytest.mark.prism
-@pytest.mark.parametrize("on", COMBOS, ids=[combo_id(c) for c in COMBOS])
+@pytest.mark.parametrize("on", [*COMBOS, *CROWDS], ids=[*(combo_id(c) for c in COMBOS), *CROWDS])
 def test_combination_model_opens_in_prism_with_storms_value(
-    on: tuple[bool, ...], tmp_root: Path, prism_values: dict[tuple[bool, ...], float]
+    on: Any, tmp_root: Path, prism_values: dict[Any, float]
 ) -> None:
-    plan, got = plan_of(combo_id(on), Spec.of(on), tmp_root), prism_values[on]
+    key, spec = (on, CROWDS[on]) if isinstance(on, str) else (combo_id(on), Spec.of(on))
+    plan, got = plan_of(key, spec, tmp_root), prism_values[on]
     if math.isinf(plan.value):
         assert math.isinf(got)
     else:
