@@ -80,9 +80,15 @@ class ComposedPlan:
     extra: Mapping[str, Any] = field(default_factory=dict)
 
     def action_at(self, valuation: Mapping[str, int]) -> str | None:
-        """The policy's action in a state (all of its variables), None if never reached."""
-        want = {k: int(v) for k, v in valuation.items()}
-        return next((a for v, a in self.policy if dict(v) == want), None)
+        """The policy's action in a state, None if the policy never reaches it.
+
+        Storm leaves out of its states the variables no command changes (a flat grid's
+        `z`, say), so a row matches when each of its variables has the given value.
+        """
+        for row, action in self.policy:
+            if all(k in valuation and int(valuation[k]) == v for k, v in row.items()):
+                return action
+        return None
 
     def require_reachable(self) -> ComposedPlan:
         """The plan itself, or `UnreachableGoal` (exit 3) with the plan's reason."""
