@@ -15,9 +15,9 @@ plain data below. Deterministic: a breadth-first search over (point, waits owed,
 step), one layer per time step (so the first layer at the goal is the fewest time steps,
 and the battery bounds the number of layers): Dijkstra with unit costs. Stochastic:
 value iteration in numpy over (point, waits owed, time step, the other drone's progress,
-charge), the other drone's point drawn inside each step (not kept in the state, unlike
-verifly's model, so the two encodings are checked against each other too); then the
-fewest expected time steps over the choices within the tie of Pmax.
+charge), the other drones' points drawn inside each step (not kept in the state, unlike
+verifly's model with wind, so the two encodings are checked against each other too);
+then the fewest expected time steps over the choices within the tie of Pmax.
 """
 
 from __future__ import annotations

@@ -63,8 +63,8 @@ def test_patrol_costs(tmp_path: Path) -> None:
     p = plan(sc, world, tmp_path / "with")
     assert [d.split(":")[0] for d in p.description] == [
         "cost areas", "probabilistic drone patrol", "objective"]  # fmt: skip
-    # Without the park: the bundled prob_drone planner (progress encoding; ours keeps the
-    # drone's point, the product encoding): the same probability and expected steps.
+    # Without the park: the bundled prob_drone planner's own answer (both in the progress
+    # encoding, from different code): the same probability and expected steps.
     alone = plan_stochastic(world, load_scenario(resolve("prob_drone")), engine=StormEngine(),
                             workdir=tmp_path / "alone")  # fmt: skip
     no_park = dataclasses.replace(Composition.from_scenario(sc), cost_areas=())

@@ -27,11 +27,13 @@ it counts every time step: moves, drifts, waits and owed `[noop]`s).
   drone's next point, or swaps with it) set `c` on the branch that causes it. Here a
   conflict is an outcome that fails the mission, not a guard: with drifts the drone
   cannot always keep away.
-* **Probabilistic drones** (one module each, `k<j>` progress and `q<j>x, q<j>y, q<j>z`
-  their point): the chain of `model.stochastic.drone_chain`, stepping with every time
-  action. Their point is kept (the product encoding) because with wind our new point
-  is random too, and a crash (`near_p<j>`: within the safety distance after the step)
-  needs both; it is a formula of the state, so no flag.
+* **Probabilistic drones** (module `other<j>`, progress `k<j>`): the chain of
+  `model.stochastic.drone_chain`, stepping with every time action. With wind their
+  point `q<j>x, q<j>y, q<j>z` is kept (the product encoding), because our new point is
+  random too and a crash (`near_p<j>`: within the safety distance after the step) needs
+  both; it is then a formula of the state. Without wind only `k<j>` is kept (the
+  `progress` encoding: their point is drawn inside the step, exact since it is drawn
+  afresh every step) and the module sets a hit flag `h<j>` from our action's target.
 * **Battery**: `model.battery` on every time action, so it counts every move, drift,
   wait and noop; at `b=0` away from the goal only `[halt]` is left (the run has failed).
   Arriving with `b=0` counts as arrived, as in the deterministic model.
@@ -56,11 +58,20 @@ from verifly.model.known_drone import WAIT, KnownDrone, KnownDrones
 from verifly.model.parts import LEAN_NAMES, MOVE_ACTIONS, MOVES, Move
 from verifly.model.probabilities import exact, prob_text
 from verifly.model.program import Command, Fragment, Module, Part, RewardItem, Variable, assemble
+from verifly.model.regions import IndexBox, box_condition
 from verifly.model.stochastic import GOAL_PROPERTY, HALT, Outcome, drift_moves, off_formula
 from verifly.world import Index3, World
 
 CRASH_VAR = "c"
 WAIT_VAR = "w"
+SHIFTS: dict[str, Index3] = {
+    m.action: (
+        m.delta if m.axis == 0 else 0,
+        m.delta if m.axis == 1 else 0,
+        m.delta if m.axis == 2 else 0,
+    )
+    for m in MOVES
+}  # fmt: skip; [wait] and [noop] do not move
 
 
 @dataclass(frozen=True)
@@ -137,10 +148,6 @@ class ComposedDrone:
             ("at_goal", " & ".join(f"{n}={c}" for n, c in zip(LEAN_NAMES, self.goal, strict=True)))
         ]
         formulas += [(f"off_{m.action}", off_formula(m, self.shape, self.boxes)) for m in MOVES]
-        for j, pd in enumerate(self.prob_drones, 1):
-            sd = pd.safety_distance
-            near = " & ".join(f"{v}-q{j}{v}<={sd} & q{j}{v}-{v}<={sd}" for v in LEAN_NAMES)
-            formulas.append((f"near_p{j}", near))
         crash = " | ".join(
             [f"{CRASH_VAR}=1", *(f"near_p{j}" for j in range(1, len(self.prob_drones) + 1))]
         )
@@ -205,40 +212,69 @@ class ComposedDrone:
 
 @dataclass(frozen=True)
 class ProbDroneModule:
-    """Probabilistic drone `j`: progress `k<j>` and point `q<j>x..z`, one step per action."""
+    """Probabilistic drone `j` (module `other<j>`), one step per time action of ours.
+
+    `track_position` (with wind): progress `k<j>` and its point `q<j>x..z`; `near_p<j>`
+    is a formula of the state. Without wind our step is exact, so, as in the `progress`
+    encoding of `model.stochastic`, only `k<j>` is kept and the module sets its own hit
+    flag `h<j>` per branch from our action's target: their point is drawn inside the step.
+    """
 
     index: int
     drone: ProbDrone
     shape: Index3
     actions: tuple[str, ...]
+    track_position: bool
+    start: Index3
 
     def fragment(self) -> Fragment:
         j, d = self.index, self.drone
-        k = f"k{j}"
+        k, h, sd = f"k{j}", f"h{j}", d.safety_distance
         variables = [Variable(k, 0, len(d.route) - 1, 0)]
-        variables += [
-            Variable(f"q{j}{v}", 0, s - 1, c)
-            for v, s, c in zip(LEAN_NAMES, self.shape, d.route[0], strict=True)
-        ]
-        updates = []
-        for kk, outcomes in enumerate(d.chain):
-            branches = []
-            for o in outcomes:
-                up = [f"({k}'={o.k})"] if o.k != kk else []
-                up += [f"(q{j}{v}'={c})" for v, c in zip(LEAN_NAMES, o.at, strict=True)]
-                branches.append((o.p, " & ".join(up)))
-            text = (
-                branches[0][1]
-                if len(branches) == 1
-                else " + ".join(f"{prob_text(p)} : {u}" for p, u in branches)
-            )
-            updates.append((kk, text))
-        commands = tuple(Command(a, f"{k}={kk}", u) for a in self.actions for kk, u in updates)
+        if self.track_position:
+            variables += [
+                Variable(f"q{j}{v}", 0, s - 1, c)
+                for v, s, c in zip(LEAN_NAMES, self.shape, d.route[0], strict=True)
+            ]
+            near = " & ".join(f"{v}-q{j}{v}<={sd} & q{j}{v}-{v}<={sd}" for v in LEAN_NAMES)
+        else:
+            hit_now = max(abs(a - b) for a, b in zip(self.start, d.route[0], strict=True)) <= sd
+            variables.append(Variable(h, 0, 1, int(hit_now)))
+            near = f"{h}=1"
+        commands = []
+        for action in self.actions:
+            shift = SHIFTS.get(action, (0, 0, 0))
+            for kk, outcomes in enumerate(d.chain):
+                branches = []
+                for o in outcomes:
+                    up = [f"({k}'={o.k})"] if o.k != kk else []
+                    if self.track_position:
+                        up += [f"(q{j}{v}'={c})" for v, c in zip(LEAN_NAMES, o.at, strict=True)]
+                    else:
+                        hit = self._hit(shift, o.at)
+                        up.append(f"({h}'=1)" if hit == "true" else f"({h}'=0)" if hit ==
+                                  "false" else f"({h}'=({hit}) ? 1 : 0)")  # fmt: skip
+                    branches.append((o.p, " & ".join(up) or "true"))
+                text = (
+                    branches[0][1]
+                    if len(branches) == 1
+                    else " + ".join(f"{prob_text(p)} : {u}" for p, u in branches)
+                )
+                commands.append(Command(action, f"{k}={kk}", text))
+        where = f"its point q{j}x, q{j}y, q{j}z" if self.track_position else f"hit flag {h}"
         return Fragment(
             comment=f"Probabilistic drone {d.name or j}: progress {k} on its {len(d.route)}-point "
-            f"route, its point q{j}x, q{j}y, q{j}z; near_p{j}: within {d.safety_distance} of it.",
-            modules=(Module(f"other{j}", tuple(variables), commands),),
+            f"route, {where}; near_p{j}: within {sd} of it after a step.",
+            formulas=((f"near_p{j}", near),),
+            modules=(Module(f"other{j}", tuple(variables), tuple(commands)),),
         )
+
+    def _hit(self, shift: Index3, at: Index3) -> str:
+        """Our point after a step by `shift` is within the safety distance of `at`."""
+        sd = self.drone.safety_distance
+        box = IndexBox((at[0] - sd, at[1] - sd, at[2] - sd), (at[0] + sd, at[1] + sd, at[2] + sd))
+        domains = [(0, n - 1) for n in self.shape]
+        return box_condition(LEAN_NAMES, box, domains, list(shift))
 
 
 @dataclass(frozen=True)
@@ -305,7 +341,10 @@ def stochastic_program_parts(
             hover,
         )  # fmt: skip
     )
-    parts += [ProbDroneModule(j, d, world.shape, actions) for j, d in enumerate(prob, 1)]
+    parts += [
+        ProbDroneModule(j, d, world.shape, actions, wind is not None, start)
+        for j, d in enumerate(prob, 1)
+    ]
     if battery is not None:
         parts.append(Battery(battery[0], battery[1], actions))
     parts.append(Outcomes(actions))

@@ -133,7 +133,9 @@ class Composition:
         for j, d in enumerate(self.probabilistic, 1):
             lines.append(
                 f"probabilistic drone {d.name}: module other{j}, progress k{j} on a "
-                f"{len(d.grid_path)}-point route and its point; advances {d.p_advance:g}, "
+                f"{len(d.grid_path)}-point route"
+                + (" and its point" if self.wind is not None else "")
+                + f"; advances {d.p_advance:g}, "
                 f"hovers {d.p_hover:g}, drifts {d.p_drift:g} per step; within "
                 f"{d.safety_distance} after a step is a crash"
             )
