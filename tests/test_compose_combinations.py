@@ -157,9 +157,12 @@ def conflict(spec: Spec, p: Point, q: Point, step: int) -> bool:
     return False
 
 
-def start_fails(spec: Spec) -> bool:
-    return any(cheb(START, r[0]) <= sd for r, sd in spec.known) or any(
-        cheb(START, d[0][0]) <= d[4] for d in spec.prob
+def start_fails(
+    spec: Spec, start: Point = START, step: int = 0, ks: tuple[int, ...] | None = None
+) -> bool:
+    ks = ks or (0,) * len(spec.prob)
+    return any(cheb(start, at(r, step)) <= sd for r, sd in spec.known) or any(
+        cheb(start, d[0][k]) <= d[4] for d, k in zip(spec.prob, ks, strict=True)
     )
 
 
@@ -225,11 +228,20 @@ def oracle_steps(spec: Spec) -> float:
 SUCCESS_STATE, FAIL_STATE = "goal", "fail"
 
 
-def stochastic_oracle(spec: Spec) -> tuple[float, float]:
-    """(Pmax, fewest expected time steps over the choices within TIE of Pmax)."""
+def stochastic_oracle(
+    spec: Spec,
+    start: Point = START,
+    step: int = 0,
+    ks: tuple[int, ...] | None = None,
+    level: int | None = None,
+) -> tuple[float, float]:
+    """(Pmax, fewest expected time steps over the choices within TIE of Pmax), from
+    `start` at clock `step` with the other drones' progress `ks` and charge `level`."""
     hover = bool(spec.known or spec.prob)
-    init = (START, 0, 0, (0,) * len(spec.prob), spec.battery or 0)
-    if start_fails(spec):
+    ks = ks or (0,) * len(spec.prob)
+    charge = (spec.battery if level is None else level) if spec.battery is not None else 0
+    init = (start, 0, min(step, spec.horizon), ks, charge)
+    if start_fails(spec, start, step, ks):
         return 0.0, 0.0
     index: dict[Any, int] = {SUCCESS_STATE: 0, FAIL_STATE: 1, init: 2}
     rows: list[tuple[int, list[tuple[float, int]]]] = []  # (state, [(p, target)])
@@ -381,6 +393,21 @@ def check_against_oracle(plan: ComposedPlan, spec: Spec) -> None:
 @pytest.mark.parametrize("on", COMBOS, ids=[combo_id(c) for c in COMBOS])
 def test_combination_plans_and_matches_the_oracle(on: tuple[bool, ...], tmp_root: Path) -> None:
     check_against_oracle(plan_of(combo_id(on), Spec.of(on), tmp_root), Spec.of(on))
+
+
+@pytest.mark.parametrize("on", [(True, True, True, True, True), (True, True, True, True, False)])
+def test_replan_from_where_the_mission_stands(on: tuple[bool, ...], tmp_path: Path) -> None:
+    """From (1, 1, 0) at step 2, the patrol at progress 1, 10 units left."""
+    spec = Spec.of(on)
+    scenario = scenario_from_dict(scenario_dict(spec), source="replan.toml")
+    plan = plan_composed(
+        World.from_scenario(scenario), scenario, engine=StormEngine(isolate=False),
+        workdir=tmp_path, start=(1, 1, 0), battery_level=10, start_step=2, progress=(1,),
+    )  # fmt: skip
+    pmax, steps = stochastic_oracle(spec, (1, 1, 0), 2, (1,), 10)
+    assert pmax > 0 and plan.value == pytest.approx(pmax, abs=1e-8)
+    assert plan.expected_time_steps == pytest.approx(steps, rel=1e-6)
+    assert plan.value != pytest.approx(stochastic_oracle(spec)[0], abs=1e-3)  # it matters
 
 
 @pytest.mark.parametrize("key", list(CROWDS))

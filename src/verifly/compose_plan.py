@@ -22,7 +22,7 @@ from __future__ import annotations
 import heapq
 import math
 import time
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -180,9 +180,14 @@ def plan_composed(
     start: Index3 | None = None,
     battery_level: int | None = None,
     start_step: int = 0,
+    progress: Sequence[int] | None = None,
     timeout: float = 120.0,
 ) -> ComposedPlan:
-    """Plan the mission on `world` from `start` (default: the world's start), see the doc."""
+    """Plan the mission on `world` from `start` (default: the world's start), see the doc.
+
+    A re-plan says where it stands: `battery_level` (default: full), `start_step` (the
+    known drones' clock) and `progress` (each probabilistic drone's route index).
+    """
     t0 = time.perf_counter()
     c = mission if isinstance(mission, Composition) else Composition.from_scenario(mission)
     s: Index3 = tuple(int(v) for v in (world.start_index if start is None else start))  # type: ignore[assignment]
@@ -198,7 +203,7 @@ def plan_composed(
         return _deterministic(world, c, s, battery_level, start_step, engine, Path(workdir),
                               timeout, common)  # fmt: skip
     model = build_composed_model(world, c, start=s, battery_level=battery_level,
-                                 start_step=start_step)  # fmt: skip
+                                 start_step=start_step, progress=progress)  # fmt: skip
     model_path, _ = model.write(Path(workdir))
     solver = _policy_engine(engine)
     generate = time.perf_counter() - t0
@@ -219,8 +224,10 @@ def plan_composed(
     if not reachable:
         message = "the goal cannot be reached safely"
         if c.battery is not None:
-            message, limited = _battery_shortfall(world, c, s, level, start_step, solver,
-                                                  Path(workdir), timeout, t0) or (message, False)  # fmt: skip
+            where = dict(start=s, start_step=start_step, progress=progress)
+            shortfall = _battery_shortfall(world, c, where, level, solver, Path(workdir),
+                                           timeout, t0)  # fmt: skip
+            message, limited = shortfall or (message, False)
     timings = {k: float(v) for k, v in out["timings"].items()}
     timings["generate"] = generate
     timings["total"] = time.perf_counter() - t0
@@ -261,23 +268,25 @@ def _point(valuation: Mapping[str, int], start: Index3) -> Index3:
 def _battery_shortfall(
     world: World,
     c: Composition,
-    s: Index3,
+    where: dict[str, Any],
     level: int | None,
-    start_step: int,
     solver: Any,
     workdir: Path,
     timeout: float,
     t0: float,
 ) -> tuple[str, bool] | None:
-    """Why the goal is out of reach on the battery, if it is reachable without it."""
-    free = build_composed_model(world, c.without_battery(), start=s, start_step=start_step,
-                                name="composed_model_no_battery")  # fmt: skip
+    """Why the goal is out of reach on the battery, if it is reachable without it.
+
+    `where`: the plan's `start`, `start_step` and `progress`.
+    """
+    free = build_composed_model(world, c.without_battery(), name="composed_model_no_battery",
+                                **where)  # fmt: skip
     left = max(1e-3, timeout - (time.perf_counter() - t0))
     other = solver.solve_policy(free, workdir=workdir, timeout=left)
     if float(other["pmax"]) <= 0.0:
         return None
     assert c.battery is not None
-    need = fewest_steps(world, c, s)
+    need = fewest_steps(world, c, where["start"])
     have = f"the battery has {level} (capacity {c.battery.capacity})"
     if need is not None and level is not None and need > level:
         return (f"goal out of reach on the battery: the fastest way takes {need} time steps, "

@@ -82,6 +82,7 @@ class ProbDrone:
     chain: tuple[tuple[Outcome, ...], ...]
     safety_distance: int
     name: str = ""
+    progress: int = 0  # the route index it has reached when the plan starts
 
 
 @dataclass(frozen=True)
@@ -230,15 +231,16 @@ class ProbDroneModule:
     def fragment(self) -> Fragment:
         j, d = self.index, self.drone
         k, h, sd = f"k{j}", f"h{j}", d.safety_distance
-        variables = [Variable(k, 0, len(d.route) - 1, 0)]
+        here = d.route[d.progress]
+        variables = [Variable(k, 0, len(d.route) - 1, d.progress)]
         if self.track_position:
             variables += [
                 Variable(f"q{j}{v}", 0, s - 1, c)
-                for v, s, c in zip(LEAN_NAMES, self.shape, d.route[0], strict=True)
+                for v, s, c in zip(LEAN_NAMES, self.shape, here, strict=True)
             ]
             near = " & ".join(f"{v}-q{j}{v}<={sd} & q{j}{v}-{v}<={sd}" for v in LEAN_NAMES)
         else:
-            hit_now = max(abs(a - b) for a, b in zip(self.start, d.route[0], strict=True)) <= sd
+            hit_now = max(abs(a - b) for a, b in zip(self.start, here, strict=True)) <= sd
             variables.append(Variable(h, 0, 1, int(hit_now)))
             near = f"{h}=1"
         commands = []

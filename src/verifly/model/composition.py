@@ -14,6 +14,7 @@ be refused is input that makes no sense (a battery level outside its capacity), 
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -97,13 +98,25 @@ class Composition:
         return Composition(None, self.cost_areas, self.known, self.probabilistic, self.wind,
                            self.source)  # fmt: skip
 
-    def prob_drones(self, world: World) -> tuple[ProbDrone, ...]:
+    def prob_drones(
+        self, world: World, progress: Sequence[int] | None = None
+    ) -> tuple[ProbDrone, ...]:
+        """The probabilistic drones' chains; `progress`: the route index each has reached."""
+        if progress is not None and len(progress) != len(self.probabilistic):
+            raise ValueError(
+                f"{len(progress)} progress values for {len(self.probabilistic)} probabilistic drones"
+            )
         free = (~world.blocked).tolist()
         out = []
-        for d in self.probabilistic:
+        for i, d in enumerate(self.probabilistic):
             route = tuple((int(p[0]), int(p[1]), int(p[2])) for p in d.grid_path)
+            k = int(progress[i]) if progress is not None else 0
+            if not 0 <= k < len(route):
+                raise ValueError(f"drone {d.name!r}: progress {k} outside 0..{len(route) - 1}")
             chain = drone_chain(route, free, world.shape, d.p_advance, d.p_hover, d.p_drift)
-            out.append(ProbDrone(route, tuple(tuple(o) for o in chain), d.safety_distance, d.name))
+            out.append(
+                ProbDrone(route, tuple(tuple(o) for o in chain), d.safety_distance, d.name, k)
+            )
         return tuple(out)
 
     def describe(self, world: World, *, battery_level: int | None = None) -> list[str]:
@@ -168,9 +181,14 @@ def build_composed_model(
     start: Index3 | None = None,
     battery_level: int | None = None,
     start_step: int = 0,
+    progress: Sequence[int] | None = None,
     name: str = "composed_model",
 ) -> PrismModel:
-    """The mission's one PRISM program from `start` (default: the world's start)."""
+    """The mission's one PRISM program from `start` (default: the world's start).
+
+    A re-plan gives where it stands: `battery_level`, `start_step` (the known drones'
+    clock) and `progress` (each probabilistic drone's route index, default 0).
+    """
     s: Index3 = tuple(int(c) for c in (world.start_index if start is None else start))  # type: ignore[assignment]
     if not world.grid.contains(s):
         raise ValueError(f"start {s} is outside the grid {world.shape}")
@@ -194,7 +212,7 @@ def build_composed_model(
         wind=wind,
         areas=_cost_areas_of(world, composition.cost_areas),
         known=_known_drones_of(composition.known),
-        prob=composition.prob_drones(world),
+        prob=composition.prob_drones(world, progress),
         battery=battery,
         start_step=start_step,
         features=composition.names,
