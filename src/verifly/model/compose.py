@@ -64,6 +64,7 @@ from verifly.world import Index3, World
 
 CRASH_VAR = "c"
 WAIT_VAR = "w"
+# The grid step of each move; [wait] and [noop] do not move.
 SHIFTS: dict[str, Index3] = {
     m.action: (
         m.delta if m.axis == 0 else 0,
@@ -71,7 +72,7 @@ SHIFTS: dict[str, Index3] = {
         m.delta if m.axis == 2 else 0,
     )
     for m in MOVES
-}  # fmt: skip; [wait] and [noop] do not move
+}
 
 
 @dataclass(frozen=True)
@@ -128,14 +129,11 @@ class ComposedDrone:
         bad = [b for b in (off, f"near_{d.action}" if self.known else None) if b]
         if bad:
             parts.append(f"({CRASH_VAR}'=({' | '.join(bad)}) ? 1 : 0)")
-        if self.max_wait:
+        if self.max_wait:  # the waits owed at the point reached (none after a crash)
             owed = f"wait_{d.action}" if f"wait_{d.action}" in self.wait_formulas else "0"
             if off is not None and owed != "0":
                 owed = f"{off} ? 0 : {owed}"
-            if owed != "0":
-                parts.append(f"({WAIT_VAR}'={owed})")
-            else:
-                parts.append(f"({WAIT_VAR}'=0)")
+            parts.append(f"({WAIT_VAR}'={owed})")
         return " & ".join(parts)
 
     def _hover(self, action: str, update: str) -> str:
