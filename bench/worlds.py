@@ -12,15 +12,14 @@ from pathlib import Path
 
 import numpy as np
 
+from verifly.moves import MOVE_DELTAS
 from verifly.world import Box, Grid, Index3, World
 
 ROOT = Path(__file__).resolve().parent.parent
 DEMO_SCENARIO = ROOT / "scenarios" / "demo.toml"
 ALPHA = 100.0  # cm between grid points, as in the demo scenario
 
-_OFFSETS = np.array(
-    [(1, 0, 0), (-1, 0, 0), (0, 1, 0), (0, -1, 0), (0, 0, 1), (0, 0, -1)], dtype=np.int64
-)
+_OFFSETS = np.array(MOVE_DELTAS, dtype=np.int64)
 
 
 def random_world(

@@ -28,7 +28,7 @@ from verifly.model import (
     build_model,
     coalesce,
 )
-from verifly.model.parts import MOVE_ACTIONS
+from verifly.moves import MOVE_ACTIONS
 from verifly.scenario import load_scenario
 from verifly.scenarios import resolve
 from verifly.world import Box, Grid, World

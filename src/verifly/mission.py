@@ -26,10 +26,9 @@ from verifly.errors import EngineError, InputError, VeriflyError
 from verifly.model.battery import BATTERY_VAR, Battery
 from verifly.model.costs import NOOP, CostArea, CostAreas, area_points, wait_steps_at
 from verifly.model.encodings import PositionOf, blocked_boxes, to_prism_model
-from verifly.model.known_drone import WAIT, KnownDrone, KnownDrones
+from verifly.model.known_drone import KnownDrone, KnownDrones
 from verifly.model.parts import (
     LEAN_NAMES,
-    MOVE_ACTIONS,
     OBJECTIVE,
     REACHABILITY,
     BlockedTargets,
@@ -37,9 +36,9 @@ from verifly.model.parts import (
     GridMovement,
     MoveReward,
     Objective,
-    move_between,
 )
 from verifly.model.program import Command, Fragment, Module, Part, Variable, assemble
+from verifly.moves import MOVE_ACTIONS, WAIT, move_between
 from verifly.planner import CheckResult, Plan, _Clock, _ned, _timings, plan_path
 from verifly.scenario import BatterySettings, CostAreaSpec, OtherDroneSpec, Scenario
 from verifly.world import Box, Index3, World

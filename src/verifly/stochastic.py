@@ -42,13 +42,11 @@ from verifly.engines.base import Engine, PrismModel
 from verifly.engines.storm import StormEngine
 from verifly.engines.storm_policy import POLICY_PRECISION, TIE_TOLERANCE, StormPolicyEngine
 from verifly.errors import EngineUnavailable, InputError
-from verifly.model.parts import MOVES
-from verifly.model.stochastic import WAIT, build_prob_drone_model, build_wind_model
+from verifly.model.stochastic import build_prob_drone_model, build_wind_model
+from verifly.moves import ACTION_DELTAS as _DELTA
 from verifly.world import Index3, Vec3, World
 
 PolicyKey = Any  # Index3 | tuple[Index3, int] | tuple[Index3, int, Index3]
-_DELTA = {m.action: tuple(m.delta if k == m.axis else 0 for k in range(3)) for m in MOVES}
-_DELTA[WAIT] = (0, 0, 0)
 
 
 @dataclass(frozen=True)

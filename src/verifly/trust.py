@@ -3,7 +3,8 @@
 Why. Value iteration can stop early, and Storm has had bugs that produced wrong
 schedulers; a plan read from an engine's run can also be partial (no scheduler, a run
 that stops short). So the controller flies nothing that has not passed a second check
-that shares no code with the engine or the model builder:
+that shares no code with the engine or the model builder (only the table of the six
+unit moves, `verifly.moves`):
 
 * `verify_path(world, path, start, goal)`: a deterministic plan is a list of grid
   points; it must start at `start`, end at `goal`, stay in the grid, take unit moves
@@ -27,17 +28,10 @@ from collections.abc import Callable, Mapping, Sequence
 
 import numpy as np
 
+from verifly.moves import MOVE_DELTAS
 from verifly.world import Index3, World
 
 MAX_LISTED = 10  # problems listed before "and N more"
-UNIT_MOVES: tuple[Index3, ...] = (
-    (1, 0, 0),
-    (-1, 0, 0),
-    (0, 1, 0),
-    (0, -1, 0),
-    (0, 0, 1),
-    (0, 0, -1),
-)
 
 
 def _cap(problems: list[str]) -> list[str]:
@@ -115,7 +109,7 @@ def wind_transitions(
         if drift == "downwind":
             drifts = [direction] if direction is not None else []
         else:
-            drifts = [e for e in UNIT_MOVES if not e[axis] and shape[_axis(e)] > 1]
+            drifts = [e for e in MOVE_DELTAS if not e[axis] and shape[_axis(e)] > 1]
         out: Dist = [(success, where(q))]
         if drifts and success < 1:
             share = (1.0 - success) / len(drifts)

@@ -7,7 +7,7 @@ Storm (see `verifly.engines.storm_explicit`; nothing here is trusted for a certi
 Work happens on a *padded* copy of the free mask: one blocked layer around the grid,
 flattened, so a unit move is a fixed offset on flat indices and never needs a bounds
 check. The moves are the lean model's, in its order: north (+x), south (-x), east (+y),
-west (-y), up (+z), down (-z) (see `verifly.model.parts.MOVES`). Each BFS layer costs
+west (-y), up (+z), down (-z) (`verifly.moves.MOVES`). Each BFS layer costs
 time proportional to the layer, so a search that stops early costs only what it visits.
 """
 
@@ -17,16 +17,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from verifly.moves import MOVE_DELTAS
 from verifly.world import Index3
 
-MOVE_DELTAS: tuple[Index3, ...] = (
-    (1, 0, 0),
-    (-1, 0, 0),
-    (0, 1, 0),
-    (0, -1, 0),
-    (0, 0, 1),
-    (0, 0, -1),
-)
 UNREACHED = -1
 
 

@@ -33,7 +33,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from verifly.controller.client import AirSimClient, ClientFactory
-from verifly.model.parts import MOVES
+from verifly.moves import MOVES
 from verifly.world import Index3, Vec3, World
 
 STEP_MARGIN = 1.5  # step duration / one move's rest-to-rest time

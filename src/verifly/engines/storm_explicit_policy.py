@@ -44,7 +44,8 @@ from verifly.model.explicit_sparse import (
     sparse_to_storm,
 )
 from verifly.model.explicit_wind import CRASH, GOAL, OUT, STAY, build_wind_mdp
-from verifly.wavefront import MOVE_DELTAS, UNREACHED, FreeSpace, bfs, descend
+from verifly.moves import MOVE_DELTAS
+from verifly.wavefront import UNREACHED, FreeSpace, bfs, descend
 from verifly.world import Index3
 
 STOP = "stop"

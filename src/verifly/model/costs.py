@@ -20,9 +20,10 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from verifly.model.parts import LEAN_NAMES, MOVES, Move
+from verifly.model.parts import LEAN_NAMES
 from verifly.model.program import Command, Fragment, Module, Variable
 from verifly.model.regions import IndexBox, box_condition
+from verifly.moves import MOVES
 from verifly.world import Box, Grid, Index3
 
 WAIT_VAR = "w"
@@ -61,13 +62,6 @@ def wait_steps_at(areas: Sequence[CostArea], p: Index3) -> int:
     return max((a.wait_steps for a in areas if a.holds(p)), default=0)
 
 
-def _source_domain(shape: Index3, move: Move, axis: int) -> tuple[int, int]:
-    lo, hi = 0, shape[axis] - 1
-    if axis == move.axis:
-        return (lo, hi - 1) if move.delta > 0 else (lo + 1, hi)
-    return lo, hi
-
-
 @dataclass(frozen=True)
 class CostAreas:
     """The wait counter module: moves set `w` from their target, `[noop]` counts it down.
@@ -95,8 +89,7 @@ class CostAreas:
         ordered = sorted(self.areas, key=lambda a: -a.wait_steps)
         formulas, commands = [], []
         for m in MOVES:
-            domains = [_source_domain(self.shape, m, k) for k in range(3)]
-            shift = [m.delta if k == m.axis else 0 for k in range(3)]
+            domains, shift = m.source_domains(self.shape), m.vector
             expr = "0"
             for area in reversed(ordered):
                 cond = box_condition(self.names, area.points, domains, shift)

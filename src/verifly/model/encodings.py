@@ -23,7 +23,6 @@ from typing import Literal
 from verifly.engines.base import PrismModel
 from verifly.model.parts import (
     LEAN_NAMES,
-    MOVE_ACTIONS,
     OBJECTIVE,
     REACHABILITY,
     SEED_NAMES,
@@ -35,10 +34,10 @@ from verifly.model.parts import (
     PathMovement,
     SeedMovement,
     SeedObjects,
-    move_between,
 )
 from verifly.model.program import Part, Program, assemble
 from verifly.model.regions import IndexBox, coalesce
+from verifly.moves import MOVE_ACTIONS, move_between
 from verifly.world import Index3, World
 
 Encoding = Literal["lean", "seed"]

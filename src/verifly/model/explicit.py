@@ -43,10 +43,11 @@ from typing import Any
 import numpy as np
 
 from verifly.engines.base import PrismModel
+from verifly.moves import WAIT_CODE
 from verifly.wavefront import UNREACHED, FreeSpace, bfs
 from verifly.world import Index3, World
 
-STAY = 6  # `move` of the goal's and the exit's self-loop; 0..5 are the lean moves
+STAY = WAIT_CODE  # `move` of the goal's and the exit's self-loop; 0..5 are the lean moves
 GOAL_LABEL = "goal"
 EXIT_LABEL = "exit"
 REWARD = "moves"

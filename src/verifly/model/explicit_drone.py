@@ -19,9 +19,9 @@ import numpy as np
 from verifly.model.explicit_sparse import SparseMdp
 from verifly.model.explicit_wind import CRASH, GOAL, OUT
 from verifly.model.stochastic import Outcome
-from verifly.wavefront import MOVE_DELTAS, FreeSpace
+from verifly.moves import MOVE_DELTAS, WAIT_CODE
+from verifly.wavefront import FreeSpace
 
-WAIT_CODE = 6
 HALT_CODE = 7
 
 

@@ -28,9 +28,9 @@ import numpy as np
 
 from verifly.model.explicit_sparse import SparseMdp
 from verifly.model.known_drone import KnownDrone
+from verifly.moves import WAIT_CODE
 from verifly.wavefront import UNREACHED, FreeSpace
 
-WAIT_CODE = 6
 GOAL = "goal"
 
 

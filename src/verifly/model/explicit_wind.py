@@ -24,10 +24,11 @@ from __future__ import annotations
 import numpy as np
 
 from verifly.model.explicit_sparse import SparseMdp
-from verifly.wavefront import MOVE_DELTAS, FreeSpace
+from verifly.moves import MOVE_DELTAS
+from verifly.moves import WAIT_CODE as STAY
+from verifly.wavefront import FreeSpace
 from verifly.world import Index3
 
-STAY = 6
 GOAL, CRASH, OUT, FAIL = "goal", "crash", "out", "fail"
 
 

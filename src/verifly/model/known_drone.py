@@ -22,12 +22,12 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from verifly.model.parts import LEAN_NAMES, MOVES
+from verifly.model.parts import LEAN_NAMES
 from verifly.model.program import Command, Fragment, Module, Variable
+from verifly.moves import ACTION_DELTAS, MOVE_ACTIONS, NO_MOVE, WAIT
 from verifly.world import Index3
 
 CLOCK_VAR = "t"
-WAIT = "wait"
 
 
 @dataclass(frozen=True)
@@ -82,7 +82,7 @@ class KnownDrones:
     drones: tuple[KnownDrone, ...]
     start_step: int = 0
     names: tuple[str, str, str] = LEAN_NAMES
-    actions: tuple[str, ...] = tuple(m.action for m in MOVES)
+    actions: tuple[str, ...] = MOVE_ACTIONS
     var: str = CLOCK_VAR
     module: str = "timer"  # not `clock`: a PRISM keyword
 
@@ -106,10 +106,9 @@ class KnownDrones:
                 nxt = [d.at(s + 1)[k] for s in range(horizon + 1)]
                 formulas.append((f"o{i}_{axis}", _piecewise(now, t)))
                 formulas.append((f"o{i}_n{axis}", _piecewise(nxt, t)))
-        deltas = {m.action: tuple(m.delta if k == m.axis else 0 for k in range(3)) for m in MOVES}
         guards: list[tuple[str, str]] = []
         for action in self.time_actions:
-            delta = deltas.get(action, (0, 0, 0))
+            delta = ACTION_DELTAS.get(action, NO_MOVE)
             terms = [self._conflict(i, d, delta) for i, d in enumerate(self.drones, 1)]
             formulas.append((f"near_{action}", " | ".join(terms)))
             guards.append((action, f"!near_{action}"))

@@ -1,8 +1,7 @@
 """The parts a drone model is assembled from, each with one job.
 
-Axes and move names follow the frames in `verifly.world`: grid x is Unreal x (NED
-north), grid y is Unreal y (NED east), grid z is Unreal z (up). So `[north]` is +x,
-`[south]` -x, `[east]` +y, `[west]` -y, `[up]` +z, `[down]` -z.
+The move actions are `verifly.moves.MOVES`: `[north]` is +x, `[south]` -x, `[east]` +y,
+`[west]` -y, `[up]` +z, `[down]` -z.
 
 Lean parts (`GridMovement`, `PathMovement`, `BlockedTargets`) share the variable names
 `x, y, z`; the seed parts (`SeedMovement`, `SeedObjects`) reproduce the 2021 model
@@ -16,53 +15,17 @@ from dataclasses import dataclass
 
 from verifly.model.program import Command, Fragment, Module, RewardItem, Variable
 from verifly.model.regions import IndexBox, box_condition
+from verifly.moves import MOVE_ACTIONS, MOVES, Move, move_between
 from verifly.world import Index3
 
 LEAN_NAMES = ("x", "y", "z")
 SEED_NAMES = ("x_pos", "y_pos", "z_pos")
 
 
-@dataclass(frozen=True)
-class Move:
-    """A unit move along one grid axis, named like the PRISM action."""
-
-    action: str
-    axis: int
-    delta: int
-
-
-MOVES: tuple[Move, ...] = (
-    Move("north", 0, +1),
-    Move("south", 0, -1),
-    Move("east", 1, +1),
-    Move("west", 1, -1),
-    Move("up", 2, +1),
-    Move("down", 2, -1),
-)
-MOVE_ACTIONS = tuple(m.action for m in MOVES)
-
-
-def move_between(a: Index3, b: Index3) -> Move:
-    """The unit move from `a` to `b`; ValueError if they are not neighbours."""
-    diff = [q - p for p, q in zip(a, b, strict=True)]
-    for m in MOVES:
-        if all(d == (m.delta if k == m.axis else 0) for k, d in enumerate(diff)):
-            return m
-    raise ValueError(f"{b} is not one unit move from {a}")
-
-
 def _update(names: Sequence[str], move: Move) -> str:
     v = names[move.axis]
     sign = "+" if move.delta > 0 else "-"
     return f"({v}'={v}{sign}1)"
-
-
-def _source_domain(shape: Index3, move: Move, axis: int) -> tuple[int, int]:
-    """Values a variable can have where `move` is enabled (used to drop implied bounds)."""
-    lo, hi = 0, shape[axis] - 1
-    if axis == move.axis:
-        return (lo, hi - 1) if move.delta > 0 else (lo + 1, hi)
-    return lo, hi
 
 
 @dataclass(frozen=True)
@@ -148,9 +111,8 @@ class BlockedTargets:
         for m in MOVES:
             if m.action not in self.actions:
                 continue
-            domains = [_source_domain(self.shape, m, k) for k in range(3)]
-            shift = [m.delta if k == m.axis else 0 for k in range(3)]
-            terms = [box_condition(self.names, b, domains, shift) for b in self.boxes]
+            domains = m.source_domains(self.shape)
+            terms = [box_condition(self.names, b, domains, m.vector) for b in self.boxes]
             terms = [t for t in terms if t != "false"]
             if not terms:
                 continue

@@ -56,16 +56,16 @@ from typing import Literal
 
 from verifly.engines.base import PrismModel
 from verifly.model.encodings import PositionOf, blocked_boxes
-from verifly.model.parts import LEAN_NAMES, MOVES, BlockedTargets, GridMovement, Move
+from verifly.model.parts import LEAN_NAMES, BlockedTargets, GridMovement
 from verifly.model.probabilities import distribution, exact, prob_text
 from verifly.model.program import Command, Fragment, Module, Part, RewardItem, Variable, assemble
 from verifly.model.regions import IndexBox, box_condition
+from verifly.moves import ACTION_DELTAS, MOVES, WAIT, Move, move_of
 from verifly.world import Index3, World
 
 GOAL_PROPERTY = 'Pmax=? [ F "goal" ]'
 CRASH_LABEL = "crash"
 HALT = "halt"
-WAIT = "wait"
 CRASH_VAR = "c"
 ProbEncoding = Literal["progress", "product"]
 PROB_ENCODINGS: tuple[str, ...] = ("progress", "product")
@@ -88,8 +88,7 @@ def off_formula(move: Move, shape: Index3, boxes: Sequence[IndexBox]) -> str:
     """True where one step of `move` leaves the grid or enters a blocked point."""
     v = LEAN_NAMES[move.axis]
     edge = f"{v}={shape[move.axis] - 1}" if move.delta > 0 else f"{v}=0"
-    shift = [move.delta if k == move.axis else 0 for k in range(3)]
-    terms = [box_condition(LEAN_NAMES, b, _full_domains(shape), shift) for b in boxes]
+    terms = [box_condition(LEAN_NAMES, b, _full_domains(shape), move.vector) for b in boxes]
     terms = [t for t in terms if t != "false"]
     if "true" in terms:
         return "true"
@@ -100,8 +99,7 @@ def drift_moves(intended: Move, shape: Index3, drift: str, direction: Index3 | N
     """Where a failed move goes instead (see the module doc)."""
     if drift == "downwind":
         assert direction is not None
-        axis = next(k for k in range(3) if direction[k] != 0)
-        return [next(m for m in MOVES if m.axis == axis and m.delta == direction[axis])]
+        return [move_of(direction)]
     return [m for m in MOVES if m.axis != intended.axis and shape[m.axis] > 1]
 
 
@@ -227,10 +225,7 @@ def _hit(target_shift: Sequence[int], at: Index3, sd: int, shape: Index3) -> str
     return box_condition(LEAN_NAMES, IndexBox(lo, hi), _full_domains(shape), target_shift)  # type: ignore[arg-type]
 
 
-OUR_ACTIONS: tuple[tuple[str, tuple[int, int, int]], ...] = (
-    *((m.action, tuple(m.delta if k == m.axis else 0 for k in range(3))) for m in MOVES),
-    (WAIT, (0, 0, 0)),
-)  # type: ignore[assignment]
+OUR_ACTIONS: tuple[tuple[str, Index3], ...] = tuple(ACTION_DELTAS.items())
 
 
 @dataclass(frozen=True)
