@@ -20,22 +20,13 @@ move order: north, south, east, west, up, down), reward 1 per move (reward struc
 same world (a test checks both give the same optimum on random worlds).
 
 Everything is built in bulk with numpy (per move direction, never per state), and handed
-to Storm as a UMB archive: the binary model exchange format stormpy 2.0 reads
-(`build_model_from_umb`), whose files are the very CSR arrays built here, so writing it
-is a streamed memory copy (to /dev/shm where there is one). Measured on 0.6 M and 8.4 M
-choices: write + Storm's read about 60 ns per choice, against about 300 ns per entry for
-`SparseMatrixBuilder.add_next_values`, which takes Python sequences (numpy arrays are
-iterated element by element; lists cost tens of bytes per entry).
+to Storm as a UMB archive of the very CSR arrays built here (`verifly.model.csr`).
 """
 
 from __future__ import annotations
 
-import json
-import os
-import tarfile
-import tempfile
 from collections.abc import Iterator
-from contextlib import contextmanager, suppress
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -43,6 +34,8 @@ from typing import Any
 import numpy as np
 
 from verifly.engines.base import PrismModel
+from verifly.model import csr
+from verifly.model.csr import UmbModel
 from verifly.moves import WAIT_CODE
 from verifly.wavefront import UNREACHED, FreeSpace, bfs
 from verifly.world import Index3, World
@@ -147,7 +140,7 @@ def build(
     if not mask[s_flat]:
         raise ValueError(f"start {start} is not among the model's points")
     # int32 halves the memory traffic; it holds any grid of up to 2**31 points.
-    itype = np.int32 if mask.size < 2**31 - 1 else np.int64
+    itype: type[np.signedinteger[Any]] = np.int32 if mask.size < 2**31 - 1 else np.int64
     cells = np.flatnonzero(mask).astype(itype)
     n = cells.size
     rows = n + 1 if leak else n
@@ -181,8 +174,7 @@ def build(
     if exit_state is not None:
         on[exit_state] = False
         on[exit_state, STAY] = True
-    choice_start = np.zeros(rows + 1, dtype=np.int64)
-    np.cumsum(on.sum(axis=1), out=choice_start[1:])
+    choice_start = csr.starts(on.sum(axis=1))
     target = to[on]
     move = np.broadcast_to(np.arange(STAY + 1, dtype=np.int8), on.shape)[on]
     start_state = int(state_of[s_flat])
@@ -231,174 +223,50 @@ def lean_prism_model(world: World, start: Index3 | None = None) -> PrismModel:
     return build_model(world, start=start, encoding="lean")
 
 
-# -- UMB export (Storm's binary model exchange format) -----------------------------------
-_CHUNK = 1 << 20  # elements converted per write: big arrays are streamed, never copied whole
-
-
-def _bits(states: np.ndarray, n: int) -> np.ndarray:
-    """A set of states as Storm's bit vector: 64-bit words, bit i%64 of word i//64."""
-    words = np.zeros((n + 63) // 64, dtype=np.uint64)
-    states = np.asarray(states, dtype=np.uint64)
-    np.bitwise_or.at(words, states // np.uint64(64), np.uint64(1) << (states % np.uint64(64)))
-    return words
-
-
-def _umb_index(mdp: ExplicitMdp, rewards: bool, chain: bool) -> dict[str, Any]:
-    aps = {
-        name: {"alias": name, "applies-to": ["states"], "type": {"size": 1, "type": "bool"}}
-        for name in mdp.labels
-        if name != "init"
-    }
-    annotations: dict[str, Any] = {"aps": aps}
-    if rewards:
-        annotations["rewards"] = {
-            REWARD: {
-                "alias": REWARD,
-                "applies-to": ["choices"],
-                "lower": 0,
-                "type": {"size": 64, "type": "double"},
-            }
-        }
-    return {
-        "annotations": annotations,
-        "file-data": {"tool": "verifly"},
-        "format-revision": 0,
-        "format-version": 1,
-        "transition-system": {
-            "#branch-actions": 0,
-            "#branches": mdp.choices,
-            "#choice-actions": 0,
-            "#choices": mdp.states if chain else mdp.choices,
-            "#initial-states": 1,
-            "#observations": 0,
-            "#players": 0 if chain else 1,
-            "#states": mdp.states,
-            "branch-probability-type": {"size": 64, "type": "double"},
-            "time": "discrete",
-        },
-    }
-
-
-def _arange(n: int) -> Iterator[np.ndarray]:
-    for lo in range(0, n, _CHUNK):
-        yield np.arange(lo, min(n, lo + _CHUNK), dtype=np.uint64)
-
-
-def _ones(n: int) -> Iterator[np.ndarray]:
-    block = np.ones(min(n, _CHUNK), dtype=np.float64)
-    for lo in range(0, n, _CHUNK):
-        yield block[: min(n, lo + _CHUNK) - lo]
-
-
-def _as(array: np.ndarray, dtype: type) -> Iterator[np.ndarray]:
-    for lo in range(0, array.size, _CHUNK):
-        yield array[lo : lo + _CHUNK].astype(dtype)
-
-
+# -- to Storm (a UMB archive, see `verifly.model.csr`) ------------------------------------
 def _uniform(choice_start: np.ndarray) -> Iterator[np.ndarray]:
     """Each state's branches with probability 1/(its number of branches)."""
     counts = np.diff(choice_start)
     yield np.repeat(1.0 / np.maximum(counts, 1), counts)
 
 
-def _umb_files(
-    mdp: ExplicitMdp, rewards: bool, chain: bool
-) -> Iterator[tuple[str, int, Iterator[np.ndarray] | bytes]]:
-    """(name, bytes, content) of each archive member; content streams in chunks."""
+def umb_model(mdp: ExplicitMdp, *, rewards: bool = True, chain: bool = False) -> UmbModel:
+    """The archive of the model; with `chain=True`, of its graph instead.
+
+    The graph is a Markov chain whose branches from a state are its choices, with uniform
+    probabilities. It has the same paths, so the same answers to qualitative properties
+    like `P>0 [ F<=k "exit" ]`; no rewards.
+    """
     n, c = mdp.states, mdp.choices
-    yield "index.json", 0, json.dumps(_umb_index(mdp, rewards, chain)).encode()
-    yield "state-is-initial.bin", 0, _bits(mdp.labels["init"], n).tobytes()
     if chain:
-        # The model's graph as a Markov chain: a state's moves become its branches.
-        yield "choice-to-branches.bin", 8 * (n + 1), _as(mdp.choice_start, np.uint64)
-        yield "branch-to-target.bin", 8 * c, _as(mdp.target, np.uint64)
-        yield "branch-to-probability.bin", 8 * c, _uniform(mdp.choice_start)
-    else:
-        yield "state-to-choices.bin", 8 * (n + 1), _as(mdp.choice_start, np.uint64)
-        yield "choice-to-branches.bin", 8 * (c + 1), _arange(c + 1)
-        yield "branch-to-target.bin", 8 * c, _as(mdp.target, np.uint64)
-        yield "branch-to-probability.bin", 8 * c, _ones(c)
-    for name, states in mdp.labels.items():
-        if name != "init":
-            yield f"annotations/aps/{name}/states/values.bin", 0, _bits(states, n).tobytes()
-    if rewards and not chain:
-        yield f"annotations/rewards/{REWARD}/choices/values.bin", 8 * c, iter([mdp.reward])
+        return UmbModel(n, n, c, mdp.labels, None, csr.stream(mdp.choice_start, np.uint64),
+                        csr.stream(mdp.target, np.uint64), _uniform(mdp.choice_start))  # fmt: skip
+    return UmbModel(
+        n,
+        c,
+        c,
+        mdp.labels,
+        csr.stream(mdp.choice_start, np.uint64),
+        csr.arange(c + 1),
+        csr.stream(mdp.target, np.uint64),
+        csr.ones(c),
+        iter([mdp.reward]) if rewards else None,
+        REWARD,
+    )
 
 
 def write_umb(mdp: ExplicitMdp, path: Path, *, rewards: bool = True, chain: bool = False) -> Path:
-    """Write the model as an uncompressed UMB archive (a tar of its CSR arrays).
-
-    `chain=True` writes the model's graph instead: a Markov chain whose branches from a
-    state are its choices, with uniform probabilities. It has the same paths, so the same
-    answers to qualitative properties like `P>0 [ F<=k "exit" ]`; no rewards.
-    """
-    return write_tar(path, _umb_files(mdp, rewards, chain))
-
-
-def write_tar(path: Path, members: Iterator[tuple[str, int, Iterator[np.ndarray] | bytes]]) -> Path:
-    """Write (name, bytes, content) members as an uncompressed tar, streaming arrays."""
-    with open(path, "wb") as f:
-        for name, size, content in members:
-            info = tarfile.TarInfo(name)
-            if isinstance(content, bytes):
-                info.size = len(content)
-                f.write(info.tobuf(tarfile.GNU_FORMAT))
-                f.write(content)
-            else:
-                info.size = size
-                f.write(info.tobuf(tarfile.GNU_FORMAT))
-                written = 0
-                for part in content:
-                    f.write(memoryview(np.ascontiguousarray(part)).cast("B"))
-                    written += part.nbytes
-                if written != size:
-                    raise AssertionError(f"{name}: wrote {written} bytes, announced {size}")
-            f.write(b"\0" * (-info.size % tarfile.BLOCKSIZE))
-        f.write(b"\0" * (2 * tarfile.BLOCKSIZE))
-    return path
-
-
-def _scratch_dir() -> str | None:
-    shm = "/dev/shm"
-    return shm if os.path.isdir(shm) and os.access(shm, os.W_OK) else None
-
-
-@contextmanager
-def scratch_file(suffix: str = ".umb") -> Iterator[Path]:
-    """A temporary file name (in memory-backed /dev/shm where there is one), removed after."""
-    fd, name = tempfile.mkstemp(prefix="verifly-", suffix=suffix, dir=_scratch_dir())
-    os.close(fd)
-    try:
-        yield Path(name)
-    finally:
-        with suppress(FileNotFoundError):
-            os.unlink(name)
+    """Write the model as an uncompressed UMB archive (see `umb_model`)."""
+    return umb_model(mdp, rewards=rewards, chain=chain).write(path)
 
 
 @contextmanager
 def umb_file(mdp: ExplicitMdp, *, rewards: bool = True, chain: bool = False) -> Iterator[Path]:
     """The model as a temporary UMB archive (in memory-backed /dev/shm where there is one)."""
-    with scratch_file() as path:
+    with csr.scratch_file() as path:
         yield write_umb(mdp, path, rewards=rewards, chain=chain)
 
 
-def load_umb(path: Path) -> Any:
-    """Storm's sparse model of a UMB archive (no valuations, no choice labels)."""
-    import stormpy
-    from stormpy.developer import storage
-
-    options = storage.UmbImportOptions()
-    options.build_state_valuations = False
-    options.build_choice_labeling = False
-    try:
-        return stormpy.build_model_from_umb(str(path), options=options)
-    except RuntimeError as exc:
-        from verifly.errors import EngineError
-
-        raise EngineError(f"Storm could not read the model archive: {exc}") from None
-
-
 def to_storm(mdp: ExplicitMdp, *, rewards: bool = True, chain: bool = False) -> Any:
-    """The model as a stormpy sparse MDP (or its graph as a DTMC, see `write_umb`)."""
-    with umb_file(mdp, rewards=rewards, chain=chain) as path:
-        return load_umb(path)
+    """The model as a stormpy sparse MDP (or its graph as a DTMC, see `umb_model`)."""
+    return umb_model(mdp, rewards=rewards, chain=chain).to_storm()

@@ -16,6 +16,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from verifly.model import csr
 from verifly.model.explicit_sparse import SparseMdp
 from verifly.model.explicit_wind import CRASH, GOAL, OUT
 from verifly.model.stochastic import Outcome
@@ -142,11 +143,8 @@ def build_drone_mdp(
     prob = np.concatenate([prob, [[1.0, 0, 0, 0], [1.0, 0, 0, 0]]])
     code = np.concatenate([code, np.array([HALT_CODE, HALT_CODE], dtype=np.int8)])
     valid = prob > 0
-    branch_start = np.zeros(code.size + 1, dtype=np.int64)
-    np.cumsum(valid.sum(axis=1), out=branch_start[1:])
-    counts = np.concatenate([on.sum(axis=1), [1, 1]])
-    choice_start = np.zeros(total + 3, dtype=np.int64)
-    np.cumsum(counts, out=choice_start[1:])
+    branch_start = csr.starts(valid.sum(axis=1))
+    choice_start = csr.starts(np.concatenate([on.sum(axis=1), [1, 1]]))
     labels = {
         "init": np.array([int(index[start]) * kk], dtype=np.int64),
         CRASH: np.array([crash], dtype=np.int64),

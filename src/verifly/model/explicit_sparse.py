@@ -14,14 +14,13 @@ policy induces (`induced`), and the states it can reach (`reachable`).
 
 from __future__ import annotations
 
-import json
-from collections.abc import Iterator
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
-from verifly.model.explicit import _as, _bits, load_umb, scratch_file, write_tar
+from verifly.model import csr
+from verifly.model.csr import UmbModel
 
 REWARD = "moves"
 
@@ -78,11 +77,8 @@ def restrict(mdp: SparseMdp, keep: np.ndarray, labels: dict[str, np.ndarray]) ->
     counts = np.bincount(mdp.state_of_choice()[keep], minlength=mdp.states)
     if np.any(counts == 0):
         raise ValueError("restrict: a state would lose all its choices")
-    choice_start = np.zeros(mdp.states + 1, dtype=np.int64)
-    np.cumsum(counts, out=choice_start[1:])
-    sizes = np.diff(mdp.branch_start)[keep]
-    branch_start = np.zeros(sizes.size + 1, dtype=np.int64)
-    np.cumsum(sizes, out=branch_start[1:])
+    choice_start = csr.starts(counts)
+    branch_start = csr.starts(np.diff(mdp.branch_start)[keep])
     on_branch = keep[mdp.choice_of_branch()]
     return SparseMdp(choice_start, branch_start, mdp.target[on_branch], mdp.prob[on_branch],
                      mdp.reward[keep], mdp.action[keep], labels)  # fmt: skip
@@ -127,56 +123,17 @@ def _ranges(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
 
 
 # -- to Storm ------------------------------------------------------------------------------
-def _index(mdp: SparseMdp) -> dict[str, Any]:
-    aps = {
-        name: {"alias": name, "applies-to": ["states"], "type": {"size": 1, "type": "bool"}}
-        for name in mdp.labels
-        if name != "init"
-    }
-    rewards = {
-        REWARD: {
-            "alias": REWARD,
-            "applies-to": ["choices"],
-            "lower": 0,
-            "type": {"size": 64, "type": "double"},
-        }
-    }
-    return {
-        "annotations": {"aps": aps, "rewards": rewards},
-        "file-data": {"tool": "verifly"},
-        "format-revision": 0,
-        "format-version": 1,
-        "transition-system": {
-            "#branch-actions": 0,
-            "#branches": mdp.branches,
-            "#choice-actions": 0,
-            "#choices": mdp.choices,
-            "#initial-states": 1,
-            "#observations": 0,
-            "#players": 1,
-            "#states": mdp.states,
-            "branch-probability-type": {"size": 64, "type": "double"},
-            "time": "discrete",
-        },
-    }
-
-
-def _members(mdp: SparseMdp) -> Iterator[tuple[str, int, Iterator[np.ndarray] | bytes]]:
-    n, c, b = mdp.states, mdp.choices, mdp.branches
-    yield "index.json", 0, json.dumps(_index(mdp)).encode()
-    yield "state-is-initial.bin", 0, _bits(mdp.labels["init"], n).tobytes()
-    yield "state-to-choices.bin", 8 * (n + 1), _as(mdp.choice_start, np.uint64)
-    yield "choice-to-branches.bin", 8 * (c + 1), _as(mdp.branch_start, np.uint64)
-    yield "branch-to-target.bin", 8 * b, _as(mdp.target, np.uint64)
-    yield "branch-to-probability.bin", 8 * b, _as(mdp.prob, np.float64)
-    for name, states in mdp.labels.items():
-        if name != "init":
-            yield f"annotations/aps/{name}/states/values.bin", 0, _bits(states, n).tobytes()
-    yield f"annotations/rewards/{REWARD}/choices/values.bin", 8 * c, _as(mdp.reward, np.float64)
-
-
 def sparse_to_storm(mdp: SparseMdp) -> Any:
     """The model as a stormpy sparse MDP, through a temporary UMB archive."""
-    with scratch_file() as path:
-        write_tar(path, _members(mdp))
-        return load_umb(path)
+    return UmbModel(
+        mdp.states,
+        mdp.choices,
+        mdp.branches,
+        mdp.labels,
+        csr.stream(mdp.choice_start, np.uint64),
+        csr.stream(mdp.branch_start, np.uint64),
+        csr.stream(mdp.target, np.uint64),
+        csr.stream(mdp.prob, np.float64),
+        csr.stream(mdp.reward, np.float64),
+        REWARD,
+    ).to_storm()

@@ -26,6 +26,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from verifly.model import csr
 from verifly.model.explicit_sparse import SparseMdp
 from verifly.model.known_drone import KnownDrone
 from verifly.moves import WAIT_CODE
@@ -134,8 +135,7 @@ def build_timed_mdp(
     allc = np.concatenate([choices, loop_rows])
     allc = allc[np.lexsort((allc[:, 1], allc[:, 0]))]
     counts = np.bincount(allc[:, 0], minlength=total)
-    choice_start = np.zeros(total + 1, dtype=np.int64)
-    np.cumsum(counts, out=choice_start[1:])
+    choice_start = csr.starts(counts)
     c = allc.shape[0]
     mdp = SparseMdp(
         choice_start,

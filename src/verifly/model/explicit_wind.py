@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from verifly.model import csr
 from verifly.model.explicit_sparse import SparseMdp
 from verifly.moves import MOVE_DELTAS
 from verifly.moves import WAIT_CODE as STAY
@@ -109,10 +110,8 @@ def build_wind_mdp(
         prob[dup, j - 1] += prob[dup, j]
         prob[dup, j] = 0.0
     valid = prob > 0
-    branch_start = np.zeros(rows.size + 1, dtype=np.int64)
-    np.cumsum(valid.sum(axis=1), out=branch_start[1:])
-    choice_start = np.zeros(n + 3, dtype=np.int64)
-    np.cumsum(on.sum(axis=1), out=choice_start[1:])
+    branch_start = csr.starts(valid.sum(axis=1))
+    choice_start = csr.starts(on.sum(axis=1))
     labels = {
         "init": np.array([int(state_of[start])], dtype=np.int64),
         CRASH: np.array([crash], dtype=np.int64),
