@@ -16,10 +16,7 @@ import argparse
 import json
 import os
 import platform
-import resource
-import signal
 import statistics
-import subprocess
 import sys
 import tempfile
 import time
@@ -29,26 +26,9 @@ from typing import Any
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 
+from harness import fmt, make_engine, peak_mb, spawn_case, text_table  # noqa: E402
+
 METHODS_BASE = ["bfs"]
-
-
-def _peak_mb() -> float:
-    """Peak resident memory of this process and of its finished children, in MB."""
-    own = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-    kids = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
-    return max(own, kids) / 1024.0  # Linux reports KB
-
-
-def _engine(name: str) -> Any:
-    if name == "storm":
-        from verifly.engines.storm import StormEngine
-
-        return StormEngine()
-    if name == "prism":
-        from verifly.engines.prism import PrismEngine
-
-        return PrismEngine()
-    raise ValueError(f"unknown engine {name!r}")
 
 
 def run_case(world_spec: str, method: str, repeat: int, limit: float) -> dict[str, Any]:
@@ -73,14 +53,14 @@ def run_case(world_spec: str, method: str, repeat: int, limit: float) -> dict[st
         engine_name, encoding = method.split("-", 1)
         from verifly.planner import plan_path
 
-        engine = _engine(engine_name)
+        planner_engine = make_engine(engine_name)
         plan = None
         for _ in range(repeat):
             with tempfile.TemporaryDirectory(prefix="verifly-bench-") as tmp:
                 t = time.perf_counter()
                 plan = plan_path(
                     world,
-                    engine=engine,
+                    engine=planner_engine,
                     encoding=encoding,
                     kind="basic",
                     workdir=Path(tmp),
@@ -104,82 +84,9 @@ def run_case(world_spec: str, method: str, repeat: int, limit: float) -> dict[st
     out["build_s"] = statistics.median(builds) if builds else None
     out["check_s"] = statistics.median(checks) if checks else None
     out["runs"] = totals
-    out["peak_mb"] = _peak_mb()
+    out["peak_mb"] = peak_mb()
     out["status"] = "ok"
     return out
-
-
-def _tree_rss_mb(root: int) -> float:
-    """Resident memory of a process and all its descendants now, from /proc (Linux).
-
-    Storm solves in a forkserver grandchild and PRISM in a JVM below a shell script;
-    neither is counted by the case's own `ru_maxrss`, so the tree is sampled from outside.
-    """
-    parent: dict[int, int] = {}
-    rss: dict[int, int] = {}
-    for entry in os.listdir("/proc"):
-        if not entry.isdigit():
-            continue
-        try:
-            with open(f"/proc/{entry}/stat", encoding="ascii", errors="replace") as f:
-                fields = f.read().rsplit(")", 1)[1].split()
-        except OSError:
-            continue
-        pid = int(entry)
-        parent[pid] = int(fields[1])
-        rss[pid] = int(fields[21])
-    total, todo = 0, [root]
-    while todo:
-        pid = todo.pop()
-        total += rss.get(pid, 0)
-        todo.extend(c for c, pp in parent.items() if pp == pid)
-    return total * os.sysconf("SC_PAGE_SIZE") / 2**20
-
-
-def spawn_case(world: str, method: str, repeat: int, limit: float) -> dict[str, Any]:
-    """Run a case in a child process with a wall-clock limit; kill its group on time-out.
-
-    The child's process tree is sampled every 0.1 s for its peak resident memory.
-    """
-    budget = limit * repeat + 60.0  # world generation and imports on top of the runs
-    cmd = [sys.executable, str(Path(__file__).resolve()), "--case", world, method,
-           "--repeat", str(repeat), "--limit", str(limit)]  # fmt: skip
-    t = time.perf_counter()
-    with tempfile.TemporaryFile("w+") as out_f, tempfile.TemporaryFile("w+") as err_f:
-        proc = subprocess.Popen(cmd, stdout=out_f, stderr=err_f, text=True, start_new_session=True)
-        peak = 0.0
-        while proc.poll() is None:
-            if time.perf_counter() - t > budget:
-                os.killpg(proc.pid, signal.SIGKILL)
-                proc.wait()
-                return {"world": world, "method": method,
-                        "status": f"timed out after {budget:.0f} s"}  # fmt: skip
-            peak = max(peak, _tree_rss_mb(proc.pid))
-            time.sleep(0.1)
-        wall = time.perf_counter() - t
-        out_f.seek(0)
-        err_f.seek(0)
-        out, err = out_f.read(), err_f.read()
-    for line in reversed(out.splitlines()):
-        if line.startswith("{"):
-            result = json.loads(line)
-            result["process_s"] = wall
-            result["peak_mb"] = max(peak, result.get("peak_mb") or 0.0)
-            return result
-    last = (err.strip().splitlines() or ["no output"])[-1]
-    if "EngineTimeout" in err or "did not finish within" in err:
-        return {"world": world, "method": method, "status": f"timed out after {limit:.0f} s"}
-    return {"world": world, "method": method, "status": f"failed: {last[:160]}"}
-
-
-def _fmt(v: Any, spec: str = "") -> str:
-    if v is None:
-        return "-"
-    if isinstance(v, float) and spec:
-        return format(v, spec)
-    if isinstance(v, int) and spec == ",":
-        return f"{v:,}"
-    return str(v)
 
 
 def table(results: list[dict[str, Any]]) -> str:
@@ -197,15 +104,12 @@ def table(results: list[dict[str, Any]]) -> str:
         if b and length is not None and b.get("length") is not None and length != b["length"]:
             length = f"{length} (BFS {b['length']})"
         rows.append([
-            r["world"], r["method"], _fmt(r.get("median_s"), ".3f"), _fmt(r.get("build_s"), ".3f"),
-            _fmt(r.get("check_s"), ".3f"), _fmt(r.get("states"), ","),
-            _fmt(r.get("transitions"), ","), _fmt(length), _fmt(r.get("peak_mb"), ".0f"),
-            _fmt(ratio, ".1f"), r.get("status", ""),
+            r["world"], r["method"], fmt(r.get("median_s"), ".3f"), fmt(r.get("build_s"), ".3f"),
+            fmt(r.get("check_s"), ".3f"), fmt(r.get("states"), ","),
+            fmt(r.get("transitions"), ","), fmt(length), fmt(r.get("peak_mb"), ".0f"),
+            fmt(ratio, ".1f"), r.get("status", ""),
         ])  # fmt: skip
-    widths = [max(len(str(row[i])) for row in rows) for i in range(len(head))]
-    lines = ["  ".join(str(c).ljust(w) for c, w in zip(row, widths, strict=True)) for row in rows]
-    lines.insert(1, "  ".join("-" * w for w in widths))
-    return "\n".join(lines)
+    return text_table(rows)
 
 
 def methods(engines: list[str], encodings: list[str]) -> tuple[list[str], list[str]]:
@@ -247,7 +151,9 @@ def main(argv: list[str] | None = None) -> int:
     for world in worlds:
         for method in chosen:
             print(f"... {world} {method}", file=sys.stderr, flush=True)
-            results.append(spawn_case(world, method, args.repeat, args.limit))
+            budget = args.limit * args.repeat + 60.0  # world generation and imports on top
+            results.append(spawn_case(Path(__file__).resolve(), world, method, args.repeat,
+                                      args.limit, budget))  # fmt: skip
     print(table(results))
     report = {
         "repeat": args.repeat,

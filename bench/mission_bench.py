@@ -19,19 +19,17 @@ medians of the same world in the same run.
 from __future__ import annotations
 
 import math
-import resource
 import statistics
 import tempfile
-import time
 from pathlib import Path
 from typing import Any
 
 import mission_worlds
+from harness import fmt, peak_mb, text_table, timed
 
 MISSION_WORLDS = ["mission:battery_costs", "mission:known_drone", "mission:patrol",
                   "mission:stochastic32", "mission:wind50", "mission:wind100"]  # fmt: skip
 MISSION_METHODS = ["explicit", "storm-text"]
-NO_REPEAT_AFTER = 5.0
 TARGETS = [
     ("mission:battery_costs", 0.1, "demo world + battery 120 + cost area <= 0.1 s"),
     ("mission:known_drone", 0.5, "demo world + known drone (time-expanded) <= 0.5 s"),
@@ -57,18 +55,13 @@ def run_mission_case(spec: str, method: str, repeat: int, limit: float) -> dict[
     features = MissionFeatures.from_scenario(scenario)
     encoding = "auto" if method == "explicit" else "lean"
     engine = StormEngine()
-    times: list[float] = []
-    plan: Any = None
-    for i in range(repeat):
+
+    def once() -> Any:
         with tempfile.TemporaryDirectory(prefix="verifly-bench-") as tmp:
-            t = time.perf_counter()
-            plan = plan_mission(world.copy(), features, engine=engine, workdir=Path(tmp),
+            return plan_mission(world.copy(), features, engine=engine, workdir=Path(tmp),
                                 timeout=limit, encoding=encoding)  # fmt: skip
-            times.append(time.perf_counter() - t)
-        if i == 0 and times[0] > NO_REPEAT_AFTER:
-            break
-    kb = max(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss,
-             resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss)  # fmt: skip
+
+    times, plan = timed(once, repeat)
     out: dict[str, Any] = {
         "world": spec,
         "method": method,
@@ -78,7 +71,7 @@ def run_mission_case(spec: str, method: str, repeat: int, limit: float) -> dict[
         "states": plan.states,
         "transitions": plan.transitions,
         "length": plan.length,
-        "peak_mb": kb / 1024.0,
+        "peak_mb": peak_mb(),
         "status": "ok",
         "precision": plan.precision,
         "phases": {k: round(float(v), 5) for k, v in plan.timings.items()},
@@ -102,12 +95,6 @@ def ratios(results: list[dict[str, Any]]) -> None:
             r["x_text"] = text["median_s"] / r["median_s"]
 
 
-def _fmt(v: Any, spec: str = "") -> str:
-    if v is None:
-        return "-"
-    return format(v, spec) if spec and isinstance(v, int | float) else str(v)
-
-
 def table(results: list[dict[str, Any]]) -> str:
     head = ["world", "method", "median s", "runs", "states", "transitions", "steps / P",
             "peak MB", "text / explicit", "status"]  # fmt: skip
@@ -116,17 +103,14 @@ def table(results: list[dict[str, Any]]) -> str:
         answer = r.get("time_steps")
         stochastic = any(w in r["world"] for w in ("wind", "patrol", "stochastic"))
         if stochastic and r.get("probability") is not None:
-            answer = _fmt(r.get("probability"), ".10f")
+            answer = fmt(r.get("probability"), ".10f")
         rows.append([
-            r["world"], r["method"], _fmt(r.get("median_s"), ".4f"),
-            _fmt(len(r.get("runs", [])) or None), _fmt(r.get("states"), ","),
-            _fmt(r.get("transitions"), ","), _fmt(answer), _fmt(r.get("peak_mb"), ".0f"),
-            _fmt(r.get("x_text"), ".1f"), r.get("status", ""),
+            r["world"], r["method"], fmt(r.get("median_s"), ".4f"),
+            fmt(len(r.get("runs", [])) or None), fmt(r.get("states"), ","),
+            fmt(r.get("transitions"), ","), fmt(answer), fmt(r.get("peak_mb"), ".0f"),
+            fmt(r.get("x_text"), ".1f"), r.get("status", ""),
         ])  # fmt: skip
-    widths = [max(len(str(row[i])) for row in rows) for i in range(len(head))]
-    lines = ["  ".join(str(c).ljust(w) for c, w in zip(row, widths, strict=True)) for row in rows]
-    lines.insert(1, "  ".join("-" * w for w in widths))
-    return "\n".join(lines)
+    return text_table(rows)
 
 
 def targets(results: list[dict[str, Any]]) -> list[dict[str, Any]]:

@@ -52,22 +52,18 @@ import copy
 import json
 import os
 import platform
-import resource
-import signal
 import statistics
-import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 HERE = Path(__file__).resolve().parent
-sys.path.insert(0, str(HERE))
+sys.path.insert(0, str(HERE))  # bench/ is not a package
 
-from bench_plan import _tree_rss_mb  # noqa: E402  (bench/ is not a package)
+from harness import fmt, make_engine, peak_mb, spawn_case, text_table, timed  # noqa: E402
 from verifly.world import Box, World  # noqa: E402
 from worlds import DEMO_SCENARIO, load_world  # noqa: E402
 
@@ -84,7 +80,6 @@ QUICK_METHODS = ["bfs", "bfs-full", "planner-explicit", "explicit", "explicit-po
 SLOW_ON_BIG = {"explicit-full", "explicit-storm", "storm-lean", "storm-seed", "prism-lean",
                "prism-seed", "storm-lean-replan"}  # fmt: skip
 BIG_POINTS = 3_000_000
-NO_REPEAT_AFTER = 5.0
 
 TARGETS = [
     # (world, method, seconds, MB, what)
@@ -172,27 +167,6 @@ def blocking_box(
 
 
 # -- one case, in its own process ----------------------------------------------------------
-def _engine(name: str) -> Any:
-    if name == "storm":
-        from verifly.engines.storm import StormEngine
-
-        return StormEngine()
-    from verifly.engines.prism import PrismEngine
-
-    return PrismEngine()
-
-
-def _timed(fn: Any, repeat: int) -> tuple[list[float], Any]:
-    times, out = [], None
-    for i in range(repeat):
-        t = time.perf_counter()
-        out = fn()
-        times.append(time.perf_counter() - t)
-        if i == 0 and times[0] > NO_REPEAT_AFTER:
-            break
-    return times, out
-
-
 def run_case(spec: str, method: str, repeat: int, limit: float) -> dict[str, Any]:
     """One (world, method): medians, model size, path length, certificate, own peak memory."""
     if spec.startswith("mission:"):
@@ -223,7 +197,7 @@ def run_case(spec: str, method: str, repeat: int, limit: float) -> dict[str, Any
     states = transitions = None
     extra: dict[str, Any] = {}
     if base == "bfs":
-        times, path = _timed(lambda: wavefront_path(world.blocked, here, goal), repeat)
+        times, path = timed(lambda: wavefront_path(world.blocked, here, goal), repeat)
         length = None if path is None else len(path) - 1
     elif base == "bfs-full":
 
@@ -234,7 +208,7 @@ def run_case(spec: str, method: str, repeat: int, limit: float) -> dict[str, Any
                 None if to_goal[space.flat(here)] < 0 else descend(space, to_goal, space.flat(here))
             )
 
-        times, flats = _timed(full_field, repeat)
+        times, flats = timed(full_field, repeat)
         length = None if flats is None else len(flats) - 1
     elif base.startswith("explicit"):
         kw: dict[str, Any] = {}
@@ -261,9 +235,9 @@ def run_case(spec: str, method: str, repeat: int, limit: float) -> dict[str, Any
                 result.message = f"old path blocked at point {blocked_at}"
                 return result
 
-            times, result = _timed(once, repeat)
+            times, result = timed(once, repeat)
         else:
-            times, result = _timed(lambda: engine.solve_world(world, timeout=limit), repeat)
+            times, result = timed(lambda: engine.solve_world(world, timeout=limit), repeat)
         length = len(result.path) - 1 if result.path else None
         states, transitions = result.states, result.transitions
         extra["precision"] = result.precision
@@ -276,7 +250,7 @@ def run_case(spec: str, method: str, repeat: int, limit: float) -> dict[str, Any
         engine_name, encoding = base.split("-", 1)
         if engine_name == "planner":  # planner-explicit: plan_path(encoding="explicit")
             engine_name = "storm"
-        engine = _engine(engine_name)
+        engine = make_engine(engine_name)
 
         def once() -> Any:
             with tempfile.TemporaryDirectory(prefix="verifly-bench-") as tmp:
@@ -284,64 +258,19 @@ def run_case(spec: str, method: str, repeat: int, limit: float) -> dict[str, Any
                                  encoding=encoding, kind="new_path" if replan else "basic",
                                  workdir=Path(tmp), timeout=limit)  # fmt: skip
 
-        times, plan = _timed(once, repeat)
+        times, plan = timed(once, repeat)
         length, states, transitions = plan.length, plan.states, plan.transitions
         extra["precision"] = plan.precision
         extra["phases"] = {k: round(float(v), 5) for k, v in plan.timings.items()}
         if "; lower bound " in plan.precision:  # the explicit route's certificate
             method = plan.precision.split("; lower bound ", 1)[1].split(": ", 1)[1].split()[0]
             extra["certificate"] = {"lower_method": "storm" if "Pmax" in method else method}
-    kb = max(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss,
-             resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss)  # fmt: skip
     out.update(median_s=statistics.median(times), runs=times, length=length, states=states,
-               transitions=transitions, peak_mb=kb / 1024.0, status="ok", **extra)  # fmt: skip
+               transitions=transitions, peak_mb=peak_mb(), status="ok", **extra)  # fmt: skip
     return out
 
 
-def spawn_case(spec: str, method: str, repeat: int, limit: float) -> dict[str, Any]:
-    """Run a case in a child process, sampling its tree's memory; kill it past the budget."""
-    budget = limit * min(repeat, 3) + 120.0  # world generation and imports on top
-    cmd = [sys.executable, str(Path(__file__).resolve()), "--case", spec, method,
-           "--repeat", str(repeat), "--limit", str(limit)]  # fmt: skip
-    t = time.perf_counter()
-    with tempfile.TemporaryFile("w+") as out_f, tempfile.TemporaryFile("w+") as err_f:
-        proc = subprocess.Popen(cmd, stdout=out_f, stderr=err_f, text=True, start_new_session=True)
-        peak = 0.0
-        while proc.poll() is None:
-            if time.perf_counter() - t > budget:
-                os.killpg(proc.pid, signal.SIGKILL)
-                proc.wait()
-                return {
-                    "world": spec,
-                    "method": method,
-                    "status": f"timed out after {budget:.0f} s",
-                }
-            peak = max(peak, _tree_rss_mb(proc.pid))
-            time.sleep(0.1)
-        out_f.seek(0)
-        err_f.seek(0)
-        out, err = out_f.read(), err_f.read()
-    for line in reversed(out.splitlines()):
-        if line.startswith("{"):
-            result = json.loads(line)
-            result["peak_mb"] = max(peak, result.get("peak_mb") or 0.0)
-            result["process_s"] = time.perf_counter() - t
-            return result
-    last = (err.strip().splitlines() or ["no output"])[-1]
-    if "Timeout" in err:
-        return {"world": spec, "method": method, "status": f"timed out ({last[:120]})"}
-    return {"world": spec, "method": method, "status": f"failed: {last[:160]}"}
-
-
 # -- report --------------------------------------------------------------------------------
-def _fmt(v: Any, spec: str = "") -> str:
-    if v is None:
-        return "-"
-    if spec and isinstance(v, int | float):
-        return format(v, spec)
-    return str(v)
-
-
 def ratios(results: list[dict[str, Any]]) -> None:
     """Add `x_baseline` to each result: its median over its world's BFS (replan: BFS replan)."""
     base = {
@@ -367,14 +296,11 @@ def table(results: list[dict[str, Any]]) -> str:
             if r["method"].startswith("bfs"):
                 note = "none (baseline, not certified)"
         rows.append([
-            r["world"], r["method"], _fmt(r.get("median_s"), ".4f"), _fmt(len(r.get("runs", [])) or None),
-            _fmt(r.get("states"), ","), _fmt(r.get("transitions"), ","), _fmt(r.get("length")),
-            _fmt(r.get("peak_mb"), ".0f"), _fmt(r.get("x_baseline"), ".1f"), note,
+            r["world"], r["method"], fmt(r.get("median_s"), ".4f"), fmt(len(r.get("runs", [])) or None),
+            fmt(r.get("states"), ","), fmt(r.get("transitions"), ","), fmt(r.get("length")),
+            fmt(r.get("peak_mb"), ".0f"), fmt(r.get("x_baseline"), ".1f"), note,
         ])  # fmt: skip
-    widths = [max(len(str(row[i])) for row in rows) for i in range(len(head))]
-    lines = ["  ".join(str(c).ljust(w) for c, w in zip(row, widths, strict=True)) for row in rows]
-    lines.insert(1, "  ".join("-" * w for w in widths))
-    return "\n".join(lines)
+    return text_table(rows)
 
 
 def targets(results: list[dict[str, Any]]) -> list[dict[str, Any]]:
@@ -491,7 +417,10 @@ def main(argv: list[str] | None = None) -> int:
     results = []
     for spec, method in cases:
         print(f"... {spec} {method}", file=sys.stderr, flush=True)
-        results.append(spawn_case(spec, method, repeat, args.limit))
+        budget = args.limit * min(repeat, 3) + 120.0  # world generation and imports on top
+        results.append(
+            spawn_case(Path(__file__).resolve(), spec, method, repeat, args.limit, budget)
+        )
     plain = [r for r in results if not r["world"].startswith("mission:")]
     mission = [r for r in results if r["world"].startswith("mission:")]
     checked: list[dict[str, Any]] = []
