@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fly_helpers import fly_toml
+from fly_helpers import fly_to_goal, small_scenario
 from oracles import STEPS
 from test_mission_oracle import Mission, schedule_problems, to_verifly
 from verifly.engines.storm import StormEngine
@@ -111,49 +111,28 @@ def test_explicit_and_prism_text_agree_in_storm(case: int, tmp_path: Path) -> No
         assert schedule_problems(m, explicit.path, explicit.waits, explicit.times) == []
 
 
-SMALL_KNOWN_DRONE = """
-name = "known_drone_small"
-discretization_factor = 100
-x_0 = 0
-y_0 = 0
-z_0 = 0
-x_max = 1400
-y_max = 900
-z_max = 300
-start_x = 100
-start_y = 800
-start_z = 100
-goal_x = 1300
-goal_y = 500
-goal_z = 100
-
-[[objects]]
-name = "TemplateCube_Rounded_tower"
-min = [300, 100, -100]
-max = [500, 400, 300]
-
+SMALL_KNOWN_DRONE = small_scenario(
+    "known_drone_small",
+    size=(1400, 900, 300),
+    start=(100, 800, 100),
+    goal=(1300, 500, 100),
+    objects=[("TemplateCube_Rounded_tower", (300, 100, -100), (500, 400, 300))],
+    extra="""
 [[other_drones]]
 name = "crosser"
 mode = "known"
 safety_distance = 1
 grid_path = [[8, 8, 1], [8, 8, 1], [8, 8, 1], [8, 8, 1], [8, 8, 1], [8, 7, 1], [8, 6, 1],
              [8, 5, 1], [8, 4, 1], [8, 3, 1], [8, 2, 1], [8, 1, 1], [8, 0, 1]]
-
-[sim]
-clock_speed = 10.0
-
-[fly]
-discovery = "scene"
-"""
+""",
+)
 
 
 def test_verifly_fly_small_known_drone_world(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     """The bench's crossing drone in small: planned time-expanded, flown on the clock."""
-    code, plan, summary, err = fly_toml(tmp_path, capsys, SMALL_KNOWN_DRONE)
-    assert code == 0 and summary["outcome"] == "goal", err
-    assert (Path(plan["model_file"]).parent / "mission_model.pm").exists()
+    plan, _ = fly_to_goal(tmp_path, capsys, SMALL_KNOWN_DRONE, "mission_model.pm")
     route = [(8, 8, 1)] * 5 + [(8, y, 1) for y in range(7, -1, -1)]
     m = Mission((14, 9, 3), (1, 8, 1), (13, 5, 1), boxes=[((300, 100, -100), (500, 400, 300))],
                 drones=[(route, 1)])  # fmt: skip

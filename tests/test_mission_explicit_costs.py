@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fly_helpers import fly_toml
+from fly_helpers import fly_to_goal, small_scenario
 from oracles import ALPHA, STEPS
 from test_mission_oracle import Mission, schedule_problems, to_verifly
 from verifly.engines.storm import StormEngine
@@ -158,27 +158,13 @@ def test_potential_check_rejects_a_wrong_lower_bound() -> None:
     assert not weighted_potential_ok(space, cost, bad, s, g, d)
 
 
-SMALL_BATTERY_COSTS = """
-name = "battery_costs_small"
-discretization_factor = 100
-x_0 = 0
-y_0 = 0
-z_0 = 0
-x_max = 1400
-y_max = 900
-z_max = 400
-start_x = 100
-start_y = 700
-start_z = 100
-goal_x = 1200
-goal_y = 200
-goal_z = 100
-
-[[objects]]
-name = "TemplateCube_Rounded_tower"
-min = [400, 300, -100]
-max = [600, 600, 300]
-
+SMALL_BATTERY_COSTS = small_scenario(
+    "battery_costs_small",
+    size=(1400, 900, 400),
+    start=(100, 700, 100),
+    goal=(1200, 200, 100),
+    objects=[("TemplateCube_Rounded_tower", (400, 300, -100), (600, 600, 300))],
+    extra="""
 [battery]
 capacity = 40
 
@@ -187,26 +173,19 @@ name = "across"
 min = [850, -100, -100]
 max = [950, 1000, 500]
 wait_steps = 2
-
-[sim]
-clock_speed = 10.0
-
-[fly]
-discovery = "scene"
-"""
+""",
+)
 
 
 def test_verifly_fly_small_battery_costs_world(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     """The demo layout in small (a tower, a cost area across the way, a battery), flown."""
-    code, plan, summary, err = fly_toml(tmp_path, capsys, SMALL_BATTERY_COSTS)
-    assert code == 0 and summary["outcome"] == "goal", err
+    # The PRISM text is written for the user, though the explicit route plans.
+    plan, _ = fly_to_goal(tmp_path, capsys, SMALL_BATTERY_COSTS, "mission_model.pm")
     m = Mission((14, 9, 4), (1, 7, 1), (12, 2, 1),
                 boxes=[((400, 300, -100), (600, 600, 300))],
                 areas=[((850, -100, -100), (950, 1000, 500), 2)], level=40)  # fmt: skip
-    model_dir = Path(plan["model_file"]).parent
-    assert (model_dir / "mission_model.pm").exists()  # the PRISM text, for the user
     assert plan["states"] < 14 * 9 * 4  # the explicit route: no battery product
     assert plan["time_steps"] == dijkstra(m) == len(plan["path"]) - 1 + sum(plan["waits"])
     assert plan["battery_left"] == 40 - plan["time_steps"]

@@ -18,7 +18,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from fly_helpers import fly_toml
+from fly_helpers import fly_to_goal, small_scenario
 from test_wind_explicit import world_of
 from verifly.engines.storm import StormEngine
 from verifly.engines.storm_policy import TIE_TOLERANCE, StormPolicyEngine
@@ -161,27 +161,13 @@ def test_explicit_and_prism_text_agree_in_storm(case: int, tmp_path: Path) -> No
         assert explicit.expected_moves == pytest.approx(text.expected_moves, rel=1e-5, abs=1e-6)
 
 
-SMALL_PATROL = """
-name = "patrol_small"
-discretization_factor = 100
-x_0 = 0
-y_0 = 0
-z_0 = 0
-x_max = 1200
-y_max = 900
-z_max = 300
-start_x = 100
-start_y = 700
-start_z = 100
-goal_x = 1100
-goal_y = 400
-goal_z = 100
-
-[[objects]]
-name = "TemplateCube_Rounded_tower"
-min = [300, 100, -100]
-max = [400, 400, 300]
-
+SMALL_PATROL = small_scenario(
+    "patrol_small",
+    size=(1200, 900, 300),
+    start=(100, 700, 100),
+    goal=(1100, 400, 100),
+    objects=[("TemplateCube_Rounded_tower", (300, 100, -100), (400, 400, 300))],
+    extra="""
 [[other_drones]]
 name = "patrol"
 mode = "probabilistic"
@@ -191,19 +177,12 @@ p_hover = 0.2
 p_drift = 0.1
 grid_path = [[7, 8, 1], [7, 7, 1], [7, 6, 1], [7, 5, 1], [7, 4, 1], [7, 3, 1], [7, 2, 1],
              [7, 1, 1], [7, 0, 1]]
-
-[sim]
-clock_speed = 10.0
-
-[fly]
-discovery = "scene"
-"""
+""",
+)
 
 
 def test_verifly_fly_small_patrol_world(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     """The bench's patrol drone in small: the policy reads its progress while flying."""
-    code, plan, summary, err = fly_toml(tmp_path, capsys, SMALL_PATROL)
-    assert (Path(plan["model_file"]).parent / "prob_drone_model.pm").exists()
+    plan, _ = fly_to_goal(tmp_path, capsys, SMALL_PATROL, "prob_drone_model.pm")
     # Waiting for the patrol to pass is safe for sure: the policy promises 1 and gets there.
     assert plan["probability"] == pytest.approx(1.0, abs=1e-9)
-    assert summary["outcome"] == "goal" and code == 0, err

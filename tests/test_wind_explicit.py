@@ -17,7 +17,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from fly_helpers import fly_toml
+from fly_helpers import fly_to_goal, small_scenario
 from stochastic_oracles import policy_value, wind_transitions
 from verifly.engines.storm import StormEngine
 from verifly.engines.storm_explicit_policy import solve_wind
@@ -208,48 +208,25 @@ def test_region_brackets_pmax_of_the_whole_model() -> None:
     assert whole["pmax"] == pytest.approx(want, abs=1e-6)
 
 
-SMALL_WIND = """
-name = "wind_small"
-discretization_factor = 100
-x_0 = 0
-y_0 = 0
-z_0 = 0
-x_max = 1400
-y_max = 800
-z_max = 700
-start_x = 200
-start_y = 400
-start_z = 100
-goal_x = 1100
-goal_y = 400
-goal_z = 100
-
+SMALL_WIND = small_scenario(
+    "wind_small",
+    size=(1400, 800, 700),
+    start=(200, 400, 100),
+    goal=(1100, 400, 100),
+    objects=[
+        ("TemplateCube_Rounded_wall0", (375, -100, -100), (425, 800, 225)),
+        ("TemplateCube_Rounded_wall1", (875, -100, -100), (925, 800, 225)),
+    ],
+    extra="""
 [wind]
 success = 0.9
 drift = "perpendicular"
-
-[[objects]]
-name = "TemplateCube_Rounded_wall0"
-min = [375, -100, -100]
-max = [425, 800, 225]
-
-[[objects]]
-name = "TemplateCube_Rounded_wall1"
-min = [875, -100, -100]
-max = [925, 800, 225]
-
-[sim]
-clock_speed = 10.0
-
-[fly]
-discovery = "scene"
-"""
+""",
+)
 
 
 def test_verifly_fly_small_two_wall_wind_world(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     """The bench's two-wall wind world in small, flown with seeded drifts injected."""
-    code, plan, summary, err = fly_toml(tmp_path, capsys, SMALL_WIND, "--gust-seed", "3")
-    assert (Path(plan["model_file"]).parent / "wind_model.pm").exists()
-    assert summary["outcome"] == "goal" and code == 0, err
+    fly_to_goal(tmp_path, capsys, SMALL_WIND, "wind_model.pm", "--gust-seed", "3")
