@@ -33,6 +33,9 @@ BAD_FLAGS = [
     (["fly", "demo_fly", "--clock-speed", "inf"], "--clock-speed"),
     (["fly", "demo_fly", "--clock-speed", "1e9"], "--clock-speed"),
     (["fly", "demo_fly", "--clock-speed", "0"], "--clock-speed"),
+    # sweep's --clock-speed is the same flag, checked the same way (it took any float).
+    (["sweep", "wind", "--seeds", "0:1", "--clock-speed", "-1"], "--clock-speed"),
+    (["sweep", "wind", "--seeds", "0:1", "--clock-speed", "inf"], "--clock-speed"),
     (["fly", "demo_fly", "--airsim", ""], "--airsim"),
     (["fly", "demo_fly", "--airsim", "[::1]:1"], "IPv6"),
     (["fly", "demo_fly", "--airsim", "::1"], "IPv6"),

@@ -25,11 +25,11 @@ from verifly.world import World
 
 def add_parser(sub: Any) -> None:
     p = sub.add_parser("check", help="validate a scenario file")
-    p.add_argument("scenario", help="scenario file, or the name of a bundled scenario")
+    options.add_scenario(p, "demo")
     p.add_argument(
         "--max-states", type=options.max_states, default=None, help="override planning.max_states"
     )
-    p.add_argument("--json", action="store_true", help="print one JSON object")
+    options.add_json(p, "the check")
     p.add_argument(
         "--cross-check",
         action="store_true",

@@ -27,7 +27,7 @@ from verifly.controller import MissionOptions, MissionResult, client_factory, ru
 from verifly.controller.discovery import SOURCES
 from verifly.controller.state import Event, MissionState
 from verifly.engines.faulty import from_spec
-from verifly.engines.resolve import ENGINE_NAMES, resolve_engine
+from verifly.engines.resolve import resolve_engine
 from verifly.errors import ExitCode, InputError
 from verifly.scenario import Scenario, load_scenario
 from verifly.scenarios import resolve
@@ -42,7 +42,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
         "re-check it whenever the scene changes. Exit 0 at the goal, 6 on a collision, "
         "3 when no path exists, 5 when the simulator is lost, 4 on an engine failure.",
     )
-    p.add_argument("scenario", metavar="SCENARIO", help="scenario file or bundled name (demo_fly)")
+    options.add_scenario(p, "demo_fly")
     p.add_argument(
         "--airsim",
         type=options.address,
@@ -50,9 +50,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
         help="fly in a running AirSim or `verifly sim` (default: the built-in simulator, "
         "in-process)",
     )
-    p.add_argument("--engine", choices=ENGINE_NAMES, help="model checker (default: see docs)")
-    p.add_argument("--prism", metavar="PATH", help="PRISM executable (for --engine prism)")
-    p.add_argument("--out", type=Path, metavar="DIR", help="report folder (default runs/fly-TIME)")
+    options.add_engine(p)
+    options.add_out(p, "report folder (default runs/fly-TIME)")
     p.add_argument(
         "--write-objects",
         type=Path,
@@ -64,12 +63,10 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
         choices=SOURCES,
         help="where obstacles come from (default: the scenario's fly.discovery)",
     )
-    p.add_argument(
-        "--clock-speed",
-        type=options.clock_speed,
-        metavar="X",
-        help="simulated seconds per wall "
-        "second (default: the scenario's sim.clock_speed in-process, 1 with --airsim)",
+    options.add_clock_speed(
+        p,
+        "simulated seconds per wall second (default: the scenario's sim.clock_speed "
+        "in-process, 1 with --airsim)",
     )
     p.add_argument(
         "--hold-timeout",
@@ -102,7 +99,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
         metavar="FRACTION",
         help="built-in simulator only: run it at this fraction (0..1] of its clock speed",
     )
-    p.add_argument("--json", action="store_true", help="print the result as one JSON object")
+    options.add_json(p)
     p.set_defaults(run=run)
     return p
 

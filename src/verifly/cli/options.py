@@ -1,4 +1,8 @@
-"""Command-line options shared by the subcommands, validated once, here.
+"""Command-line options shared by the subcommands, defined and validated once, here.
+
+Each flag more than one command takes (`SCENARIO`, `--engine`/`--prism`, `--out`,
+`--json`, `--clock-speed`) is added by one function below, so its name, type and
+metavar are the same in every command; a command says only what the flag means to it.
 
 A flag that a scenario file can also set (`--clock-speed` and `sim.clock_speed`,
 `--max-states` and `planning.max_states`) is checked with the very type the file's
@@ -114,6 +118,39 @@ def address(text: str) -> tuple[str, int]:
         name, number = text, str(DEFAULT_AIRSIM_PORT)
     name = host(name) if name else "127.0.0.1"
     return name, port(number, allow_zero=False)
+
+
+# -- flags shared by several commands -----------------------------------------------------
+
+
+def add_scenario(p: argparse.ArgumentParser, example: str) -> None:
+    """The SCENARIO argument: a file or a bundled scenario's name (`example` shown)."""
+    p.add_argument(
+        "scenario", metavar="SCENARIO", help=f"scenario file or bundled name ({example})"
+    )
+
+
+def add_engine(p: argparse.ArgumentParser) -> None:
+    """`--engine` and `--prism`: which model checker, and where PRISM is."""
+    from verifly.engines.resolve import ENGINE_NAMES
+
+    p.add_argument("--engine", choices=ENGINE_NAMES, help="model checker (default: see docs)")
+    p.add_argument("--prism", metavar="PATH", help="PRISM executable (for --engine prism)")
+
+
+def add_out(p: argparse.ArgumentParser, help: str, default: Path | None = None) -> None:
+    """`--out DIR`: the command's output folder."""
+    p.add_argument("--out", type=Path, default=default, metavar="DIR", help=help)
+
+
+def add_json(p: argparse.ArgumentParser, what: str = "the result") -> None:
+    """`--json`: print `what` as one JSON object on stdout."""
+    p.add_argument("--json", action="store_true", help=f"print {what} as one JSON object on stdout")
+
+
+def add_clock_speed(p: argparse.ArgumentParser, help: str) -> None:
+    """`--clock-speed X`, checked like the scenario's `sim.clock_speed` (None: the file's)."""
+    p.add_argument("--clock-speed", type=clock_speed, default=None, metavar="X", help=help)
 
 
 # -- output paths -------------------------------------------------------------------------

@@ -18,8 +18,9 @@ import time
 from pathlib import Path
 from typing import Any
 
+from verifly.cli import options
 from verifly.cli.options import writable_folder
-from verifly.engines.resolve import ENGINE_NAMES, resolve_engine
+from verifly.engines.resolve import resolve_engine
 from verifly.errors import ExitCode, InputError
 from verifly.mission import MissionFeatures, plan_mission, plan_summary
 from verifly.model import ENCODINGS
@@ -37,17 +38,16 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
         "the scenario's battery, cost areas and other drones. Exit 0 when a path exists, "
         "3 when the goal is unreachable (or out of reach on the battery), 2 on bad input.",
     )
-    p.add_argument("scenario", metavar="SCENARIO", help="scenario file or bundled name (demo)")
-    p.add_argument("--engine", choices=ENGINE_NAMES, help="model checker (default: see docs)")
-    p.add_argument("--prism", metavar="PATH", help="PRISM executable (for --engine prism)")
+    options.add_scenario(p, "demo")
+    options.add_engine(p)
     p.add_argument(
         "--encoding",
         choices=("auto", *ENCODINGS, "explicit"),
         help="model encoding (default: the scenario's planning.encoding, auto: explicit "
         "for Storm on plain worlds, lean otherwise)",
     )
-    p.add_argument("--out", type=Path, metavar="DIR", help="run folder (default runs/plan-TIME)")
-    p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    options.add_out(p, "run folder (default runs/plan-TIME)")
+    options.add_json(p, "the plan")
     p.set_defaults(run=run)
     return p
 

@@ -32,7 +32,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
         help="run the built-in AirSim-compatible simulator",
         description="Serve SCENARIO's world on the AirSim msgpack-rpc API until interrupted.",
     )
-    p.add_argument("scenario", metavar="SCENARIO", help="scenario file or bundled name (demo)")
+    options.add_scenario(p, "demo")
     p.add_argument(
         "--host",
         type=options.host,
@@ -45,15 +45,10 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
         default=DEFAULT_PORT,
         help=f"port, 0 for any free one (default {DEFAULT_PORT})",
     )
-    p.add_argument(
-        "--clock-speed",
-        type=options.clock_speed,
-        default=None,
-        help="simulated seconds per wall second (default: the scenario's sim.clock_speed)",
+    options.add_clock_speed(
+        p, "simulated seconds per wall second (default: the scenario's sim.clock_speed)"
     )
-    p.add_argument(
-        "--out", type=Path, default=Path("sim-out"), help="output directory (trajectory, voxels)"
-    )
+    options.add_out(p, "output folder (trajectory, voxels; default sim-out)", Path("sim-out"))
     p.add_argument(
         "--allow-remote",
         action="store_true",

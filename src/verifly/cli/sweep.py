@@ -19,6 +19,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from verifly.cli import options
 from verifly.errors import ExitCode, InputError
 from verifly.scenarios import resolve
 from verifly.sweep import (
@@ -44,7 +45,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
         "certified probability. Exit 0 agree, 7 refuted, 2 bad input, 5 no scheduler, "
         "130 interrupted.",
     )
-    p.add_argument("scenario", metavar="SCENARIO", help="scenario file or bundled name (wind)")
+    options.add_scenario(p, "wind")
     p.add_argument("--seeds", default="0:20", metavar="A:B", help="seeds A..B-1 (default 0:20)")
     p.add_argument(
         "--vary",
@@ -73,14 +74,12 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
         metavar="S",
         help="give up on --scheduler after S seconds (default 10)",
     )
-    p.add_argument(
-        "--clock-speed",
-        type=float,
-        metavar="X",
-        help="simulated seconds per wall second between commands (hovers, waits) and for "
+    options.add_clock_speed(
+        p,
+        "simulated seconds per wall second between commands (hovers, waits) and for "
         "scenarios with [[events]], which fly paced (default: the scenario's sim.clock_speed)",
     )
-    p.add_argument("--out", type=Path, metavar="DIR", help="sweep folder (default runs/sweep-TIME)")
+    options.add_out(p, "sweep folder (default runs/sweep-TIME)")
     p.add_argument("--resume", action="store_true", help="run only the tasks missing in --out")
     p.add_argument(
         "--keep-flights",
@@ -94,7 +93,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
         help="fault injection: the flights' gusts succeed with P, not the plan's "
         "wind.success (a deliberately wrong model, to see the sweep refute it)",
     )
-    p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    options.add_json(p, "the summary")
     p.set_defaults(run=run)
     return p
 
