@@ -1,6 +1,8 @@
 """The `verifly` command: one module per subcommand, errors caught once here.
 
-Each subcommand module exposes `add_parser(subparsers)` and `run(args) -> int`. A
+Each subcommand module exposes `add_parser(subparsers)` and `run(args) -> int`; the
+table of commands is the import list in `build_parser` (a missing module is an import
+error, not a command quietly left out). A
 `VeriflyError` is printed as one line on stderr and turned into its exit code; the
 traceback goes to the debug log (`--debug` prints it). Stop signals (Ctrl-C, SIGTERM,
 SIGHUP) are handled from the first line on, imports included (`cli.signals`): one line,
@@ -11,7 +13,6 @@ for a tool that the shell's SIGPIPE ended.
 from __future__ import annotations
 
 import argparse
-import importlib
 import logging
 import os
 import sys
@@ -21,14 +22,13 @@ from verifly import __version__
 from verifly.cli.signals import StopSignals
 from verifly.errors import ExitCode, VeriflyError
 
-SUBCOMMANDS = ("plan", "sim", "fly", "check", "bench", "sweep")
-
 log = logging.getLogger("verifly")
 
 
 def build_parser() -> argparse.ArgumentParser:
     # Imported here, not at the top: the stop signals are handled before anything heavy
     # (pydantic, numpy) is imported, so a Ctrl-C during start-up is one line too.
+    from verifly.cli import check, fly, plan, sim, sweep
     from verifly.cli.options import OneLineParser
 
     parser = OneLineParser(
@@ -37,14 +37,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"verifly {__version__}")
     parser.add_argument("--debug", action="store_true", help="log debug output and tracebacks")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
-    for name in SUBCOMMANDS:
-        try:
-            module = importlib.import_module(f"verifly.cli.{name}")
-        except ModuleNotFoundError as exc:
-            if exc.name == f"verifly.cli.{name}":
-                continue
-            raise
-        module.add_parser(sub)
+    for command in (plan, sim, fly, check, sweep):
+        command.add_parser(sub)
     return parser
 
 
