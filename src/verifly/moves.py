@@ -67,6 +67,11 @@ ACTION_DELTAS: Mapping[str, Index3] = {
 }
 
 
+def step(p: Sequence[int], d: Sequence[int]) -> Index3:
+    """The point `p + d` (no bounds check)."""
+    return (int(p[0]) + int(d[0]), int(p[1]) + int(d[1]), int(p[2]) + int(d[2]))
+
+
 def move_of(vector: Sequence[int]) -> Move:
     """The unit move with this grid offset; ValueError if it is not one."""
     v = tuple(int(c) for c in vector)

@@ -28,7 +28,7 @@ from collections.abc import Callable, Mapping, Sequence
 
 import numpy as np
 
-from verifly.moves import MOVE_DELTAS
+from verifly.moves import MOVE_DELTAS, step
 from verifly.world import Index3, World
 
 MAX_LISTED = 10  # problems listed before "and N more"
@@ -113,7 +113,7 @@ def wind_transitions(
         out: Dist = [(success, where(q))]
         if drifts and success < 1:
             share = (1.0 - success) / len(drifts)
-            out += [(share, where(tuple(a + b for a, b in zip(p, e, strict=True)))) for e in drifts]  # type: ignore[misc]
+            out += [(share, where(step(p, e))) for e in drifts]
         elif success < 1:
             out = [(1.0, where(q))]
         return out

@@ -80,6 +80,11 @@ def _at(point: Index3, names: Sequence[str] = LEAN_NAMES) -> str:
     return " & ".join(f"{n}={c}" for n, c in zip(names, point, strict=True))
 
 
+def _point(p: Sequence[int]) -> Index3:
+    """A grid point as a tuple of three Python ints (from a list or numpy values)."""
+    return (int(p[0]), int(p[1]), int(p[2]))
+
+
 def _full_domains(shape: Index3) -> list[tuple[int, int]]:
     return [(0, s - 1) for s in shape]
 
@@ -212,9 +217,9 @@ def drone_chain(
         branches: dict[tuple[int, Index3], Fraction] = {}
         for p, kk, at in raw:
             if p > 0:
-                key = (kk, tuple(at))
-                branches[key] = branches.get(key, Fraction(0)) + p  # type: ignore[index]
-        out.append([Outcome(p, kk, at) for (kk, at), p in branches.items()])  # type: ignore[arg-type]
+                key = (kk, _point(at))
+                branches[key] = branches.get(key, Fraction(0)) + p
+        out.append([Outcome(p, kk, at) for (kk, at), p in branches.items()])
     return out
 
 
@@ -366,7 +371,7 @@ def build_wind_model(
     name: str = "wind_model",
 ) -> PrismModel:
     """The wind model of `world` from `start` (default: the world's start)."""
-    start = tuple(int(c) for c in (start if start is not None else world.start_index))  # type: ignore[assignment]
+    start = _point(start if start is not None else world.start_index)
     goal = world.goal_index
     boxes = tuple(blocked_boxes(world))
     moving = WindMovement(world.shape, start, goal, boxes, success, drift, direction)
@@ -396,9 +401,9 @@ def build_prob_drone_model(
     """The model of our drone and one other drone moving at random (see the module doc)."""
     if encoding not in PROB_ENCODINGS:
         raise ValueError(f"unknown encoding {encoding!r} (choose from {', '.join(PROB_ENCODINGS)})")
-    start = tuple(int(c) for c in (start if start is not None else world.start_index))  # type: ignore[assignment]
+    start = _point(start if start is not None else world.start_index)
     goal = world.goal_index
-    route = tuple(tuple(int(c) for c in p) for p in route)  # type: ignore[assignment]
+    route = tuple(_point(p) for p in route)
     free = (~world.blocked).tolist()
     chain = drone_chain(route, free, world.shape, p_advance, p_hover, p_drift)
     actions = tuple(a for a, _ in OUR_ACTIONS)
