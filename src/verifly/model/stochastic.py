@@ -60,7 +60,7 @@ from verifly.model.parts import LEAN_NAMES, BlockedTargets, GridMovement
 from verifly.model.probabilities import distribution, exact, prob_text
 from verifly.model.program import Command, Fragment, Module, Part, RewardItem, Variable, assemble
 from verifly.model.regions import IndexBox, box_condition
-from verifly.moves import ACTION_DELTAS, MOVES, WAIT, Move, move_of
+from verifly.moves import ACTION_DELTAS, MOVES, WAIT, Move, move_of, step
 from verifly.world import Index3, World
 
 GOAL_PROPERTY = 'Pmax=? [ F "goal" ]'
@@ -209,8 +209,7 @@ def drone_chain(
         ]
         nbrs = []
         for m in MOVES:
-            q = list(here)
-            q[m.axis] += m.delta
+            q = step(here, m.vector)
             if 0 <= q[m.axis] < shape[m.axis] and (free is None or free[q[0]][q[1]][q[2]]):
                 nbrs.append(q)
         raw += [(drifting / len(nbrs), k, q) for q in nbrs] if nbrs else [(drifting, k, here)]
