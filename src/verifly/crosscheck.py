@@ -16,6 +16,9 @@ the largest difference catches a wrong value from any single one of them.
   sound method: `-intervaliter` for a probability, `-exact` for a reward on models of
   up to 20 000 states (larger ones: PRISM's default, exact on deterministic models).
 
+Storm's two values are computed in a killable child process (`engines.storm_child`),
+so `timeout` bounds every method.
+
 Agreement: the sound value must lie within its stated precision of the exact one
 (`precision * max(1, |exact|)`); PRISM's value is held to the same bound. Infinite
 values (goal unreachable, from graph analysis) agree only with infinity.
@@ -23,18 +26,15 @@ values (goal unreachable, from graph analysis) agree only with infinity.
 
 from __future__ import annotations
 
-import contextlib
 import math
-import os
-import sys
 import tempfile
 import time
-from collections.abc import Iterator
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
 from verifly.engines.base import PrismModel
+from verifly.engines.storm_child import Progress, run_in_child
 from verifly.errors import EngineError, VeriflyError
 from verifly.scenario import Scenario
 from verifly.world import World
@@ -89,33 +89,21 @@ def scenario_model(scenario: Scenario) -> PrismModel:
     return build_mission_model(world, features)
 
 
-@contextlib.contextmanager
-def _quiet_storm() -> Iterator[None]:
-    """Storm's C++ log lines (e.g. about log10 of GMP rationals) go to the process's own
-    stdout/stderr, past Python: they would break `--json` output, so they are dropped."""
-    saved: list[tuple[int, int]] = []
-    devnull = os.open(os.devnull, os.O_WRONLY)
-    try:
-        for stream in (sys.stdout, sys.stderr):
-            with contextlib.suppress(AttributeError, OSError, ValueError):
-                stream.flush()
-        for fd in (1, 2):
-            saved.append((fd, os.dup(fd)))
-            os.dup2(devnull, fd)
-        yield
-    finally:
-        for fd, copy in saved:
-            os.dup2(copy, fd)
-            os.close(copy)
-        os.close(devnull)
-
-
-def _storm(model_path: Path, objective: str, exact: bool) -> tuple[float, str | None, int, str]:
+def storm_value(
+    model_path: str, objective: str, exact: bool, progress: Progress | None = None
+) -> tuple[float, str | None, int, str]:
+    """Storm's value at the initial state, float and sound or rational and exact; plain
+    data out (it runs in `storm_child`'s process, whose output goes nowhere: Storm's C++
+    log lines, e.g. about log10 of GMP rationals, would break `--json` output)."""
     import stormpy
     import stormpy.environments as envs
 
-    program = stormpy.parse_prism_program(str(model_path))
+    if progress is not None:
+        progress("parse")
+    program = stormpy.parse_prism_program(model_path)
     props = stormpy.parse_properties(objective, program)
+    if progress is not None:
+        progress("build")
     if exact:
         model = stormpy.build_model[stormpy.Rational](program, props)
         env = envs.exact()
@@ -131,6 +119,8 @@ def _storm(model_path: Path, objective: str, exact: bool) -> tuple[float, str | 
         env.solver().min_max().precision = stormpy.Rational(PRECISION)
         method = str(env.solver().min_max().method).split(".")[-1].lower()
         note = f"sound ({method} min-max solver), precision {PRECISION:g} relative"
+    if progress is not None:
+        progress("check")
     result = stormpy.model_checking(model, props[0], environment=env)
     raw = result.get_value(int(model.initial_states[0]))
     text = str(raw)
@@ -146,9 +136,13 @@ def _difference(a: float, b: float) -> float:
 
 
 def cross_check(
-    scenario: Scenario, *, workdir: Path | None = None, prism: bool = True
+    scenario: Scenario, *, workdir: Path | None = None, prism: bool = True, timeout: float = 600.0
 ) -> CrossCheck:
-    """Solve the scenario's model with every available method; see the module docstring."""
+    """Solve the scenario's model with every available method; see the module docstring.
+
+    Each method has `timeout` seconds (Storm's in a killable child process); one that
+    fails or runs out of time is reported with why, and the methods do not agree.
+    """
     model = scenario_model(scenario)
     with tempfile.TemporaryDirectory(prefix="verifly-xc-") as tmp:
         folder = Path(workdir) if workdir is not None else Path(tmp)
@@ -157,15 +151,17 @@ def cross_check(
         for method, exact in (("storm-sound", False), ("storm-exact", True)):
             t = time.perf_counter()
             try:
-                with _quiet_storm():
-                    value, shown, states, note = _storm(model_path, model.objective, exact)
-            except (RuntimeError, ValueError) as exc:
+                value, shown, states, note = run_in_child(
+                    storm_value, str(model_path), model.objective, exact, on=str(model_path),
+                    timeout=timeout,
+                )  # fmt: skip
+            except EngineError as exc:
                 out.methods.append(MethodValue(method, None, note=f"failed: {exc}"))
                 continue
             out.states = states
             out.methods.append(MethodValue(method, value, time.perf_counter() - t, shown, note))
         if prism:
-            out.methods.append(_prism(model, folder / "prism", out.states))
+            out.methods.append(_prism(model, folder / "prism", out.states, timeout))
     values = {m.method: m.value for m in out.methods if m.value is not None}
     ref = values.get("storm-exact")
     if ref is None:
@@ -181,7 +177,7 @@ def cross_check(
 EXACT_STATES = 20_000  # PRISM's -exact (rational policy iteration) up to this many states
 
 
-def _prism(model: PrismModel, folder: Path, states: int) -> MethodValue:
+def _prism(model: PrismModel, folder: Path, states: int, timeout: float) -> MethodValue:
     """PRISM's value by a sound method: interval iteration for a probability, exact
     arithmetic for a reward on small models, else its default (then said so)."""
     from verifly.engines.prism import PrismEngine, _is_probability
@@ -196,7 +192,7 @@ def _prism(model: PrismModel, folder: Path, states: int) -> MethodValue:
         method = "exact" if states <= EXACT_STATES else "default"
     t = time.perf_counter()
     try:
-        value, precision, _ = engine.value(model, workdir=folder, timeout=600.0, method=method)
+        value, precision, _ = engine.value(model, workdir=folder, timeout=timeout, method=method)
     except (EngineError, VeriflyError) as exc:
         return MethodValue("prism", None, time.perf_counter() - t, note=f"failed: {exc}")
     return MethodValue("prism", float(value), time.perf_counter() - t, note=f"{why}, {precision}")

@@ -6,12 +6,10 @@ model checked is byte for byte the one the user can open in PRISM.
 Time-outs
 ---------
 stormpy runs Storm in-process and offers no way to interrupt it, so by default
-(`isolate=True`) each solve runs in a child process from a `forkserver` context that
-has stormpy preloaded (a fork costs milliseconds, and forking a clean server process is
-safe even when the caller runs threads). The parent waits at most `timeout` seconds for
-the answer, then kills the child and raises `EngineTimeout` naming the phase it was in
-(parse, build, check, run). Everything is bounded: parsing, building, checking and
-following the scheduler. With `isolate=False` Storm runs in the caller's process
+(`isolate=True`) each solve runs in a child process (`verifly.engines.storm_child`).
+The parent waits at most `timeout` seconds for the answer, then kills the child and
+raises `EngineTimeout` naming the phase it was in (parse, build, check, run).
+Everything is bounded: parsing, building, checking and following the scheduler. With `isolate=False` Storm runs in the caller's process
 (useful for debugging); then the time-out is only checked between phases, so one long
 phase can overrun it, and the error says so.
 
@@ -26,23 +24,16 @@ this. Probabilities 0 and 1 and infinite rewards come from Storm's graph analysi
 
 from __future__ import annotations
 
-import contextlib
-import functools
 import json
 import math
-import multiprocessing
-import os
-import signal
-import sys
-import threading
 import time
-from collections.abc import Callable, Iterator, Sequence
-from multiprocessing.connection import Connection
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 from verifly.engines.base import Engine, EngineResult, PrismModel
-from verifly.errors import EngineError, EngineTimeout, EngineUnavailable
+from verifly.engines.storm_child import run_storm
+from verifly.errors import EngineError, EngineUnavailable
 
 GOAL_LABEL = "goal"
 DEFAULT_PRECISION = 1e-6
@@ -238,101 +229,6 @@ def solve_file(
     }
 
 
-def answer(conn: Connection, work: Callable[[], dict]) -> None:
-    """In the child: run `work` and send its answer to `run_isolated`.
-
-    An interrupt (Ctrl-C reaches the whole process group) is reported as one, so the
-    parent stops as for Ctrl-C (exit 130) rather than calling it Storm's failure; a
-    `SystemExit` ends the child, which the parent reports with its exit code.
-    """
-    # Storm prints its errors on stderr as well; the message travels in the exception.
-    devnull = os.open(os.devnull, os.O_WRONLY)
-    os.dup2(devnull, 1)
-    os.dup2(devnull, 2)
-    try:
-        # SIGINT comes blocked from the forkserver (see `_sigint_blocked`); one that
-        # arrived meanwhile is raised here, inside the try.
-        signal.signal(signal.SIGINT, signal.default_int_handler)
-        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
-        conn.send(("ok", work()))
-    except EngineError as exc:
-        conn.send(("error", str(exc)))
-    except KeyboardInterrupt:
-        conn.send(("interrupted", "Storm's process was interrupted"))
-    except Exception as exc:  # anything else is still Storm's failure
-        conn.send(("error", f"Storm failed: {type(exc).__name__}: {exc}"))
-    finally:
-        conn.close()
-
-
-def _child(conn: Connection, model_path: str, properties: list[str], precision: float) -> None:
-    answer(
-        conn,
-        lambda: solve_file(
-            model_path,
-            properties,
-            precision=precision,
-            progress=lambda p: conn.send(("phase", p)),
-        ),
-    )
-
-
-@functools.cache
-def _context() -> Any:
-    ctx = multiprocessing.get_context("forkserver")
-    ctx.set_forkserver_preload(["stormpy", "verifly.engines.storm"])
-    return ctx
-
-
-_MAIN_LOCK = threading.Lock()
-
-
-@contextlib.contextmanager
-def _sigint_blocked() -> Iterator[None]:
-    """Start processes with SIGINT blocked (the mask is inherited across exec).
-
-    A terminal's Ctrl-C goes to the whole process group: without this, the forkserver
-    and resource tracker, still importing when it comes, print KeyboardInterrupt
-    tracebacks over the command's one line. Blocked, not ignored: a Ctrl-C meant for
-    this process meanwhile stays pending and arrives when the block ends. The resource
-    tracker is started first, on its own: starting it unblocks SIGINT again.
-    """
-    from multiprocessing import forkserver, resource_tracker
-
-    old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
-    try:
-        resource_tracker.ensure_running()
-        signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
-        forkserver.ensure_running()
-        yield
-    finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, old)
-
-
-@contextlib.contextmanager
-def _main_hidden() -> Iterator[None]:
-    """Start children without re-running the caller's main script in them.
-
-    multiprocessing makes a forkserver child re-import `__main__` (by path or module
-    name), which breaks scripts without an `if __name__ == "__main__"` guard. The child
-    only runs `_child` from this module, so while the process starts (the parent reads
-    `__main__` synchronously in `start()`) `__main__` shows neither file nor spec.
-    """
-    main = sys.modules.get("__main__")
-    if main is None:
-        yield
-        return
-    with _MAIN_LOCK:
-        saved = {k: main.__dict__[k] for k in ("__file__", "__spec__") if k in main.__dict__}
-        main.__dict__.pop("__file__", None)
-        main.__dict__["__spec__"] = None
-        try:
-            yield
-        finally:
-            main.__dict__.pop("__spec__", None)
-            main.__dict__.update(saved)
-
-
 class StormEngine(Engine):
     """Storm via stormpy: sparse engine, sound value iteration, scheduler followed."""
 
@@ -356,15 +252,10 @@ class StormEngine(Engine):
             raise EngineUnavailable(why)
         model_path, _ = model.write(Path(workdir))
         t0 = time.perf_counter()
-        if self.isolate:
-            out = self._solve_isolated(str(model_path), [model.objective], timeout)
-        else:
-            out = solve_file(str(model_path), [model.objective], precision=self.precision)
-            if time.perf_counter() - t0 > timeout:
-                raise EngineTimeout(
-                    f"Storm took {time.perf_counter() - t0:.1f} s, over the {timeout:g} s time-out "
-                    "(in-process: the time-out is only checked after the solve)"
-                )
+        out = run_storm(
+            solve_file, str(model_path), [model.objective], precision=self.precision,
+            isolate=self.isolate, on=str(model_path), timeout=timeout,
+        )  # fmt: skip
         timings = dict(out["timings"])
         timings["total"] = time.perf_counter() - t0
         return EngineResult(
@@ -378,52 +269,3 @@ class StormEngine(Engine):
             choices=out["choices"],
             message=out["message"],
         )
-
-    def _solve_isolated(self, model_path: str, properties: list[str], timeout: float) -> dict:
-        return run_isolated(_child, (model_path, properties, self.precision), model_path, timeout)
-
-
-def run_isolated(target: Any, args: tuple[Any, ...], model_path: str, timeout: float) -> dict:
-    """Run `target(conn, *args)` in a forkserver child and wait for its answer.
-
-    The child reports `("phase", name)` as it goes and ends with `("ok", payload)` or
-    `("error", message)`. Past `timeout` the child is killed and `EngineTimeout` names
-    the phase it was in; a child that dies without answering is an `EngineError`.
-    """
-    ctx = _context()
-    parent, child = ctx.Pipe(duplex=False)
-    proc = ctx.Process(target=target, args=(child, *args), daemon=True)
-    with _main_hidden(), _sigint_blocked():
-        proc.start()
-    child.close()
-    deadline = time.monotonic() + timeout
-    phase = "start"
-    try:
-        while True:
-            left = deadline - time.monotonic()
-            if left <= 0 or not parent.poll(left):
-                raise EngineTimeout(
-                    f"Storm gave no answer within the {timeout:g} s time-out "
-                    f"(stopped during {phase}) on {model_path}"
-                )
-            try:
-                kind, payload = parent.recv()
-            except EOFError:
-                proc.join(1.0)
-                raise EngineError(
-                    f"Storm's process ended without an answer (exit code {proc.exitcode}, "
-                    f"during {phase}) on {model_path}"
-                ) from None
-            if kind == "phase":
-                phase = payload
-            elif kind == "ok":
-                return payload
-            elif kind == "interrupted":
-                raise KeyboardInterrupt(payload)
-            else:
-                raise EngineError(payload)
-    finally:
-        parent.close()
-        if proc.is_alive():
-            proc.kill()
-        proc.join(5.0)

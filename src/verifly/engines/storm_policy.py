@@ -45,7 +45,6 @@ import os
 import tarfile
 import tempfile
 import time
-from multiprocessing.connection import Connection
 from pathlib import Path
 from typing import Any
 
@@ -57,11 +56,10 @@ from verifly.engines.storm import (
     StormEngine,
     _environment,
     _storm_message,
-    answer,
     parse_and_build,
-    run_isolated,
 )
-from verifly.errors import EngineError, EngineTimeout, EngineUnavailable
+from verifly.engines.storm_child import run_storm
+from verifly.errors import EngineError, EngineUnavailable
 
 GOAL, CRASH, STOP = "goal", "crash", "stop"
 REWARD = "moves"
@@ -280,15 +278,6 @@ def solve_policy_file(
     }
 
 
-def _child(conn: Connection, model_path: str, precision: float, tie: float) -> None:
-    answer(
-        conn,
-        lambda: solve_policy_file(
-            model_path, precision=precision, tie=tie, progress=lambda p: conn.send(("phase", p))
-        ),
-    )
-
-
 class StormPolicyEngine(StormEngine):
     """`StormEngine` that can also return the whole lexicographic policy.
 
@@ -314,17 +303,9 @@ class StormPolicyEngine(StormEngine):
             raise EngineUnavailable(why)
         model_path, _ = model.write(Path(workdir))
         t0 = time.perf_counter()
-        if not self.isolate:
-            out = solve_policy_file(str(model_path), precision=self.precision, tie=self.tie)
-            if time.perf_counter() - t0 > timeout:
-                raise EngineTimeout(
-                    f"Storm took {time.perf_counter() - t0:.1f} s, over the {timeout:g} s "
-                    "time-out (in-process: the time-out is only checked after the solve)"
-                )
-        else:
-            out = self._policy_isolated(str(model_path), timeout)
+        out = run_storm(
+            solve_policy_file, str(model_path), precision=self.precision, tie=self.tie,
+            isolate=self.isolate, on=str(model_path), timeout=timeout,
+        )  # fmt: skip
         out["timings"]["total"] = time.perf_counter() - t0
         return out
-
-    def _policy_isolated(self, model_path: str, timeout: float) -> dict[str, Any]:
-        return run_isolated(_child, (model_path, self.precision, self.tie), model_path, timeout)
