@@ -118,14 +118,14 @@ def test_bad_engine_flag(engine: str, capsys) -> None:
     assert exc.value.code == 2
 
 
-def test_auto_encoding_is_explicit_for_storm_and_lean_for_wrappers(capsys, tmp_path):
-    from verifly.engines.faulty import FaultyEngine
+def test_auto_encoding_is_explicit_for_storm_and_for_its_wrappers(capsys, tmp_path):
     from verifly.engines.storm import StormEngine
     from verifly.planner import auto_encoding
+    from verifly.testing.faulty import FaultyEngine
 
     assert auto_encoding(StormEngine()) == "explicit"
-    # A wrapper keeps the text route so that every call passes through its solve().
-    assert auto_encoding(FaultyEngine(StormEngine())) == "lean"
+    # A wrapper passes the declaration through: same route, so faults hit the default.
+    assert auto_encoding(FaultyEngine(StormEngine())) == "explicit"
     assert main(["plan", "demo", "--json", "--out", str(tmp_path / "run")]) == 0
     data = json.loads(capsys.readouterr().out)
     assert data["encoding"] == "explicit" and data["engine"] == "storm"

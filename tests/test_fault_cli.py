@@ -51,3 +51,46 @@ def test_bad_fault_sim_speed_is_bad_input(
     err = capsys.readouterr().err
     assert code == 2 and "--fault-sim-speed" in err and "Traceback" not in err
     assert len(err.strip().splitlines()) == 1
+
+
+def _drill(folder: Path) -> dict[tuple[str, str], dict]:
+    data = json.loads((folder / "fault_engine.json").read_text(encoding="utf-8"))
+    return {(r["model"], r["route"]): r for r in data["routes"]}
+
+
+def test_the_fault_drill_flies_the_default_explicit_route(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Wrapping the engine must not change the route: with Storm the first plan of the
+    plain `demo` goes to the numpy-built grid model, as without `--fault-engine`.
+
+    (Before the wrapper passed the engine's declaration through, `--fault-engine`
+    silently planned on the lean PRISM text, so the default route was never faulted.)
+    """
+    out = tmp_path / "run"
+    argv = ["fly", "demo", "--fault-engine", "seed=1", "--json", "--clock-speed", "25",
+            "--out", str(out)]  # fmt: skip
+    code = main(argv)
+    result = json.loads(capsys.readouterr().out)
+    assert code == 0 and result["outcome"] == "goal", result["message"]
+    routes = _drill(out)
+    assert routes[("model", "explicit:grid")]["calls"] == 1
+    assert ("model", "text") not in routes  # the first plan never went to the text
+    # Path checks stay on the text route (the Pmax check model has no explicit twin).
+    assert all(r == "text" for (m, r) in routes if m == "check_model")
+    print(f"FIGURE fault drill routes on demo: {sorted(routes)}")
+
+
+def test_faults_hit_the_explicit_mission_route(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """`battery_costs` plans on the explicit cost route; every call there fails."""
+    out = tmp_path / "run"
+    argv = ["fly", "battery_costs", "--fault-engine", "fail_after=0", "--json",
+            "--clock-speed", "25", "--out", str(out)]  # fmt: skip
+    assert main(argv) == 4
+    capsys.readouterr()
+    routes = _drill(out)
+    costs = routes[("mission_model", "explicit:costs")]
+    assert costs["calls"] >= 1 and costs["faults"] == costs["calls"]
+    assert [k for k in routes if k[1] == "text"] == []

@@ -13,11 +13,11 @@ import pytest
 
 from test_fault_link import SEEDS, events, fly, no_mission_threads, storm
 from verifly.engines.base import Engine, EngineResult, PrismModel
-from verifly.engines.faulty import FaultyEngine, from_spec
 from verifly.errors import InputError
 from verifly.scenario import load_scenario
 from verifly.scenarios import resolve
 from verifly.sim import SceneBox, Simulator
+from verifly.testing.faulty import FaultyEngine, from_spec
 
 pytestmark = pytest.mark.timeout(120)
 WALL_CLOCK = 10.0  # demo_fly's wall leaves a full-speed drone about 1 s (see test_fly_e2e)

@@ -50,11 +50,11 @@ from verifly.controller.discovery import Change, mission_margin, mission_world
 from verifly.controller.failsafe import Failsafe
 from verifly.controller.loops import Checker, MissionContext, Pilot, Watcher
 from verifly.controller.state import MissionClock, MissionState
-from verifly.engines.faulty import FaultyEngine
 from verifly.engines.storm import StormEngine
 from verifly.errors import ConnectionLost
 from verifly.planner import plan_path
 from verifly.scenario import FailsafeSettings, scenario_from_dict
+from verifly.testing.faulty import FaultyEngine
 from verifly.world import Box, Index3
 
 pytestmark = pytest.mark.timeout(120)

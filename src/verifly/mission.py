@@ -386,7 +386,7 @@ def plan_mission(
             engine=engine,
             workdir=workdir,
             timeout=timeout,
-            encoding="explicit" if encoding in ("auto", "explicit") and _storm(engine) else None,
+            encoding="explicit" if explicit_applies(features, engine, encoding) else None,
         )
     if features.empty:
         if battery_level is not None:
@@ -402,7 +402,7 @@ def plan_mission(
             timeout=timeout,
         )
         return MissionPlan.from_plan(plan, start_step=start_step)
-    if encoding in ("auto", "explicit") and explicit_applies(features, engine):
+    if explicit_applies(features, engine, encoding):
         return _plan_mission_explicit(
             world,
             features,
@@ -528,20 +528,13 @@ def plan_mission(
 # -- the explicit route: Storm on numpy-built models --------------------------------------
 
 
-def _storm(engine: Engine) -> bool:
-    from verifly.planner import auto_encoding
+def explicit_applies(features: MissionFeatures, engine: Engine, encoding: str = "auto") -> bool:
+    """Whether the mission goes to the engine as a numpy-built model: the engine declares
+    the explicit route that exists for the mission's features (`mission_needs`; known
+    drones together with cost areas have none) and `encoding` allows it."""
+    from verifly.engines.resolve import mission_needs
 
-    return auto_encoding(engine) == "explicit"
-
-
-def explicit_applies(features: MissionFeatures, engine: Engine) -> bool:
-    """Whether the mission goes to Storm as a numpy-built model (`storm_explicit_mission`).
-
-    Battery, cost areas, and known drones (time-expanded) do; known drones together
-    with cost areas keep the text route. Only a real Storm engine qualifies (as for
-    `planner.auto_encoding`: a wrapper keeps every call going through its `solve`).
-    """
-    return not (features.known_drones and features.cost_areas) and _storm(engine)
+    return engine.capabilities.route(mission_needs(features, encoding)) == "explicit"
 
 
 def _plan_mission_explicit(
@@ -560,7 +553,6 @@ def _plan_mission_explicit(
     The mission's PRISM text (with the battery and the wait counter) is still written to
     `workdir`: it is the model a user opens; the explicit one is equivalent (a test).
     """
-    from verifly.engines.storm_explicit import ExplicitStormEngine
     from verifly.engines.storm_explicit_mission import solve_costs
     from verifly.model.explicit_costs import entry_costs
     from verifly.wavefront import FreeSpace
@@ -574,16 +566,19 @@ def _plan_mission_explicit(
     )
     model_path, _ = model.write(workdir)
     generate = clock.total()
-    explicit = engine if isinstance(engine, ExplicitStormEngine) else ExplicitStormEngine()
     space = FreeSpace.from_blocked(world.blocked)
     if features.known_drones:
         return _plan_known_drones_explicit(
             world, features, space, s, level, start_step, str(model_path), clock, generate,
-            timeout,
+            timeout, engine, model,
         )  # fmt: skip
     areas = cost_areas_of(world, features.cost_areas)
     cost = entry_costs(space, areas, space.flat(goal))
-    result = solve_costs(explicit, space, cost, s, goal, timeout=clock.left(timeout))
+    left = clock.left(timeout)
+    result = engine.solve_explicit(
+        model, "costs", lambda ex: solve_costs(ex, space, cost, s, goal, timeout=left),
+        timeout=left,
+    )  # fmt: skip
     t = result.timings
     timings = {
         "generate": generate + t.get("bfs", 0.0),
@@ -659,6 +654,8 @@ def _plan_known_drones_explicit(
     clock: _Clock,
     generate: float,
     timeout: float,
+    engine: Engine,
+    model: PrismModel,
 ) -> MissionPlan:
     """Known drones on the time-expanded numpy model (`storm_explicit_mission`)."""
     from verifly.engines.storm_explicit_mission import solve_known_drones
@@ -689,8 +686,13 @@ def _plan_known_drones_explicit(
             return unreachable(
                 f"the start {s} is within the safety distance ({d.safety_distance}) of "
                 f"drone {d.name!r} at {d.at(start_step)} at step {start_step}", None)  # fmt: skip
-    out = solve_known_drones(space, drones, s, goal, start_step=start_step,
-                             timeout=clock.left(timeout))  # fmt: skip
+    left = clock.left(timeout)
+    out = engine.solve_explicit(
+        model, "known_drones",
+        lambda _ex: solve_known_drones(space, drones, s, goal, start_step=start_step,
+                                       timeout=left),
+        timeout=left,
+    )  # fmt: skip
     steps = out["steps"]
     precision = out["precision"]
     if steps is not None:

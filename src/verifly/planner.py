@@ -280,15 +280,10 @@ def check_path(
 
 
 def auto_encoding(engine: Engine) -> str:
-    """The encoding `auto` stands for: numpy-built models for Storm, lean text otherwise.
-
-    Only a real Storm engine qualifies: a wrapper (e.g. `FaultyEngine`) keeps the text
-    route, so that every call still goes through the wrapper's `solve`.
-    """
-    from verifly.engines.storm import StormEngine
-    from verifly.engines.storm_explicit import ExplicitStormEngine
-
-    return "explicit" if isinstance(engine, StormEngine | ExplicitStormEngine) else "lean"
+    """The encoding `auto` stands for: numpy-built models where the engine declares the
+    grid route (`capabilities.explicit_routes`), lean text otherwise. A wrapper passes
+    its engine's declaration through, so it takes the same route."""
+    return "explicit" if "grid" in engine.capabilities.explicit_routes else "lean"
 
 
 # -- the explicit route (issue 6): Storm on numpy-built models, the lean PRISM file exported
@@ -302,17 +297,7 @@ def _plan_explicit(
     timeout: float,
 ) -> Plan:
     """`plan_path` for `encoding="explicit"`: same Plan, certificate in `precision`."""
-    from verifly.engines.storm_explicit import ExplicitStormEngine
-
     clock = _Clock()
-    from verifly.engines.storm import StormEngine
-
-    if isinstance(engine, ExplicitStormEngine):
-        explicit = engine
-    elif isinstance(engine, StormEngine):
-        explicit = ExplicitStormEngine()
-    else:
-        raise EngineError(f"the explicit encoding needs the Storm engine, not {engine.name}")
     s = tuple(int(c) for c in (start if start is not None else world.start_index))
     goal = world.goal_index
     model = build_model(
@@ -323,7 +308,10 @@ def _plan_explicit(
     )
     model_path, _ = model.write(workdir)
     generate = clock.total()
-    result = explicit.solve_world(world, s, timeout=clock.left(timeout))  # type: ignore[arg-type]
+    left = clock.left(timeout)
+    result = engine.solve_explicit(
+        model, "grid", lambda ex: ex.solve_world(world, s, timeout=left), timeout=left  # type: ignore[arg-type]
+    )
     t = result.timings
     timings = {
         "generate": generate + t.get("mask", 0.0) + t.get("bfs", 0.0),

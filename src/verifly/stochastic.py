@@ -39,8 +39,6 @@ from pathlib import Path
 from typing import Any
 
 from verifly.engines.base import Engine, PrismModel
-from verifly.engines.storm import StormEngine
-from verifly.engines.storm_policy import POLICY_PRECISION, TIE_TOLERANCE, StormPolicyEngine
 from verifly.errors import EngineUnavailable, InputError
 from verifly.model.parts import MOVES
 from verifly.model.stochastic import WAIT, build_prob_drone_model, build_wind_model
@@ -246,16 +244,7 @@ def plan_stochastic(
     t0 = time.perf_counter()
     if battery_level is not None:
         raise InputError("a battery level cannot be combined with wind / probabilistic drones")
-    if encoding == "explicit":
-        pass  # Storm on numpy-built models (wind); no text-route policy engine needed
-    elif not hasattr(engine, "solve_policy") and isinstance(engine, StormEngine):
-        engine = StormPolicyEngine(
-            isolate=engine.isolate,
-            precision=min(engine.precision, POLICY_PRECISION),
-            tie=TIE_TOLERANCE,
-        )
-    solve_policy = getattr(engine, "solve_policy", None)
-    if solve_policy is None and encoding != "explicit":
+    if encoding != "explicit" and not engine.capabilities.policies:
         raise EngineUnavailable(
             f"policies need Storm (engine {engine.name!r} has no policy export); the written "
             "model still checks in PRISM: prism MODEL.pm -pf 'Pmax=? [ F \"goal\" ]'"
@@ -284,7 +273,7 @@ def plan_stochastic(
             timings={"generate": generate, "total": time.perf_counter() - t0}, precision="",
             message=f"{' and '.join(blocked)} inside an obstacle: nothing to check", **common,
         )  # fmt: skip
-    out = solve_policy(model, workdir=Path(workdir), timeout=max(1e-3, timeout - generate))
+    out = engine.solve_policy(model, workdir=Path(workdir), timeout=max(1e-3, timeout - generate))
     policy: dict[PolicyKey, Index3] = {}
     for valuation, action in out["policy"]:
         p = _pos(valuation)
@@ -378,22 +367,22 @@ def _plan_explicit(
             timings={"generate": generate, "total": time.perf_counter() - t0}, precision="",
             message=f"{' and '.join(blocked)} inside an obstacle: nothing to check", **common,
         )  # fmt: skip
-    tie = float(getattr(engine, "tie", TIE_TOLERANCE))
     space = FreeSpace.from_blocked(world.blocked)
     left = max(1e-3, timeout - generate)
     if kind == "wind":
         w = scenario.wind
-        out = solve_wind(
+        out = engine.solve_explicit(model, "wind", lambda ex: solve_wind(
             space, s, goal, success=w.success,  # type: ignore[arg-type]
             drift=w.drift, direction=tuple(w.direction) if w.direction is not None else None,
-            tie=tie, timeout=left,
-        )  # fmt: skip
+            tie=ex.tie, timeout=left,
+        ), timeout=left)  # fmt: skip
     else:
         assert drone is not None
         chain = drone_chain(route, (~world.blocked).tolist(), world.shape, drone.p_advance,
                             drone.p_hover, drone.p_drift)  # fmt: skip
-        out = solve_prob_drone(space, s, goal, chain=chain, safety=drone.safety_distance,  # type: ignore[arg-type]
-                               tie=tie, timeout=left)  # fmt: skip
+        out = engine.solve_explicit(model, "prob_drone", lambda ex: solve_prob_drone(
+            space, s, goal, chain=chain, safety=drone.safety_distance,  # type: ignore[arg-type]
+            tie=ex.tie, timeout=left), timeout=left)  # fmt: skip
     probability = float(out["probability"])
     reachable = probability > 0.0
     timings = {k: float(v) for k, v in out["timings"].items()}

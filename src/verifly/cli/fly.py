@@ -7,7 +7,7 @@ discovers the scene from it. Progress is shown live (rich on a terminal, one pla
 per event otherwise); the report folder (events, trajectory, models, figure) is printed
 at the end. Exit 0 at the goal; otherwise the `ExitCode` of what ended the mission, with
 a one-line reason on stderr. `--fault-engine SPEC` wraps the resolved engine in
-`engines.faulty.FaultyEngine.from_spec`, to watch the engine failsafes by hand.
+`verifly.testing.faulty.from_spec`, to watch the engine failsafes by hand.
 """
 
 from __future__ import annotations
@@ -26,11 +26,11 @@ from verifly.cli.signals import StopSignals
 from verifly.controller import MissionOptions, MissionResult, client_factory, run_mission
 from verifly.controller.discovery import SOURCES
 from verifly.controller.state import Event, MissionState
-from verifly.engines.faulty import from_spec
 from verifly.engines.resolve import ENGINE_NAMES, resolve_engine
 from verifly.errors import ExitCode, InputError
 from verifly.scenario import Scenario, load_scenario
 from verifly.scenarios import resolve
+from verifly.testing.faulty import from_spec
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -94,7 +94,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
         metavar="SPEC",
         help="wrap the engine in a fault injector, e.g. 'fail_after=3,recover_after=6,slow=0.5' "
         "(keys: fail_after, recover_after, fail_rate, slow, no_scheduler_rate, seed, kinds; "
-        "see verifly.engines.faulty)",
+        "see verifly.testing.faulty); the report's fault_engine.json says what it did",
     )
     p.add_argument(
         "--fault-sim-speed",
@@ -281,15 +281,20 @@ def fly(args: argparse.Namespace, progress: Any = None) -> MissionResult:
         prism_path=args.prism or scenario.planning.prism_path,
     )
     spec = getattr(args, "fault_engine", None)
+    drill = None
     if spec is not None:
         # Testing the failsafes by hand: the resolved engine, misbehaving on cue.
-        engine = from_spec(engine, spec)
+        engine = drill = from_spec(engine, spec)
     folder = report_folder(args.out)
     try:
         return _fly(args, scenario, engine, folder, progress)
     except KeyboardInterrupt:
         _startup_summary(folder, scenario)
         raise
+    finally:
+        if drill is not None:  # which calls went where, and which were faulted
+            text = json.dumps(dict(spec=spec, **drill.report()), indent=2) + "\n"
+            (folder / "fault_engine.json").write_text(text, encoding="utf-8")
 
 
 def _startup_summary(folder: Path, scenario: Scenario) -> None:

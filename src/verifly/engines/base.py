@@ -8,6 +8,16 @@ the initial state, as a list of variable valuations. What the run *means* for th
 
 Engines own their time-outs and their error messages: any failure is an `EngineError`
 carrying the engine's own words, never a Python traceback.
+
+Every engine declares what it solves (`Engine.capabilities`, a frozen `Capabilities`):
+the objectives, deterministic and/or stochastic models, whether it returns policies,
+whether it reads PRISM text and which numpy-built ("explicit") routes it runs, and
+whether it solves in this process or in a child. Planners and the resolver read the
+declaration and never probe an engine's class or methods, so a wrapper that passes the
+declaration through (`verifly.testing.faulty`) takes the very route the engine it wraps
+would take. What a mission asks of an engine is a `Needs`; `Capabilities.why_not(needs)`
+says in one line why an engine does not fit, `Capabilities.route(needs)` which route
+(explicit or text) it takes.
 """
 
 from __future__ import annotations
@@ -17,8 +27,95 @@ from abc import ABC, abstractmethod
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING, Any, Literal, TypeVar
+
+from verifly.errors import EngineUnavailable
+
+if TYPE_CHECKING:
+    from verifly.engines.storm_explicit import ExplicitStormEngine
 
 Valuation = Mapping[str, int]
+R = TypeVar("R")
+
+Objective = Literal[
+    "min_moves", "min_time_steps", "reach_probability", "max_prob_then_min_expected"
+]
+"""What is optimised: fewest moves (a path), fewest time steps (moves plus waits: battery,
+cost areas, known drones), the probability that a given path is flown safely (checks),
+maximal probability of the goal then fewest expected moves (a policy)."""
+ModelKind = Literal["deterministic", "stochastic"]
+ExplicitRoute = Literal["grid", "costs", "known_drones", "wind", "prob_drone"]
+"""The numpy-built models: the plain grid (`storm_explicit`), entry costs for battery
+and cost areas and the time-expanded grid past known drones (`storm_explicit_mission`),
+wind and one probabilistic drone (`storm_explicit_policy`)."""
+Process = Literal["in_process", "child"]
+Route = Literal["explicit", "text"]
+ENCODINGS_WITH_EXPLICIT = ("auto", "explicit")
+
+
+@dataclass(frozen=True)
+class Needs:
+    """What a mission asks of an engine.
+
+    `explicit_route` is the numpy-built route that exists for the mission's features
+    (None: only the PRISM text route exists); `encoding` is what the user asked for:
+    `auto` takes the explicit route where the engine has it, `explicit` insists on it,
+    `lean` / `seed` / `progress` / `product` insist on the text.
+    """
+
+    objective: Objective
+    model: ModelKind = "deterministic"
+    policy: bool = False
+    explicit_route: ExplicitRoute | None = None
+    encoding: str = "auto"
+
+    def describe(self) -> str:
+        what = self.objective.replace("_", " ")
+        return what + (f" (explicit route {self.explicit_route})" if self.explicit_route else "")
+
+
+@dataclass(frozen=True)
+class Capabilities:
+    """What an engine solves; see the module docstring."""
+
+    objectives: frozenset[Objective] = frozenset(
+        {"min_moves", "min_time_steps", "reach_probability"}
+    )
+    models: frozenset[ModelKind] = frozenset({"deterministic"})
+    policies: bool = False
+    prism_text: bool = True
+    explicit_routes: frozenset[ExplicitRoute] = frozenset()
+    process: Process = "in_process"
+
+    def route(self, needs: Needs) -> Route | None:
+        """The route this engine takes for `needs`, or None when it has neither."""
+        wants_explicit = needs.encoding in ENCODINGS_WITH_EXPLICIT
+        if wants_explicit and needs.explicit_route in self.explicit_routes:
+            return "explicit"
+        if self.prism_text and needs.encoding != "explicit":
+            return "text"
+        return None
+
+    def why_not(self, needs: Needs, name: str = "the engine") -> str | None:
+        """One line saying why this engine cannot solve `needs`, or None when it can."""
+        if needs.objective not in self.objectives:
+            return f"{name} does not solve {needs.objective.replace('_', ' ')}"
+        if needs.model not in self.models:
+            return f"{name} solves no {needs.model} models"
+        if needs.policy and not self.policies:
+            return f"{name} returns no policies"
+        if self.route(needs) is None:
+            if needs.encoding == "explicit":
+                route = needs.explicit_route
+                return (
+                    f"{name} has no explicit route for this mission ({route})"
+                    if route is not None and self.explicit_routes
+                    else f"{name} takes no numpy-built models (the explicit encoding)"
+                    if route is not None
+                    else "no explicit route exists for this mission: use the lean encoding"
+                )
+            return f"{name} takes no PRISM text"
+        return None
 
 
 @dataclass(frozen=True)
@@ -76,6 +173,7 @@ class Engine(ABC):
     """A model checker verifly can drive."""
 
     name: str = "engine"
+    capabilities: Capabilities = Capabilities()
 
     @abstractmethod
     def solve(self, model: PrismModel, *, workdir: Path, timeout: float) -> EngineResult:
@@ -88,3 +186,31 @@ class Engine(ABC):
     def available(self) -> tuple[bool, str]:
         """Whether the engine runs here, and why not if it does not."""
         return True, ""
+
+    def solve_policy(self, model: PrismModel, *, workdir: Path, timeout: float) -> dict[str, Any]:
+        """The whole policy of max probability, then fewest expected moves (engines with
+        `capabilities.policies`): plain data, see `verifly.engines.storm_policy`."""
+        raise EngineUnavailable(
+            f"policies need Storm or PRISM (engine {self.name!r} returns none); the written "
+            "model still checks in PRISM: prism MODEL.pm -pf 'Pmax=? [ F \"goal\" ]'"
+        )
+
+    def solve_explicit(
+        self,
+        model: PrismModel,
+        route: ExplicitRoute,
+        work: Callable[[ExplicitStormEngine], R],
+        *,
+        timeout: float,
+    ) -> R:
+        """Solve `model` on its numpy-built twin: `work(explicit_engine)` (engines with
+        `route` in `capabilities.explicit_routes`).
+
+        `model` is the PRISM text of the same model, already written for the user; it
+        names the call (fault injection keys on `model.name`). `work` runs the route's
+        solver (e.g. `lambda ex: ex.solve_world(world, start, timeout=t)`).
+        """
+        raise EngineUnavailable(
+            f"the explicit encoding needs the Storm engine, not {self.name} "
+            f"(no explicit route {route!r}); use the lean encoding"
+        )

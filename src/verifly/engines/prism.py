@@ -41,7 +41,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
 
-from verifly.engines.base import Engine, EngineResult, PrismModel
+from verifly.engines.base import Capabilities, Engine, EngineResult, PrismModel
 from verifly.engines.prism_parsers import (  # noqa: F401  (re-exported for callers)
     InducedChain,
     PrismStats,
@@ -104,6 +104,16 @@ class PrismEngine(Engine):
     """PRISM's command line, checked and followed through its exported files."""
 
     name = "prism"
+    capabilities = Capabilities(
+        objectives=frozenset(
+            {"min_moves", "min_time_steps", "reach_probability", "max_prob_then_min_expected"}
+        ),
+        models=frozenset({"deterministic", "stochastic"}),
+        policies=True,
+        prism_text=True,
+        explicit_routes=frozenset(),  # PRISM reads its own language only
+        process="child",  # PRISM's JVM, in its own process group
+    )
 
     def __init__(
         self,

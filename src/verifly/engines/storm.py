@@ -27,16 +27,45 @@ from __future__ import annotations
 import json
 import math
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from verifly.engines.base import Engine, EngineResult, PrismModel
+from verifly.engines.base import (
+    Capabilities,
+    Engine,
+    EngineResult,
+    ExplicitRoute,
+    Objective,
+    PrismModel,
+    R,
+)
 from verifly.engines.storm_child import run_storm
 from verifly.errors import EngineError, EngineUnavailable
 
+if TYPE_CHECKING:
+    from verifly.engines.storm_explicit import ExplicitStormEngine
+
 GOAL_LABEL = "goal"
 DEFAULT_PRECISION = 1e-6
+STORM_OBJECTIVES: frozenset[Objective] = frozenset(
+    {"min_moves", "min_time_steps", "reach_probability", "max_prob_then_min_expected"}
+)
+STORM_ROUTES: frozenset[ExplicitRoute] = frozenset(
+    {"grid", "costs", "known_drones", "wind", "prob_drone"}
+)
+
+
+def storm_capabilities(*, isolate: bool) -> Capabilities:
+    """Storm solves every objective, on PRISM text and on every numpy-built route."""
+    return Capabilities(
+        objectives=STORM_OBJECTIVES,
+        models=frozenset({"deterministic", "stochastic"}),
+        policies=True,
+        prism_text=True,
+        explicit_routes=STORM_ROUTES,
+        process="child" if isolate else "in_process",
+    )
 
 
 def _storm_message(exc: BaseException) -> str:
@@ -230,13 +259,51 @@ def solve_file(
 
 
 class StormEngine(Engine):
-    """Storm via stormpy: sparse engine, sound value iteration, scheduler followed."""
+    """Storm via stormpy: sparse engine, sound value iteration, scheduler followed.
+
+    Policies go to `StormPolicyEngine` (at its finer precision), numpy-built models to
+    `ExplicitStormEngine`: one Storm engine declares and solves all of them.
+    """
 
     name = "storm"
+    tie: float | None = None  # `StormPolicyEngine`'s tie tolerance, also for explicit policies
 
     def __init__(self, *, isolate: bool = True, precision: float = DEFAULT_PRECISION) -> None:
         self.isolate = isolate
         self.precision = precision
+
+    @property
+    def capabilities(self) -> Capabilities:  # type: ignore[override]
+        return storm_capabilities(isolate=self.isolate)
+
+    def solve_policy(self, model: PrismModel, *, workdir: Path, timeout: float) -> dict[str, Any]:
+        """The lexicographic policy by `StormPolicyEngine` (precision at most 1e-10)."""
+        from verifly.engines.storm_policy import (
+            POLICY_PRECISION,
+            TIE_TOLERANCE,
+            StormPolicyEngine,
+        )
+
+        policy = StormPolicyEngine(
+            isolate=self.isolate,
+            precision=min(self.precision, POLICY_PRECISION),
+            tie=TIE_TOLERANCE,
+        )
+        return policy.solve_policy(model, workdir=workdir, timeout=timeout)
+
+    def solve_explicit(
+        self,
+        model: PrismModel,
+        route: ExplicitRoute,
+        work: Callable[[ExplicitStormEngine], R],
+        *,
+        timeout: float,
+    ) -> R:
+        """`work` on a default `ExplicitStormEngine` (numpy-built models, in this process)."""
+        from verifly.engines.storm_explicit import ExplicitStormEngine
+
+        tie = self.tie
+        return work(ExplicitStormEngine() if tie is None else ExplicitStormEngine(tie=tie))
 
     def available(self) -> tuple[bool, str]:
         try:

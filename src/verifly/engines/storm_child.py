@@ -104,7 +104,7 @@ def _sigint_blocked() -> Iterator[None]:
     try:
         resource_tracker.ensure_running()
         signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
-        forkserver.ensure_running()  # type: ignore[attr-defined]
+        forkserver.ensure_running()
         yield
     finally:
         signal.pthread_sigmask(signal.SIG_SETMASK, old)
@@ -124,7 +124,9 @@ def _main_hidden() -> Iterator[None]:
         yield
         return
     with _MAIN_LOCK:
-        saved = {k: main.__dict__[k] for k in ("__file__", "__spec__") if k in main.__dict__}
+        saved: dict[str, Any] = {
+            k: main.__dict__[k] for k in ("__file__", "__spec__") if k in main.__dict__
+        }
         main.__dict__.pop("__file__", None)
         main.__dict__["__spec__"] = None
         try:
@@ -177,7 +179,7 @@ def run_in_child(
             if kind == "phase":
                 phase = payload
             elif kind == "ok":
-                return payload  # type: ignore[no-any-return]
+                return payload
             elif kind == "interrupted":
                 raise KeyboardInterrupt(payload)
             else:

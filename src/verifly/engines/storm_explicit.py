@@ -77,13 +77,16 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
 
-from verifly.engines.base import Engine, EngineResult, PrismModel
+from verifly.engines.base import Capabilities, Engine, EngineResult, ExplicitRoute, PrismModel, R
+from verifly.engines.storm import StormEngine, storm_capabilities
+from verifly.engines.storm_policy import POLICY_PRECISION, TIE_TOLERANCE, StormPolicyEngine
 from verifly.errors import EngineError, EngineTimeout, EngineUnavailable
 from verifly.model.explicit import (
     EXIT_LABEL,
@@ -113,6 +116,10 @@ class ExplicitResult(EngineResult):
     space: FreeSpace | None = None
     ranges: dict[int, tuple[Index3, Index3]] = field(default_factory=dict)
     world_key: tuple[Any, ...] = ()
+
+
+def _index(p: Any) -> Index3:
+    return (int(p[0]), int(p[1]), int(p[2]))
 
 
 def _world_key(world: World) -> tuple[Any, ...]:
@@ -224,6 +231,7 @@ class ExplicitStormEngine(Engine):
         storm_lower_budget: float = 2e7,
         corridor_cap: int = 20_000,
         tube_radius: int = 2,
+        tie: float = TIE_TOLERANCE,
     ) -> None:
         if method not in ("corridor", "full"):
             raise ValueError(f"method must be 'corridor' or 'full', not {method!r}")
@@ -235,6 +243,27 @@ class ExplicitStormEngine(Engine):
         self.storm_lower_budget = storm_lower_budget
         self.corridor_cap = corridor_cap
         self.tube_radius = tube_radius
+        self.tie = float(tie)  # for the policy routes (`storm_explicit_policy`)
+
+    @property
+    def capabilities(self) -> Capabilities:  # type: ignore[override]
+        return storm_capabilities(isolate=False)
+
+    def solve_explicit(
+        self,
+        model: PrismModel,
+        route: ExplicitRoute,
+        work: Callable[[ExplicitStormEngine], R],
+        *,
+        timeout: float,
+    ) -> R:
+        """`work` on this engine (its method, bounds and precision)."""
+        return work(self)
+
+    def solve_policy(self, model: PrismModel, *, workdir: Path, timeout: float) -> dict[str, Any]:
+        """The text route's policy, by Storm in this process (`StormPolicyEngine`)."""
+        policy = StormPolicyEngine(isolate=False, precision=POLICY_PRECISION, tie=self.tie)
+        return policy.solve_policy(model, workdir=workdir, timeout=timeout)
 
     def available(self) -> tuple[bool, str]:
         try:
@@ -255,8 +284,6 @@ class ExplicitStormEngine(Engine):
         if isinstance(world, World):
             start = model.meta.get("start")
             return self.solve_world(world, start, timeout=timeout)  # type: ignore[arg-type]
-        from verifly.engines.storm import StormEngine
-
         return StormEngine(isolate=False, precision=self.precision).solve(
             model, workdir=workdir, timeout=timeout
         )
@@ -279,24 +306,26 @@ class ExplicitStormEngine(Engine):
         if not ok:
             raise EngineUnavailable(why)
         ph = _Phases(timeout)
-        s = tuple(int(c) for c in (world.start_index if start is None else start))
-        g = tuple(int(c) for c in (world.goal_index if goal is None else goal))
+        s = _index(world.start_index if start is None else start)
+        g = _index(world.goal_index if goal is None else goal)
         for what, p in (("start", s), ("goal", g)):
-            if not world.grid.contains(p):  # type: ignore[arg-type]
+            if not world.grid.contains(p):
                 raise ValueError(f"{what} {p} is outside the grid {world.shape}")
         space = free_space(world, previous)
-        extra = dict(space=space, ranges=_ranges(world), world_key=_world_key(world))
+        extra: dict[str, Any] = dict(
+            space=space, ranges=_ranges(world), world_key=_world_key(world)
+        )
         ph.done("mask")
-        if not (space.is_free(s) and space.is_free(g)):  # type: ignore[arg-type]
+        if not (space.is_free(s) and space.is_free(g)):
             blocked = " and ".join(
                 w for w, p in (("start", s), ("goal", g)) if not space.is_free(p)
-            )  # type: ignore[arg-type]
+            )
             return ExplicitResult(self.name, math.inf, [], 0, 0, ph.timings,
                                   message=f"{blocked} inside an obstacle: nothing to check",
-                                  **extra)  # type: ignore[arg-type]  # fmt: skip
+                                  **extra)  # fmt: skip
         if self.method == "full":
-            return self._full(space, s, g, ph, extra)  # type: ignore[arg-type]
-        return self._corridor(space, s, g, ph, extra)  # type: ignore[arg-type]
+            return self._full(space, s, g, ph, extra)
+        return self._corridor(space, s, g, ph, extra)
 
     # -- the two routes ----------------------------------------------------------------
     def _corridor(
@@ -338,6 +367,7 @@ class ExplicitStormEngine(Engine):
             work = 6 * int(np.count_nonzero(ball_mask)) * d
             if lower == "auto":
                 lower = "storm" if work <= self.storm_lower_budget else "potential"
+        cert: dict[str, Any]
         if d == l1:
             cert = {
                 "lower_bound": d,

@@ -15,8 +15,18 @@ cue. The wrapper delegates to a real engine and injects, per call:
   `("new_path",)` to break only re-planning).
 
 `toggle(failing)` switches failure on and off from another thread (tests), and
-`calls`, `failures` count what happened. `from_spec("fail_after=3,slow=0.5")` builds one
+`calls`, `failures` count what happened; `report()` says, per model name and route
+(`text`, `policy`, `explicit:<route>`), how many calls went there and how many were
+faulted (`verifly fly --fault-engine` writes it to the report's `fault_engine.json`). `from_spec("fail_after=3,slow=0.5")` builds one
 from the `verifly fly --fault-engine` text.
+
+The wrapper passes the inner engine's declaration (`capabilities`) through, so planning
+takes the very route the inner engine would (for Storm: the numpy-built explicit
+models where they apply), and the faults apply on every route: `solve` (PRISM text),
+`solve_explicit` (numpy-built models, keyed by the name of the PRISM model written
+beside them) and `solve_policy`. An explicit or policy answer is a path or a policy
+rather than a run; there a dropped scheduler is an `EngineError` saying so (what the
+planner makes of a run that does not reach the goal).
 """
 
 from __future__ import annotations
@@ -24,10 +34,15 @@ from __future__ import annotations
 import random
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
-from verifly.engines.base import Engine, EngineResult, PrismModel
+from verifly.engines.base import Capabilities, Engine, EngineResult, ExplicitRoute, PrismModel, R
 from verifly.errors import EngineError, EngineTimeout, InputError
+
+if TYPE_CHECKING:
+    from verifly.engines.storm_explicit import ExplicitStormEngine
 
 
 class FaultyEngine(Engine):
@@ -63,6 +78,17 @@ class FaultyEngine(Engine):
         self.calls = 0
         self.failures = 0
         self.stripped = 0
+        self._routes: dict[tuple[str, str], list[int]] = {}
+
+    def report(self) -> dict[str, Any]:
+        """What the drill did: totals, and calls / faults per (model name, route)."""
+        with self._lock:
+            routes = [
+                {"model": m, "route": r, "calls": c, "faults": f}
+                for (m, r), (c, f) in sorted(self._routes.items())
+            ]
+            return dict(calls=self.calls, failures=self.failures, stripped=self.stripped,
+                        routes=routes)  # fmt: skip
 
     def toggle(self, failing: bool | None) -> None:
         """Force every affected call to fail (True) or succeed (False); None: the rules."""
@@ -75,10 +101,17 @@ class FaultyEngine(Engine):
     def _affects(self, model: PrismModel) -> bool:
         return not self.fail_kinds or any(model.name.startswith(k) for k in self.fail_kinds)
 
-    def solve(self, model: PrismModel, *, workdir: Path, timeout: float) -> EngineResult:
+    @property
+    def capabilities(self) -> Capabilities:  # type: ignore[override]
+        return self.inner.capabilities
+
+    def _inject(self, model: PrismModel, route: str, timeout: float) -> bool:
+        """Count the call and raise its fault, if any; whether to drop its scheduler."""
         with self._lock:
             self.calls += 1
             n = self.calls
+            tally = self._routes.setdefault((model.name, route), [0, 0])
+            tally[0] += 1
             affected = self._affects(model)
             fail = False
             if affected:
@@ -89,21 +122,31 @@ class FaultyEngine(Engine):
                         fail = self.recover_after is None or n < self.recover_after
                     if self.fail_rate and self._rng.random() < self.fail_rate:
                         fail = True
-            strip = (
-                affected
-                and self.no_scheduler_rate
-                and self._rng.random() < (self.no_scheduler_rate)
+            strip = bool(
+                affected and self.no_scheduler_rate and self._rng.random() < self.no_scheduler_rate
             )
+            tally[1] += strip
         if affected and self.slow > 0:
             time.sleep(min(self.slow, timeout))
             if self.slow >= timeout:
                 with self._lock:
                     self.failures += 1
+                    tally[1] += 1
                 raise EngineTimeout(f"{self.name} (fault injected): no answer within {timeout:g} s")
         if fail:
             with self._lock:
                 self.failures += 1
+                tally[1] += 1
             raise EngineError(f"{self.name} (fault injected): call {n} failed")
+        return strip
+
+    def _dropped(self) -> EngineError:
+        with self._lock:
+            self.stripped += 1
+        return EngineError(f"{self.name}: scheduler dropped (fault injected)")
+
+    def solve(self, model: PrismModel, *, workdir: Path, timeout: float) -> EngineResult:
+        strip = self._inject(model, "text", timeout)
         result = self.inner.solve(model, workdir=workdir, timeout=timeout)
         if strip:
             with self._lock:
@@ -113,6 +156,27 @@ class FaultyEngine(Engine):
                 "scheduler dropped (fault injected)"
             )
         return result
+
+    def solve_policy(self, model: PrismModel, *, workdir: Path, timeout: float) -> dict[str, Any]:
+        strip = self._inject(model, "policy", timeout)
+        out = self.inner.solve_policy(model, workdir=workdir, timeout=timeout)
+        if strip:
+            raise self._dropped()
+        return out
+
+    def solve_explicit(
+        self,
+        model: PrismModel,
+        route: ExplicitRoute,
+        work: Callable[[ExplicitStormEngine], R],
+        *,
+        timeout: float,
+    ) -> R:
+        strip = self._inject(model, f"explicit:{route}", timeout)
+        out = self.inner.solve_explicit(model, route, work, timeout=timeout)
+        if strip:
+            raise self._dropped()
+        return out
 
 
 def from_spec(inner: Engine, spec: str) -> FaultyEngine:
