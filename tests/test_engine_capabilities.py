@@ -14,6 +14,7 @@ from pathlib import Path
 import pytest
 
 from oracles import bfs
+from verifly.cli.main import main
 from verifly.engines.base import Capabilities, Engine, Needs
 from verifly.engines.prism import PrismEngine
 from verifly.engines.resolve import mission_needs, resolve_engine
@@ -93,7 +94,9 @@ def test_the_resolver_matches_the_mission_and_says_why_not(tmp_path: Path) -> No
 
 
 @pytest.mark.prism
-def test_a_chosen_engine_that_does_not_fit_is_bad_input() -> None:
+def test_a_chosen_engine_that_does_not_fit_is_bad_input(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     if not PrismEngine().available()[0]:
         pytest.skip("PRISM cannot run here")
     explicit = Needs("min_moves", explicit_route="grid", encoding="explicit")
@@ -101,6 +104,11 @@ def test_a_chosen_engine_that_does_not_fit_is_bad_input() -> None:
         resolve_engine("prism", None, {}, needs=explicit)
     message = str(exc.value)
     assert message.startswith("--engine: prism takes no numpy-built models") and "\n" not in message
+    argv = ["plan", "demo", "--engine", "prism", "--encoding", "explicit", "--out", str(tmp_path)]
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--engine: prism takes no numpy-built models" in err[0], err
+    assert not any(tmp_path.iterdir())  # refused before anything was written
 
 
 def test_a_wrapped_storm_plans_on_the_explicit_route(tmp_path: Path) -> None:

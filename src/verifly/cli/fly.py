@@ -26,8 +26,9 @@ from verifly.cli.signals import StopSignals
 from verifly.controller import MissionOptions, MissionResult, client_factory, run_mission
 from verifly.controller.discovery import SOURCES
 from verifly.controller.state import Event, MissionState
-from verifly.engines.resolve import ENGINE_NAMES, resolve_engine
+from verifly.engines.resolve import ENGINE_NAMES, mission_needs, resolve_engine
 from verifly.errors import ExitCode, InputError
+from verifly.mission import MissionFeatures
 from verifly.scenario import Scenario, load_scenario
 from verifly.scenarios import resolve
 from verifly.testing.faulty import from_spec
@@ -279,6 +280,7 @@ def fly(args: argparse.Namespace, progress: Any = None) -> MissionResult:
         args.engine,
         scenario.planning.engine,
         prism_path=args.prism or scenario.planning.prism_path,
+        needs=mission_needs(MissionFeatures.from_scenario(scenario), scenario.planning.encoding),
     )
     spec = getattr(args, "fault_engine", None)
     drill = None

@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from verifly.cli.options import writable_folder
-from verifly.engines.resolve import ENGINE_NAMES, resolve_engine
+from verifly.engines.resolve import ENGINE_NAMES, mission_needs, resolve_engine
 from verifly.errors import ExitCode, InputError
 from verifly.mission import MissionFeatures, plan_mission, plan_summary
 from verifly.model import ENCODINGS
@@ -122,10 +122,13 @@ def run(args: argparse.Namespace) -> int:
     """Plan, write the run folder, print; exit 0 (path), 3 (unreachable, reason on stderr)."""
     scenario = load_scenario(resolve(args.scenario))
     settings = scenario.planning
-    engine, reason = resolve_engine(
-        args.engine, settings.engine, prism_path=args.prism or settings.prism_path
-    )
     encoding = args.encoding or settings.encoding
+    engine, reason = resolve_engine(
+        args.engine,
+        settings.engine,
+        prism_path=args.prism or settings.prism_path,
+        needs=mission_needs(MissionFeatures.from_scenario(scenario), encoding),
+    )
     world = World.from_scenario(scenario)
     folder = run_folder(args.out)
     plan = plan_mission(
