@@ -11,8 +11,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from verifly.crosscheck import _storm as storm_value
-from verifly.crosscheck import scenario_model
+from verifly.crosscheck import scenario_model, storm_value
 from verifly.engines.base import PrismModel
 from verifly.engines.prism import PrismEngine
 from verifly.model.probabilities import distribution, exact, prob_text
@@ -23,7 +22,7 @@ from verifly.world import Box, Grid, World
 
 
 def _storm_exact(path: Path, objective: str) -> float:
-    return storm_value(path, objective, True)[0]
+    return storm_value(str(path), objective, True)[0]
 
 
 def test_prob_text_is_exact_and_short() -> None:
