@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 from tests.stochastic_oracles import bfs_length, wind_optimum
 
-from verifly.engines.prism import PrismEngine, _Run
+from verifly.engines.prism import PrismEngine
 from verifly.engines.prism_parsers import (
     parse_errors,
     parse_labels_file,
@@ -30,6 +30,7 @@ from verifly.engines.prism_parsers import (
     parse_tra,
     parse_witness,
 )
+from verifly.engines.prism_process import PrismRun
 from verifly.engines.prism_strategy import (
     chain_policy,
     chain_values,
@@ -164,7 +165,7 @@ def test_model_errors_keep_prisms_words(tmp_path: Path, fixture: str, words: str
     log = text(fixture)
     assert any(words in e for e in parse_errors(log))
     with pytest.raises(EngineError) as info:
-        PrismEngine("/bin/true")._check(_Run(log, 1, 0.1), tmp_path / "m.pm")
+        PrismEngine("/bin/true")._check(PrismRun(log, 1, 0.1), tmp_path / "m.pm")
     msg = str(info.value)
     assert "\n" not in msg and words in msg and str(tmp_path / "m.pm") in msg
 
@@ -181,6 +182,6 @@ def test_faults_are_one_line_naming_the_model(
     tmp_path: Path, fixture: str, code: int, kind: type, words: str
 ) -> None:
     with pytest.raises(kind) as info:
-        PrismEngine("/bin/true")._check(_Run(text(fixture), code, 0.1), tmp_path / "m.pm")
+        PrismEngine("/bin/true")._check(PrismRun(text(fixture), code, 0.1), tmp_path / "m.pm")
     msg = str(info.value)
     assert "\n" not in msg and words in msg and str(tmp_path / "m.pm") in msg

@@ -32,12 +32,8 @@ from __future__ import annotations
 import math
 import os
 import re
-import shutil
-import signal
-import subprocess
 import time
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
 
@@ -62,6 +58,16 @@ from verifly.engines.prism_parsers import (  # noqa: F401  (re-exported for call
     read_export,
     tail,
 )
+from verifly.engines.prism_process import (  # noqa: F401  (re-exported for callers)
+    ENV_EXECUTABLE,
+    JVM_START_MARGIN,
+    PrismRun,
+    check_run,
+    last_line,
+    missing_message,
+    resolve_executable,
+    run_prism,
+)
 from verifly.engines.prism_strategy import (  # noqa: F401
     chain_policy,
     chain_values,
@@ -71,7 +77,6 @@ from verifly.engines.prism_strategy import (  # noqa: F401
 )
 from verifly.errors import EngineError, EngineTimeout, EngineUnavailable
 
-ENV_EXECUTABLE = "VERIFLY_PRISM"
 GOAL_LABEL = "goal"
 WITNESS_PROPERTY = 'A [ G !"goal" ]'
 
@@ -79,25 +84,6 @@ Mode = Literal["strategy", "witness"]
 
 
 # -- the engine ------------------------------------------------------------------------
-
-
-def resolve_executable(executable: str | None = None) -> str | None:
-    """The PRISM launcher: the given path or name, else $VERIFLY_PRISM, else `prism` on PATH."""
-    candidate = executable or os.environ.get(ENV_EXECUTABLE) or "prism"
-    if os.sep in candidate or (os.altsep and os.altsep in candidate):
-        p = Path(candidate).expanduser()
-        return str(p) if p.is_file() and os.access(p, os.X_OK) else None
-    return shutil.which(candidate)
-
-
-JVM_START_MARGIN = 5.0  # s a loaded machine may take to start PRISM's JVM
-
-
-@dataclass
-class _Run:
-    output: str
-    returncode: int
-    seconds: float
 
 
 class PrismEngine(Engine):
@@ -135,17 +121,13 @@ class PrismEngine(Engine):
 
     # -- availability ------------------------------------------------------------------
     def _missing_message(self) -> str:
-        if self.requested:
-            return f"PRISM executable {self.requested!r} not found or not executable"
-        if os.environ.get(ENV_EXECUTABLE):
-            return (
-                f"PRISM executable {os.environ[ENV_EXECUTABLE]!r} (from ${ENV_EXECUTABLE}) "
-                "not found or not executable"
-            )
-        return (
-            f"PRISM not on PATH: install PRISM (prismmodelchecker.org), set "
-            f"${ENV_EXECUTABLE} or planning.prism_path, or use the Storm engine"
-        )
+        return missing_message(self.requested)
+
+    def _run(self, cmd: list[str], cwd: Path, timeout: float) -> PrismRun:
+        return run_prism(cmd, cwd, timeout)
+
+    def _check(self, run: PrismRun, model_file: Path) -> None:
+        check_run(run, model_file, self._memory())
 
     def _require(self) -> str:
         if self.executable is None:
@@ -164,7 +146,7 @@ class PrismEngine(Engine):
             return False, str(exc)
         if run.returncode != 0 or "PRISM" not in run.output:
             java = " (is Java 17 installed? PRISM_JAVA names it)" if run.returncode == 127 else ""
-            return False, f"{self.executable} -version failed{java}: {_last_line(run.output)}"
+            return False, f"{self.executable} -version failed{java}: {last_line(run.output)}"
         version = next((ln.strip() for ln in run.output.splitlines() if "PRISM" in ln), "")
         return True, version
 
@@ -173,41 +155,6 @@ class PrismEngine(Engine):
         return text if ok else ""
 
     # -- running -----------------------------------------------------------------------
-    def _run(self, cmd: list[str], cwd: Path, timeout: float) -> _Run:
-        """Run PRISM in its own process group; on time-out kill the whole group.
-
-        PRISM's launcher is a shell script that starts a JVM; killing only the script
-        would leave the JVM running, hence the process group.
-        """
-        start = time.perf_counter()
-        try:
-            proc = subprocess.Popen(
-                cmd,
-                cwd=cwd,
-                stdout=subprocess.PIPE,
-                stderr=subprocess.STDOUT,
-                stdin=subprocess.DEVNULL,
-                text=True,
-                errors="replace",
-                start_new_session=True,
-            )
-        except OSError as exc:
-            raise EngineUnavailable(f"cannot start PRISM ({cmd[0]}): {exc}") from None
-        try:
-            out, _ = proc.communicate(timeout=timeout)
-        except subprocess.TimeoutExpired:
-            _kill_group(proc)
-            out, _ = proc.communicate()
-            raise EngineTimeout(
-                f"PRISM did not finish within {timeout:.3g} s and was stopped "
-                f"(command: {' '.join(cmd)})"
-            ) from None
-        except BaseException:
-            _kill_group(proc)
-            proc.communicate()
-            raise
-        return _Run(out or "", proc.returncode, time.perf_counter() - start)
-
     def _memory(self) -> str:
         """The Java heap: as given, else $PRISM_JAVAMAXMEM (PRISM's own), else 4g (PRISM's
         default of 1g is too little for the demo's seed encoding)."""
@@ -251,34 +198,8 @@ class PrismEngine(Engine):
             *self.extra_args,
         ]  # fmt: skip
 
-    def _check(self, run: _Run, model_file: Path) -> None:
-        """One line naming what went wrong and the model file; raises, or returns if fine."""
-        where = f"(model {model_file}; log {model_file.parent / 'prism.log'})"
-        out = run.output
-        errors = parse_errors(out)
-        timeouts = [e for e in errors if e.startswith("Timeout")]
-        if timeouts:  # "Timeout (after N seconds)." (progress lines may follow: dropped)
-            first = timeouts[0].split(").", 1)[0] + ")."
-            raise EngineTimeout(f"PRISM timed out: {first} {where}")
-        if "OutOfMemoryError" in out:
-            raise EngineError(
-                f"PRISM ran out of Java memory (-javamaxmem {self._memory()}; "
-                f"raise it with PRISM_JAVAMAXMEM, e.g. 8g, or use Storm) {where}"
-            )
-        if run.returncode == 127 or re.search(r"java: (command )?not found|/java: No such", out):
-            raise EngineUnavailable(
-                f"PRISM cannot start Java (install Java 17 or set PRISM_JAVA): "
-                f"{_last_line(out)} {where}"
-            )
-        if errors:
-            raise EngineError(f"PRISM error: {errors[0]}{_more(errors)} {where}")
-        if run.returncode != 0:
-            raise EngineError(
-                f"PRISM exited with status {run.returncode}: {_last_line(out)} {where}"
-            )
-
     def _go(self, cmd: list[str], model: PrismModel, workdir: Path, timeout: float,
-            log: str = "prism.log") -> _Run:  # fmt: skip
+            log: str = "prism.log") -> PrismRun:  # fmt: skip
         run = self._run(cmd, workdir, timeout)
         (workdir / log).write_text(run.output, encoding="utf-8")
         self._check(run, workdir / f"{model.name}.pm")
@@ -462,22 +383,6 @@ def _precision(value: PrismValue, method: str = "default") -> str:
     if method == "default":
         return note or "value iteration (PRISM's default, not sound)"
     return _METHOD_NAMES[method] + (f" ({note})" if note and note != "exact" else "")
-
-
-def _last_line(text: str) -> str:
-    lines = [ln.strip() for ln in text.splitlines() if ln.strip()]
-    return lines[-1][:200] if lines else "(no output)"
-
-
-def _more(errors: list[str]) -> str:
-    return f" (and {len(errors) - 1} more)" if len(errors) > 1 else ""
-
-
-def _kill_group(proc: subprocess.Popen[str]) -> None:
-    try:
-        os.killpg(proc.pid, signal.SIGKILL)
-    except (ProcessLookupError, PermissionError):
-        proc.kill()
 
 
 def _initial_and_goal(labels: Mapping[str, set[int]], model: PrismModel) -> tuple[int, set[int]]:

@@ -15,6 +15,10 @@ PRISM, strategies and explicit model files
 * Strategies: action lists `(v1,...)=action`; dot files of the induced model
   (`type=dot,reach=true,states=true`): nodes `i [label="i\n(v1,...)"]`, edges
   `i -> j [label="p:action"]`.
+
+Size: some 450 lines of one job, reading PRISM's text formats; each parser is short,
+shares the value and tuple readers (`_parse_number`, `_parse_tuple`) with the others
+and is tested on captured output, so they stay together rather than split by file type.
 """
 
 from __future__ import annotations

@@ -71,12 +71,16 @@ mask and rewrites only the boxes of objects added, moved or removed since (in pl
 the previous result's `space` is consumed).
 
 Time-outs are checked between phases (everything runs in-process).
+
+Size: some 450 lines, 80 of them this docstring. The certificate above is one argument
+over the corridor, full and unreachable routes and their fallbacks; the code stays
+beside the proof it carries out. The tools the routes share are in
+`storm_explicit_checks`.
 """
 
 from __future__ import annotations
 
 import math
-import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -86,8 +90,9 @@ import numpy as np
 
 from verifly.engines.base import Capabilities, Engine, EngineResult, ExplicitRoute, PrismModel, R
 from verifly.engines.storm import StormEngine, storm_capabilities
+from verifly.engines.storm_explicit_checks import _check, _environment, _Phases, potential_ok, tube
 from verifly.engines.storm_policy import POLICY_PRECISION, TIE_TOLERANCE, StormPolicyEngine
-from verifly.errors import EngineError, EngineTimeout, EngineUnavailable
+from verifly.errors import EngineError, EngineUnavailable
 from verifly.model.explicit import (
     EXIT_LABEL,
     GOAL_LABEL,
@@ -143,78 +148,6 @@ def free_space(world: World, previous: ExplicitResult | None = None) -> FreeSpac
             sl = tuple(slice(a, b + 1) for a, b in zip(lo, hi, strict=True))
             space.update(lo, blocked[sl])
     return space
-
-
-def tube(space: FreeSpace, path: list[int], within: np.ndarray, radius: int) -> np.ndarray:
-    """The points of `within` at most `radius` moves (inside `within`) from a path's points."""
-    mask = np.zeros(space.free.size, dtype=bool)
-    front = np.asarray(path, dtype=np.int64)
-    mask[front] = True
-    for _ in range(radius):
-        nb = (front[:, None] + space.offsets).reshape(-1)
-        nb = nb[within[nb] & ~mask[nb]]
-        mask[nb] = True
-        front = np.unique(nb)
-    return mask
-
-
-def potential_ok(space: FreeSpace, to_goal: np.ndarray, start: int, goal: int, d: int) -> bool:
-    """Whether phi = min(to_goal, d) (d where unknown) proves every path start->goal >= d.
-
-    Checks phi(goal) = 0, phi(start) = d and phi(x) <= phi(y) + 1 for every two free
-    neighbours x, y, with plain slices of the padded flat arrays (no BFS code involved).
-    """
-    phi = np.where(to_goal == UNREACHED, d, np.minimum(to_goal, d)).astype(np.int32)
-    if phi[goal] != 0 or phi[start] != d:
-        return False
-    free, n = space.free, space.free.size
-    for off in (int(o) for o in space.offsets if o > 0):
-        a, b = slice(0, n - off), slice(off, n)
-        both = free[a] & free[b]
-        diff = phi[a] - phi[b]
-        if np.any(both & ((diff > 1) | (diff < -1))):
-            return False
-    return True
-
-
-def _environment(precision: float) -> tuple[Any, str]:
-    import stormpy
-    import stormpy.environments as envs
-
-    env = envs.sound()
-    mm = env.solver().min_max()
-    mm.method = envs.MinMaxMethod.INTERVAL_ITERATION
-    mm.precision = stormpy.Rational(precision)
-    kind = "relative" if mm.relative_termination_criterion else "absolute"
-    return env, f"Storm interval iteration, soundness forced, precision {precision:g} {kind}"
-
-
-def _check(model: Any, formula: str, **kw: Any) -> Any:
-    import stormpy
-
-    try:
-        prop = stormpy.parse_properties(formula)[0]
-        return stormpy.model_checking(model, prop, **kw)
-    except RuntimeError as exc:
-        raise EngineError(f"Storm could not check {formula}: {str(exc).strip()}") from None
-
-
-class _Phases:
-    def __init__(self, timeout: float) -> None:
-        self.t0 = time.perf_counter()
-        self.last = self.t0
-        self.timeout = timeout
-        self.timings: dict[str, float] = {}
-
-    def done(self, name: str) -> None:
-        now = time.perf_counter()
-        self.timings[name] = self.timings.get(name, 0.0) + now - self.last
-        self.last = now
-        if now - self.t0 > self.timeout:
-            raise EngineTimeout(
-                f"explicit Storm route took {now - self.t0:.1f} s by the end of {name}, "
-                f"over the {self.timeout:g} s time-out (checked between phases)"
-            )
 
 
 class ExplicitStormEngine(Engine):

@@ -1,0 +1,90 @@
+"""What every explicit (numpy-built) Storm route shares: Storm's sound interval
+iteration and its checks, phase timing against the time-out, and two numpy pieces of
+the certificates (the tube around a path, the potential check of a lower bound).
+
+Split from `storm_explicit` so that the grid, mission and policy routes
+(`storm_explicit`, `storm_explicit_mission`, `storm_explicit_policy`) share them
+without one route's module carrying the others' tools.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import numpy as np
+
+from verifly.errors import EngineError, EngineTimeout
+from verifly.wavefront import UNREACHED, FreeSpace
+
+
+def tube(space: FreeSpace, path: list[int], within: np.ndarray, radius: int) -> np.ndarray:
+    """The points of `within` at most `radius` moves (inside `within`) from a path's points."""
+    mask = np.zeros(space.free.size, dtype=bool)
+    front = np.asarray(path, dtype=np.int64)
+    mask[front] = True
+    for _ in range(radius):
+        nb = (front[:, None] + space.offsets).reshape(-1)
+        nb = nb[within[nb] & ~mask[nb]]
+        mask[nb] = True
+        front = np.unique(nb)
+    return mask
+
+
+def potential_ok(space: FreeSpace, to_goal: np.ndarray, start: int, goal: int, d: int) -> bool:
+    """Whether phi = min(to_goal, d) (d where unknown) proves every path start->goal >= d.
+
+    Checks phi(goal) = 0, phi(start) = d and phi(x) <= phi(y) + 1 for every two free
+    neighbours x, y, with plain slices of the padded flat arrays (no BFS code involved).
+    """
+    phi = np.where(to_goal == UNREACHED, d, np.minimum(to_goal, d)).astype(np.int32)
+    if phi[goal] != 0 or phi[start] != d:
+        return False
+    free, n = space.free, space.free.size
+    for off in (int(o) for o in space.offsets if o > 0):
+        a, b = slice(0, n - off), slice(off, n)
+        both = free[a] & free[b]
+        diff = phi[a] - phi[b]
+        if np.any(both & ((diff > 1) | (diff < -1))):
+            return False
+    return True
+
+
+def _environment(precision: float) -> tuple[Any, str]:
+    import stormpy
+    import stormpy.environments as envs
+
+    env = envs.sound()
+    mm = env.solver().min_max()
+    mm.method = envs.MinMaxMethod.INTERVAL_ITERATION
+    mm.precision = stormpy.Rational(precision)
+    kind = "relative" if mm.relative_termination_criterion else "absolute"
+    return env, f"Storm interval iteration, soundness forced, precision {precision:g} {kind}"
+
+
+def _check(model: Any, formula: str, **kw: Any) -> Any:
+    import stormpy
+
+    try:
+        prop = stormpy.parse_properties(formula)[0]
+        return stormpy.model_checking(model, prop, **kw)
+    except RuntimeError as exc:
+        raise EngineError(f"Storm could not check {formula}: {str(exc).strip()}") from None
+
+
+class _Phases:
+    def __init__(self, timeout: float) -> None:
+        self.t0 = time.perf_counter()
+        self.last = self.t0
+        self.timeout = timeout
+        self.timings: dict[str, float] = {}
+
+    def done(self, name: str) -> None:
+        now = time.perf_counter()
+        self.timings[name] = self.timings.get(name, 0.0) + now - self.last
+        self.last = now
+        if now - self.t0 > self.timeout:
+            raise EngineTimeout(
+                f"explicit Storm route took {now - self.t0:.1f} s by the end of {name}, "
+                f"over the {self.timeout:g} s time-out (checked between phases)"
+            )
