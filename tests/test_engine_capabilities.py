@@ -88,6 +88,10 @@ def test_the_resolver_matches_the_mission_and_says_why_not(tmp_path: Path) -> No
     assert engine.name == "storm" and "default" in reason
     engine, reason = resolve_engine("storm", None, {}, needs=explicit)
     assert reason == "storm (from --engine)"
+    # Known drones with cost areas have no numpy-built model: bad input, whatever engine.
+    none = Needs("min_time_steps", explicit_route=None, encoding="explicit")
+    with pytest.raises(InputError, match="use the lean encoding"):
+        resolve_engine("storm", None, {}, needs=none)
     prism = PrismEngine(str(tmp_path / "no-prism"))
     why = prism.capabilities.why_not(explicit, prism.name)
     assert why is not None and "\n" not in why

@@ -1,6 +1,22 @@
-"""Model-checking engines behind one contract (`base`), picked by `resolve_engine`."""
+"""Model-checking engines behind one contract (`base`), each declaring what it solves
+(`Capabilities`), picked by `resolve_engine` for what a mission needs (`Needs`)."""
 
-from verifly.engines.base import Engine, EngineResult, PrismModel
-from verifly.engines.resolve import ENGINE_NAMES, make_engine, resolve_engine
+from verifly.engines.base import Capabilities, Engine, EngineResult, Needs, PrismModel
+from verifly.engines.resolve import (
+    ENGINE_NAMES,
+    make_engine,
+    mission_needs,
+    resolve_engine,
+)
 
-__all__ = ["ENGINE_NAMES", "Engine", "EngineResult", "PrismModel", "make_engine", "resolve_engine"]
+__all__ = [
+    "ENGINE_NAMES",
+    "Capabilities",
+    "Engine",
+    "EngineResult",
+    "Needs",
+    "PrismModel",
+    "make_engine",
+    "mission_needs",
+    "resolve_engine",
+]

@@ -110,6 +110,12 @@ def resolve_engine(
     not; with no choice, engines that do not fit are passed over).
     """
     env = os.environ if env is None else env
+    if needs is not None and needs.encoding == "explicit" and needs.explicit_route is None:
+        # No engine's matter: the mission has no numpy-built twin at all.
+        raise InputError(
+            f"the explicit encoding has no model for this mission ({needs.describe()}); "
+            "use the lean encoding"
+        )
     for choice, source in (
         (cli_choice, "--engine"),
         (scenario_choice, "scenario planning.engine"),
