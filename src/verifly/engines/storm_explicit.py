@@ -71,20 +71,28 @@ mask and rewrites only the boxes of objects added, moved or removed since (in pl
 the previous result's `space` is consumed).
 
 Time-outs are checked between phases (everything runs in-process).
+
+Size: some 450 lines, 80 of them this docstring. The certificate above is one argument
+over the corridor, full and unreachable routes and their fallbacks; the code stays
+beside the proof it carries out. The tools the routes share are in
+`storm_explicit_checks`.
 """
 
 from __future__ import annotations
 
 import math
-import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
 
-from verifly.engines.base import Engine, EngineResult, PrismModel
-from verifly.errors import EngineError, EngineTimeout, EngineUnavailable
+from verifly.engines.base import Capabilities, Engine, EngineResult, ExplicitRoute, PrismModel, R
+from verifly.engines.storm import StormEngine, storm_capabilities
+from verifly.engines.storm_explicit_checks import _check, _environment, _Phases, potential_ok, tube
+from verifly.engines.storm_policy import POLICY_PRECISION, TIE_TOLERANCE, StormPolicyEngine
+from verifly.errors import EngineError, EngineUnavailable
 from verifly.model.explicit import (
     EXIT_LABEL,
     GOAL_LABEL,
@@ -115,6 +123,10 @@ class ExplicitResult(EngineResult):
     world_key: tuple[Any, ...] = ()
 
 
+def _index(p: Any) -> Index3:
+    return (int(p[0]), int(p[1]), int(p[2]))
+
+
 def _world_key(world: World) -> tuple[Any, ...]:
     return (world.grid, world.box_safety_scaling, world.safety_margin)
 
@@ -138,78 +150,6 @@ def free_space(world: World, previous: ExplicitResult | None = None) -> FreeSpac
     return space
 
 
-def tube(space: FreeSpace, path: list[int], within: np.ndarray, radius: int) -> np.ndarray:
-    """The points of `within` at most `radius` moves (inside `within`) from a path's points."""
-    mask = np.zeros(space.free.size, dtype=bool)
-    front = np.asarray(path, dtype=np.int64)
-    mask[front] = True
-    for _ in range(radius):
-        nb = (front[:, None] + space.offsets).reshape(-1)
-        nb = nb[within[nb] & ~mask[nb]]
-        mask[nb] = True
-        front = np.unique(nb)
-    return mask
-
-
-def potential_ok(space: FreeSpace, to_goal: np.ndarray, start: int, goal: int, d: int) -> bool:
-    """Whether phi = min(to_goal, d) (d where unknown) proves every path start->goal >= d.
-
-    Checks phi(goal) = 0, phi(start) = d and phi(x) <= phi(y) + 1 for every two free
-    neighbours x, y, with plain slices of the padded flat arrays (no BFS code involved).
-    """
-    phi = np.where(to_goal == UNREACHED, d, np.minimum(to_goal, d)).astype(np.int32)
-    if phi[goal] != 0 or phi[start] != d:
-        return False
-    free, n = space.free, space.free.size
-    for off in (int(o) for o in space.offsets if o > 0):
-        a, b = slice(0, n - off), slice(off, n)
-        both = free[a] & free[b]
-        diff = phi[a] - phi[b]
-        if np.any(both & ((diff > 1) | (diff < -1))):
-            return False
-    return True
-
-
-def _environment(precision: float) -> tuple[Any, str]:
-    import stormpy
-    import stormpy.environments as envs
-
-    env = envs.sound()
-    mm = env.solver().min_max()
-    mm.method = envs.MinMaxMethod.INTERVAL_ITERATION
-    mm.precision = stormpy.Rational(precision)
-    kind = "relative" if mm.relative_termination_criterion else "absolute"
-    return env, f"Storm interval iteration, soundness forced, precision {precision:g} {kind}"
-
-
-def _check(model: Any, formula: str, **kw: Any) -> Any:
-    import stormpy
-
-    try:
-        prop = stormpy.parse_properties(formula)[0]
-        return stormpy.model_checking(model, prop, **kw)
-    except RuntimeError as exc:
-        raise EngineError(f"Storm could not check {formula}: {str(exc).strip()}") from None
-
-
-class _Phases:
-    def __init__(self, timeout: float) -> None:
-        self.t0 = time.perf_counter()
-        self.last = self.t0
-        self.timeout = timeout
-        self.timings: dict[str, float] = {}
-
-    def done(self, name: str) -> None:
-        now = time.perf_counter()
-        self.timings[name] = self.timings.get(name, 0.0) + now - self.last
-        self.last = now
-        if now - self.t0 > self.timeout:
-            raise EngineTimeout(
-                f"explicit Storm route took {now - self.t0:.1f} s by the end of {name}, "
-                f"over the {self.timeout:g} s time-out (checked between phases)"
-            )
-
-
 class ExplicitStormEngine(Engine):
     """Storm via stormpy on numpy-built models; see the module docstring for the certificate."""
 
@@ -224,6 +164,7 @@ class ExplicitStormEngine(Engine):
         storm_lower_budget: float = 2e7,
         corridor_cap: int = 20_000,
         tube_radius: int = 2,
+        tie: float = TIE_TOLERANCE,
     ) -> None:
         if method not in ("corridor", "full"):
             raise ValueError(f"method must be 'corridor' or 'full', not {method!r}")
@@ -235,6 +176,27 @@ class ExplicitStormEngine(Engine):
         self.storm_lower_budget = storm_lower_budget
         self.corridor_cap = corridor_cap
         self.tube_radius = tube_radius
+        self.tie = float(tie)  # for the policy routes (`storm_explicit_policy`)
+
+    @property
+    def capabilities(self) -> Capabilities:  # type: ignore[override]
+        return storm_capabilities(isolate=False)
+
+    def solve_explicit(
+        self,
+        model: PrismModel,
+        route: ExplicitRoute,
+        work: Callable[[ExplicitStormEngine], R],
+        *,
+        timeout: float,
+    ) -> R:
+        """`work` on this engine (its method, bounds and precision)."""
+        return work(self)
+
+    def solve_policy(self, model: PrismModel, *, workdir: Path, timeout: float) -> dict[str, Any]:
+        """The text route's policy, by Storm in this process (`StormPolicyEngine`)."""
+        policy = StormPolicyEngine(isolate=False, precision=POLICY_PRECISION, tie=self.tie)
+        return policy.solve_policy(model, workdir=workdir, timeout=timeout)
 
     def available(self) -> tuple[bool, str]:
         try:
@@ -255,8 +217,6 @@ class ExplicitStormEngine(Engine):
         if isinstance(world, World):
             start = model.meta.get("start")
             return self.solve_world(world, start, timeout=timeout)  # type: ignore[arg-type]
-        from verifly.engines.storm import StormEngine
-
         return StormEngine(isolate=False, precision=self.precision).solve(
             model, workdir=workdir, timeout=timeout
         )
@@ -279,24 +239,26 @@ class ExplicitStormEngine(Engine):
         if not ok:
             raise EngineUnavailable(why)
         ph = _Phases(timeout)
-        s = tuple(int(c) for c in (world.start_index if start is None else start))
-        g = tuple(int(c) for c in (world.goal_index if goal is None else goal))
+        s = _index(world.start_index if start is None else start)
+        g = _index(world.goal_index if goal is None else goal)
         for what, p in (("start", s), ("goal", g)):
-            if not world.grid.contains(p):  # type: ignore[arg-type]
+            if not world.grid.contains(p):
                 raise ValueError(f"{what} {p} is outside the grid {world.shape}")
         space = free_space(world, previous)
-        extra = dict(space=space, ranges=_ranges(world), world_key=_world_key(world))
+        extra: dict[str, Any] = dict(
+            space=space, ranges=_ranges(world), world_key=_world_key(world)
+        )
         ph.done("mask")
-        if not (space.is_free(s) and space.is_free(g)):  # type: ignore[arg-type]
+        if not (space.is_free(s) and space.is_free(g)):
             blocked = " and ".join(
                 w for w, p in (("start", s), ("goal", g)) if not space.is_free(p)
-            )  # type: ignore[arg-type]
+            )
             return ExplicitResult(self.name, math.inf, [], 0, 0, ph.timings,
                                   message=f"{blocked} inside an obstacle: nothing to check",
-                                  **extra)  # type: ignore[arg-type]  # fmt: skip
+                                  **extra)  # fmt: skip
         if self.method == "full":
-            return self._full(space, s, g, ph, extra)  # type: ignore[arg-type]
-        return self._corridor(space, s, g, ph, extra)  # type: ignore[arg-type]
+            return self._full(space, s, g, ph, extra)
+        return self._corridor(space, s, g, ph, extra)
 
     # -- the two routes ----------------------------------------------------------------
     def _corridor(
@@ -338,6 +300,7 @@ class ExplicitStormEngine(Engine):
             work = 6 * int(np.count_nonzero(ball_mask)) * d
             if lower == "auto":
                 lower = "storm" if work <= self.storm_lower_budget else "potential"
+        cert: dict[str, Any]
         if d == l1:
             cert = {
                 "lower_bound": d,
