@@ -84,7 +84,7 @@ def test_unreachable_goal_agrees_on_infinity() -> None:
         "x_0": 0, "y_0": 0, "z_0": 0, "x_max": 600, "y_max": 300, "z_max": 100,
         "start_x": 0, "start_y": 100, "start_z": 0,
         "goal_x": 500, "goal_y": 100, "goal_z": 0,
-        "objects": [{"name": "wall", "min": [250, -100, -100], "max": [300, 400, 200]}],
+        "objects": [{"name": "TemplateCube_wall", "min": [250, -100, -100], "max": [300, 400, 200]}],
     })  # fmt: skip
     assert not World.from_scenario(sc).blocked.all()
     xc = cross_check(sc, prism=False)

@@ -37,7 +37,6 @@ from typing import Any
 from verifly.engines.base import PrismModel
 from verifly.errors import EngineError, VeriflyError
 from verifly.scenario import Scenario
-from verifly.world import World
 
 PRECISION = 1e-6  # the sound method's relative precision (the engine's default)
 MAX_EXACT_DIGITS = 80  # longer fractions are reported by their float value only
@@ -75,10 +74,11 @@ class CrossCheck:
 
 def scenario_model(scenario: Scenario) -> PrismModel:
     """The model `verifly plan` would check for this scenario (from its start)."""
+    from verifly.controller.world_build import world_for
     from verifly.mission import MissionFeatures, build_mission_model
     from verifly.model import build_model
 
-    world = World.from_scenario(scenario)
+    world = world_for(scenario)  # the world plan and fly plan in
     features = MissionFeatures.from_scenario(scenario)
     if features.empty:
         return build_model(world, encoding="lean")

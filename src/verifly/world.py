@@ -33,11 +33,16 @@ and ``p + 1 >= ceil M + 1`` cannot both hold), so the segment is. A drone of rad
 
 from __future__ import annotations
 
+import hashlib
 import math
 from collections.abc import Iterator
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from verifly.scenario import Scenario
 
 Vec3 = tuple[float, float, float]
 Index3 = tuple[int, int, int]
@@ -174,21 +179,18 @@ class World:
 
     # -- construction -----------------------------------------------------------------
     @classmethod
-    def from_scenario(cls, scenario: object) -> World:
-        """Build the world a scenario describes, with all its objects."""
-        grid = Grid.from_bounds(
-            scenario.discretization_factor,
-            scenario.origin,
-            scenario.upper,  # type: ignore[attr-defined]
-        )
+    def from_scenario(cls, scenario: Scenario) -> World:
+        """The scenario's own objects as given, with its own margin: a planning fixture.
+
+        Not the world `verifly plan` and `verifly fly` plan in (no discovery filter, no
+        merging, no drone-radius margin, no ground): that is
+        `controller.world_build.world_for`.
+        """
+        grid = Grid.from_bounds(scenario.discretization_factor, scenario.origin, scenario.upper)
         world = cls(
-            grid,
-            scenario.start,  # type: ignore[attr-defined]
-            scenario.goal,  # type: ignore[attr-defined]
-            scenario.box_safety_scaling,  # type: ignore[attr-defined]
-            scenario.safety_margin,  # type: ignore[attr-defined]
+            grid, scenario.start, scenario.goal, scenario.box_safety_scaling, scenario.safety_margin
         )
-        for named in scenario.objects:  # type: ignore[attr-defined]
+        for named in scenario.objects:
             world.add_object(Box(named.min, named.max), name=named.name)
         return world
 
@@ -258,6 +260,17 @@ class World:
     def blocked(self) -> np.ndarray:
         """Boolean mask of blocked grid points, shape (W, D, H)."""
         return self._cover > 0
+
+    def fingerprint(self) -> str:
+        """A short hash of what a planner sees: grid, start and goal points, blocked mask.
+
+        Two worlds with the same fingerprint give every engine the same model, whatever
+        objects (names, ids, exact corners) blocked their points.
+        """
+        h = hashlib.sha256()
+        h.update(repr((self.grid, self.start_index, self.goal_index)).encode())
+        h.update(np.packbits(self.blocked).tobytes())
+        return h.hexdigest()[:16]
 
     def is_free(self, index: Index3) -> bool:
         return self.grid.contains(index) and self._cover[index] == 0

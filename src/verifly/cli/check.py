@@ -18,9 +18,9 @@ from typing import Any
 
 from verifly import scenarios
 from verifly.cli import options
+from verifly.controller.world_build import discover_world, world_summary
 from verifly.errors import ExitCode
 from verifly.scenario import load_scenario
-from verifly.world import World
 
 
 def add_parser(sub: Any) -> None:
@@ -44,7 +44,8 @@ def check_scenario(
 ) -> dict[str, Any]:
     """Validate a scenario and summarise what verifly would plan on."""
     scenario = load_scenario(scenarios.resolve(path), max_states=max_states)
-    world = World.from_scenario(scenario)
+    found = discover_world(scenario)  # the world `verifly plan` and `verifly fly` plan in
+    world = found.world
     free = int(world.grid.size - world.blocked.sum())
     summary: dict[str, Any] = {
         "scenario": scenario.source,
@@ -53,9 +54,10 @@ def check_scenario(
         "free_points": free,
         "start": list(world.start_index),
         "goal": list(world.goal_index),
-        "objects": world.object_count,
+        "objects": len(found.boxes),
         "events": len(scenario.events),
         "vehicles": [v.name for v in scenario.vehicles],
+        "world": world_summary(world),
     }
     if cross_check:
         from verifly.crosscheck import cross_check as run_cross_check

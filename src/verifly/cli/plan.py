@@ -18,14 +18,17 @@ import time
 from pathlib import Path
 from typing import Any
 
+from verifly.cli import options
 from verifly.cli.options import writable_folder
+from verifly.controller.client import client_factory
+from verifly.controller.discovery import SOURCES
+from verifly.controller.world_build import world_for, world_summary
 from verifly.engines.resolve import ENGINE_NAMES, resolve_engine
 from verifly.errors import ExitCode, InputError
 from verifly.mission import MissionFeatures, plan_mission, plan_summary
 from verifly.model import ENCODINGS
 from verifly.scenario import load_scenario
 from verifly.scenarios import resolve
-from verifly.world import World
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -47,6 +50,18 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
         "for Storm on plain worlds, lean otherwise)",
     )
     p.add_argument("--out", type=Path, metavar="DIR", help="run folder (default runs/plan-TIME)")
+    p.add_argument(
+        "--airsim",
+        type=options.address,
+        metavar="HOST:PORT",
+        help="read the obstacles from a running AirSim or `verifly sim`, as `verifly fly "
+        "--airsim` does (default: the built-in simulator's scene of the scenario)",
+    )
+    p.add_argument(
+        "--discovery",
+        choices=SOURCES,
+        help="where obstacles come from (default: the scenario's fly.discovery)",
+    )
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     p.set_defaults(run=run)
     return p
@@ -126,8 +141,14 @@ def run(args: argparse.Namespace) -> int:
         args.engine, settings.engine, prism_path=args.prism or settings.prism_path
     )
     encoding = args.encoding or settings.encoding
-    world = World.from_scenario(scenario)
     folder = run_folder(args.out)
+    # The world `verifly fly` plans its first path in (controller.world_build).
+    if args.airsim is None:
+        world = world_for(scenario, args.discovery, out_dir=folder)
+    else:
+        with client_factory(*args.airsim, rpc_timeout=scenario.fly.rpc_timeout)() as client:
+            client.ping()
+            world = world_for(scenario, args.discovery, client=client, out_dir=folder)
     plan = plan_mission(
         world,
         MissionFeatures.from_scenario(scenario),
@@ -139,6 +160,7 @@ def run(args: argparse.Namespace) -> int:
     d = plan.to_dict()
     d.update(plan_summary(plan))
     d.update(scenario=scenario.name, out=str(folder), engine_reason=reason)
+    d.update(world=world_summary(world))
     (folder / "plan.json").write_text(json.dumps(d, indent=2) + "\n", encoding="utf-8")
     if args.json:
         sys.stdout.write(json.dumps(d) + "\n")

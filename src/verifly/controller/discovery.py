@@ -278,11 +278,15 @@ class SceneSource:
         self.cube_size_cm = cube_size_cm
         self.skipped: list[str] = []  # names whose pose stayed NaN on the last read
 
+    def matches(self, name: str) -> bool:
+        """Whether an object of this name is an obstacle (`fly.object_pattern`)."""
+        return self._regex.fullmatch(name) is not None
+
     def raw(self, client: AirSimClient) -> dict[str, Box]:
         out: dict[str, Box] = {}
         self.skipped = []
         for name in client.list_objects(self.pattern):
-            if not self._regex.fullmatch(name):
+            if not self.matches(name):
                 continue  # real AirSim's regex semantics differ a little; be strict here
             got = client.object_box(name)
             if got is None:

@@ -37,16 +37,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from verifly.controller.client import NS, ClientFactory, to_ns
-from verifly.controller.discovery import (
-    GROUND_NAME,
-    SceneSource,
-    VoxelSource,
-    file_boxes,
-    ground_box,
-    mission_margin,
-    mission_world,
-    populate,
-)
+from verifly.controller.discovery import mission_margin, mission_world
 from verifly.controller.failsafe import Failsafe
 from verifly.controller.flight import flight_figures
 from verifly.controller.loops import (
@@ -69,6 +60,7 @@ from verifly.controller.report import (
 from verifly.controller.state import Event, EventLog, MissionClock, MissionState
 from verifly.controller.timing import Gusts, default_step_duration, gusty_factory
 from verifly.controller.traffic import Traffic
+from verifly.controller.world_build import discover_world, world_summary
 from verifly.errors import ExitCode, VeriflyError
 from verifly.mission import MissionFeatures, plan_mission
 from verifly.objectfile import write_object_file
@@ -169,26 +161,6 @@ class MissionResult:
         return asdict(self)
 
 
-def _discover(
-    scenario: Scenario, source_name: str, client: Any, out_dir: Path, voxel_res: float | None
-) -> tuple[Any, dict[str, Any], dict[str, Any]]:
-    """(watcher source, initial boxes for the world, the source's first reading)."""
-    if source_name == "scene":
-        src: Any = SceneSource(scenario)
-        boxes = src.read(client)
-        return src, boxes, boxes
-    if source_name == "voxel":
-        src = VoxelSource(scenario, out_dir / "voxels.binvox", voxel_res)
-        boxes = src.read(client)
-        return src, boxes, boxes
-    if source_name == "file":
-        # The file describes the static world; the scene is still watched for changes,
-        # counted from its first reading (those objects are what the file stands for).
-        src = SceneSource(scenario)
-        return src, file_boxes(scenario), src.read(client)
-    raise VeriflyError(f"unknown discovery source {source_name!r} (scene, voxel or file)")
-
-
 def step_duration(scenario: Scenario, opts: MissionOptions, velocity: float) -> float:
     """The option, else the scenario's `[fly] step_duration`, else one grid move's time."""
     if opts.step_duration is not None:
@@ -260,14 +232,15 @@ def run_mission(
             margin_cm=mission_margin(scenario),
             discovery=source_name,
         )
-        source, boxes, first_reading = _discover(scenario, source_name, client, out, opts.voxel_res)
+        found = discover_world(  # the one world construction `verifly plan` uses too
+            scenario, source_name, client=client, out_dir=out, voxel_res=opts.voxel_res,
+            ground=opts.ground,
+        )  # fmt: skip
         with state.cond:
-            ids = populate(state.world, boxes)
-            ground = ground_box(scenario) if opts.ground else None
-            if ground is not None:
-                state.world.add_object(ground, name=GROUND_NAME)
+            state.world = found.world
             state.world_version = state.checked_version = state.world.version
-        if ground is not None:
+        source, boxes, ids = found.watcher, found.boxes, found.ids
+        if found.ground is not None:
             state.emit(
                 "ground",
                 below_z=state.world.grid.nearest_index(scenario.start)[2],
@@ -278,7 +251,8 @@ def run_mission(
             source=source_name,
             count=len(boxes),
             objects=[{"name": n, "min": list(b.min), "max": list(b.max)} for n, b in boxes.items()],
-            skipped=list(getattr(source, "skipped", [])),
+            skipped=found.skipped,
+            world=world_summary(state.world),
         )
         if opts.write_objects is not None:
             written = write_object_file(opts.write_objects, boxes.values())
@@ -298,7 +272,7 @@ def run_mission(
             encoding=scenario.planning.encoding,
             collision_stamp=tel.collision_stamp,
             source=source,
-            known=dict(first_reading),
+            known=found.first_reading,
             ids=ids,
             takeoff=opts.takeoff,
         )
@@ -541,7 +515,13 @@ def _report(
             state.world.grid_to_ned, min(ctx.velocity, scenario.sim.max_speed),
             ctx.max_acceleration,
         )  # fmt: skip
-        result = replace(result, **speed)
+        result = replace(
+            result,
+            mission_time_s=speed["mission_time_s"],
+            average_speed=speed["average_speed"],
+            min_time_bound_s=speed["min_time_bound_s"],
+            time_ratio=speed["time_ratio"],
+        )
     if opts.figure:
         try:
             outcome = {"goal": "goal reached", "collision": "COLLISION"}.get(reason, reason)

@@ -132,11 +132,11 @@ def run_task(task: Task) -> dict[str, Any]:
 
 
 def _plan(task: Task, sc: Any, engine: Any, folder: Path, row: dict[str, Any]) -> None:
+    from verifly.controller.world_build import world_for
     from verifly.mission import MissionFeatures, plan_mission
-    from verifly.world import World
 
     plan = plan_mission(
-        World.from_scenario(sc),
+        world_for(sc, out_dir=folder),  # the world the flight would plan in
         MissionFeatures.from_scenario(sc),
         engine=engine,
         encoding=sc.planning.encoding,
