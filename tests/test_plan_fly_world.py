@@ -16,6 +16,7 @@ model text the engine was given.
 from __future__ import annotations
 
 import json
+import socket
 from pathlib import Path
 from typing import Any
 
@@ -23,9 +24,13 @@ import pytest
 
 from verifly.cli.fly import fly
 from verifly.cli.main import build_parser, main
+from verifly.controller.client import client_factory
 from verifly.controller.state import Event, MissionState
+from verifly.controller.world_build import discover_world
 from verifly.errors import VeriflyError
+from verifly.scenario import load_scenario
 from verifly.scenarios import bundled_names
+from verifly.sim import Scene, Simulator
 
 LAMP = Path(__file__).parent / "data" / "close_boxes_lamp.toml"
 SCENARIOS = [*bundled_names(), str(LAMP)]
@@ -52,9 +57,9 @@ class FirstPlanSeen(VeriflyError):
     """Ends the flight once its first plan is recorded."""
 
 
-def first_flight_plan(name: str, out: Path) -> list[dict[str, Any]]:
+def first_flight_plan(name: str, out: Path, *flags: str) -> list[dict[str, Any]]:
     """The events of `verifly fly NAME` up to and including its first plan."""
-    args = build_parser().parse_args(["fly", name, "--out", str(out), "--json"])
+    args = build_parser().parse_args(["fly", name, "--out", str(out), "--json", *flags])
 
     def stop_after_plan(e: Event, state: MissionState) -> None:
         if e.kind == "plan":
@@ -71,15 +76,14 @@ def model_text(path: str | None) -> str | None:
     return Path(path).read_text(encoding="utf-8") if path else None
 
 
-@pytest.mark.parametrize("name", SCENARIOS, ids=lambda s: Path(s).stem)
-def test_plan_shows_the_first_plan_fly_flies(
-    name: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
-) -> None:
-    code = main(["plan", name, "--json", "--out", str(tmp_path / "plan")])
+def plan_json(capsys: pytest.CaptureFixture[str], name: str, out: Path, *flags: str) -> Any:
+    code = main(["plan", name, "--json", "--out", str(out), *flags])
     planned = json.loads(capsys.readouterr().out)
     assert code == (0 if planned["reachable"] else 3)
+    return planned
 
-    events = first_flight_plan(name, tmp_path / "fly")
+
+def assert_same_first_plan(planned: dict[str, Any], events: list[dict[str, Any]]) -> None:
     flown = events[-1]
     discovered = next(e for e in events if e["kind"] == "discovered")
 
@@ -90,6 +94,73 @@ def test_plan_shows_the_first_plan_fly_flies(
     assert {k: planned[k] for k in compared} == {k: flown[k] for k in compared}
     assert model_text(planned["model_file"]) == model_text(flown["model_file"])
     assert planned["world"] == discovered["world"]
+
+
+@pytest.mark.parametrize("name", SCENARIOS, ids=lambda s: Path(s).stem)
+def test_plan_shows_the_first_plan_fly_flies(
+    name: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    planned = plan_json(capsys, name, tmp_path / "plan")
+    assert_same_first_plan(planned, first_flight_plan(name, tmp_path / "fly"))
+
+
+def test_voxel_discovery_plans_as_fly_does(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Voxels know no names: the lamp is an obstacle, and plan reads the same grid."""
+    planned = plan_json(capsys, str(LAMP), tmp_path / "plan", "--discovery", "voxel")
+    assert (tmp_path / "plan" / "voxels.binvox").is_file()
+    events = first_flight_plan(str(LAMP), tmp_path / "fly", "--discovery", "voxel")
+    assert_same_first_plan(planned, events)
+    scene = plan_json(capsys, str(LAMP), tmp_path / "scene")
+    assert planned["world"]["blocked"] > scene["world"]["blocked"]  # the lamp
+
+
+def test_plan_airsim_reads_the_running_simulator(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """`plan --airsim` plans in the scene it connects to, as `fly --airsim` does.
+
+    The running simulator's scene is not the scenario's: its lamp is named like a cube,
+    so there it is an obstacle; `plan` without `--airsim` does not see it.
+    """
+    text = LAMP.read_text(encoding="utf-8").replace('"Lamp_1"', '"Cube_lamp"')
+    other = tmp_path / "other.toml"
+    other.write_text(text, encoding="utf-8")
+    with Simulator(Scene.from_scenario(load_scenario(other)), port=0) as sim:
+        address = f"127.0.0.1:{sim.port}"
+        planned = plan_json(capsys, str(LAMP), tmp_path / "plan", "--airsim", address)
+        events = first_flight_plan(str(LAMP), tmp_path / "fly", "--airsim", address)
+    assert_same_first_plan(planned, events)
+    assert any("Cube_lamp" in n for n in planned["world"]["objects"])  # merged with a, b
+    built_in = plan_json(capsys, str(LAMP), tmp_path / "built-in")
+    assert built_in["world"]["fingerprint"] != planned["world"]["fingerprint"]
+    assert built_in["world"]["blocked"] < planned["world"]["blocked"]
+
+
+@pytest.mark.parametrize("source", ["scene", "voxel"])
+def test_built_in_scene_reads_what_the_simulator_serves(source: str, tmp_path: Path) -> None:
+    """The in-process scene `plan` reads gives the boxes fly reads over loopback, to the bit."""
+    sc = load_scenario(LAMP)
+    sim = Simulator(Scene.from_scenario(sc), port=0, out_dir=tmp_path / "sim")
+    with sim, client_factory("127.0.0.1", sim.port)() as client:
+        served = discover_world(sc, source, client=client, out_dir=tmp_path / "sim")
+    local = discover_world(sc, source, out_dir=tmp_path / "local")
+    assert local.boxes == served.boxes and local.first_reading == served.first_reading
+    assert local.boxes  # something was read
+    assert local.world.fingerprint() == served.world.fingerprint()
+
+
+def test_plan_airsim_nobody_listening_is_exit_5(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    with socket.socket() as s:  # a port nobody listens on
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    code = main(["plan", "demo", "--airsim", f"127.0.0.1:{port}", "--out", str(tmp_path)])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 5
+    assert len(err) == 1 and err[0].startswith("verifly plan: error:"), err
 
 
 def test_the_lamp_case_plans_over_the_merged_wall(

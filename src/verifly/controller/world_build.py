@@ -155,7 +155,7 @@ def discover_world(
             watcher = SceneSource(scenario)
             boxes = first = watcher.read(client)
             left_out = [o.name for o in scenario.objects if not watcher.matches(o.name)]
-            if left_out:
+            if left_out and isinstance(client, BuiltInScene):  # the scene is the scenario's
                 log.warning(
                     "%s: scenario object(s) %s do not match fly.object_pattern %r: "
                     "scene discovery does not see them as obstacles",
