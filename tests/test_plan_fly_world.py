@@ -102,6 +102,10 @@ def test_plan_shows_the_first_plan_fly_flies(
 ) -> None:
     planned = plan_json(capsys, name, tmp_path / "plan")
     assert_same_first_plan(planned, first_flight_plan(name, tmp_path / "fly"))
+    assert main(["check", name, "--json"]) == 0
+    checked = json.loads(capsys.readouterr().out)
+    assert checked["world"] == planned["world"]
+    assert checked["free_points"] == checked["grid_points"] - planned["world"]["blocked"]
 
 
 def test_voxel_discovery_plans_as_fly_does(
