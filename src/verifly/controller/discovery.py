@@ -23,7 +23,8 @@ Inflation is the World's job (`box_safety_scaling`, then a constant margin), and
 controller's world adds whatever margin the grid's own clearance lacks to cover the drone's
 radius (`mission_margin`). Boxes
 written out with `--write-objects` are the raw ones, so reading that file back with the
-same scenario gives the same world.
+same scenario gives the same world. `world_build.discover_world` puts these pieces
+together (source, world, ground) for `plan`, `check`, sweeps and `fly` alike.
 """
 
 from __future__ import annotations
