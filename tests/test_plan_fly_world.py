@@ -108,13 +108,14 @@ def test_plan_shows_the_first_plan_fly_flies(
     assert checked["free_points"] == checked["grid_points"] - planned["world"]["blocked"]
 
 
-def test_voxel_discovery_plans_as_fly_does(
-    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+@pytest.mark.parametrize("source", ["voxel", "file"])
+def test_other_sources_plan_as_fly_does(
+    source: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    """Voxels know no names: the lamp is an obstacle, and plan reads the same grid."""
-    planned = plan_json(capsys, str(LAMP), tmp_path / "plan", "--discovery", "voxel")
-    assert (tmp_path / "plan" / "voxels.binvox").is_file()
-    events = first_flight_plan(str(LAMP), tmp_path / "fly", "--discovery", "voxel")
+    """Voxels and the object file know no name filter: the lamp is an obstacle."""
+    planned = plan_json(capsys, str(LAMP), tmp_path / "plan", "--discovery", source)
+    assert (tmp_path / "plan" / "voxels.binvox").is_file() == (source == "voxel")
+    events = first_flight_plan(str(LAMP), tmp_path / "fly", "--discovery", source)
     assert_same_first_plan(planned, events)
     scene = plan_json(capsys, str(LAMP), tmp_path / "scene")
     assert planned["world"]["blocked"] > scene["world"]["blocked"]  # the lamp
