@@ -84,6 +84,12 @@ def run_mission_case(spec: str, method: str, repeat: int, limit: float) -> dict[
         "phases": {k: round(float(v), 5) for k, v in plan.timings.items()},
         "message": plan.message,
     }
+    # How far the flown policy falls below Pmax, and what the plan promises (issue 13).
+    if hasattr(plan, "to_dict") and getattr(plan, "pmax", None) is not None:
+        d = plan.to_dict()
+        for key in ("pmax_shortfall", "pmax_precision"):
+            if d.get(key) is not None:
+                out[key] = float(d[key])
     for key in ("time_steps", "battery_left", "probability", "pmax", "expected_moves"):
         v = getattr(plan, key, None)
         if v is not None:

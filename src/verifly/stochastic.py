@@ -132,6 +132,8 @@ class PolicyPlan:
             "pmax_shortfall": self.extra.get(
                 "pmax_shortfall", max(0.0, self.pmax - self.probability)
             ),
+            # What the policy promises: pmax_shortfall <= pmax_precision (policy_ties).
+            "pmax_precision": self.extra.get("pmax_precision"),
         }
 
 
@@ -329,6 +331,8 @@ def plan_stochastic(
             "kept_choices": out["kept_choices"],
             "tie": out.get("tie", 0.0),
             "rmin": out.get("rmin"),
+            "objective": out.get("objective", OBJECTIVE),
+            "pmax_precision": out.get("pmax_precision"),
         },
         **common,
     )
@@ -410,6 +414,7 @@ def _plan_explicit(
     precision = (
         f"{out['precision']}; {bound}; the policy's own probability {probability:.12g} "
         f"(its chain, sound), so it falls short of Pmax by at most {shortfall:.3g}"
+        f" (promised: at most {float(out.get('pmax_precision') or 0.0):.3g})"
     )
     path = tuple(out["run"]) if out["run_reaches_goal"] else ()
     return PolicyPlan(
@@ -431,8 +436,9 @@ def _plan_explicit(
             "kept_choices": out["kept_choices"],
             "tie": out["tie"],
             "rmin": out["rmin"],
-            "objective": OBJECTIVE,
+            "objective": out.get("objective", OBJECTIVE),
             "pmax_shortfall": shortfall,
+            "pmax_precision": out.get("pmax_precision"),
             "scope": out["scope"],
         },
         **common,

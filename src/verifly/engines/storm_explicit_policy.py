@@ -16,12 +16,16 @@ What is computed (`solve_wind`), for the wind MDP M of `verifly.model.explicit_w
    and Storm's ``R{"moves"}min=? [ F "stop" ]`` on that sub-MDP (`stop`: goal, crash,
    out, or v = 0). The policy is greedy on Storm's Rmin values (numpy, one pass over
    the sub-MDP's choices): with every move costing 1 and the values within far less
-   than 1 of the optimum, a greedy choice cannot close a loop that never stops.
+   than 1 of the optimum, a greedy choice cannot close a loop that never stops. If
+   the policy falls more than `promise` (`pmax_precision`) below hi, the tie becomes
+   absolute and ten times smaller a pass until it does not
+   (`verifly.engines.policy_ties`: why a tie at all, and why not a smaller promise).
 3. **The policy as evaluated.** Its induced chain goes back to Storm (sound):
    ``P=? [ F "goal" ]`` and ``R=? [ F "stop" ]`` are the `probability` and
    `expected_moves` reported. The shortfall from Pmax is at most `hi - probability`
    (reported as `pmax_shortfall`): the tie tolerance, the bracket and Storm's
-   precision together, as evaluated rather than assumed.
+   precision together, as evaluated rather than assumed; at most `pmax_precision`
+   unless even the finest tie could not keep it (then said so in `pmax_shortfall`).
 
 No step walks the model per state in Python: the policy's reachable states, their
 moves and the likeliest run (the most probable branch at every step) are numpy.
@@ -34,6 +38,7 @@ from typing import Any
 
 import numpy as np
 
+from verifly.engines.policy_ties import OBJECTIVE, PMAX_PRECISION, attain, tie_schedule
 from verifly.engines.storm_explicit import _check, _environment, _Phases, tube
 from verifly.model.explicit_sparse import (
     SparseMdp,
@@ -156,6 +161,7 @@ def solve_region(
     precision: float = 1e-10,
     choose_precision: float = CHOOSE_PRECISION,
     tie: float = 1e-6,
+    promise: float = PMAX_PRECISION,
     gap: float = DEFAULT_GAP,
     radius: int = DEFAULT_RADIUS,
     timeout: float = 120.0,
@@ -169,7 +175,8 @@ def solve_region(
     sf, gf = space.flat(start), space.flat(goal)
     env, desc = _environment(precision)
     coarse = _fast_environment(choose_precision)
-    common = dict(tie=float(tie), precision=desc)
+    common = dict(tie=float(tie), precision=desc, pmax_precision=float(promise),
+                  objective=OBJECTIVE)  # fmt: skip
     dg = bfs(space, gf, stop=sf)
     if dg[sf] == UNREACHED:
         ph.done("bfs")
@@ -204,7 +211,7 @@ def solve_region(
         if whole or hi - float(v[mdp.init]) <= gap:  # the region holds what matters
             break
         r = r * 2 if r is not None and r * 2 < 3 * max(space.shape) else None
-    pol = _policy(mdp, v, tie, choose_precision, coarse, env)
+    pol = _policy(mdp, v, hi, tie, promise, choose_precision, coarse, env)
     ph.done("expected_moves")
     p_pol, e_pol = pol["probability"], pol["expected_moves"]
     shortfall = max(0.0, hi - p_pol)
@@ -251,30 +258,46 @@ def solve_region(
         kept_choices=pol["kept"],
         timings=ph.timings,
         scope=scope,
-        **{**common, "precision": desc},
+        **{**common, "precision": desc, "tie": pol["tie"], "tie_kind": pol["tie_kind"]},
     )
 
 
 def _policy(
-    mdp: SparseMdp, v: np.ndarray, tie: float, choose_precision: float, coarse: Any, env: Any
+    mdp: SparseMdp,
+    v: np.ndarray,
+    hi: float,
+    tie: float,
+    promise: float,
+    choose_precision: float,
+    coarse: Any,
+    env: Any,
 ) -> dict[str, Any]:
-    """The lexicographic policy on `mdp` from Pmax values `v`, and its own values (env)."""
+    """The lexicographic policy on `mdp` from Pmax values `v`, and its own values (env).
+
+    Tie passes (`tie_schedule`, `attain`): the relative `tie` first, then absolute ties
+    ten times smaller each, until the policy's own sound probability is within `promise`
+    of `hi` (an upper bound on Pmax). Each pass keeps the choices within the tie of v(s)
+    (and the best one), takes Storm's Rmin over them and the greedy choice on it.
+    """
     q = one_step(mdp, v)
     owner = mdp.state_of_choice()
     vs = v[owner]
     counts = np.diff(mdp.choice_start)
     qmax = np.maximum.reduceat(q, mdp.choice_start[:-1])
-    tol = max(tie, 4.0 * choose_precision) * vs
-    keep = (q >= vs - tol) | (q >= qmax[owner]) | (counts[owner] == 1)
     stop = mdp.mask(GOAL) | mdp.mask(CRASH) | mdp.mask(OUT) | (v == 0.0)
     labels = dict(mdp.labels, **{STOP: np.flatnonzero(stop)})
-    sub = restrict(mdp, keep, labels)
-    rvals = _values(sparse_to_storm(sub), f'R{{"moves"}}min=? [ F "{STOP}" ]', coarse)
-    chosen = _greedy(sub, rvals)
-    chain = induced(sub, chosen, labels)
-    cmodel = sparse_to_storm(chain)
-    p_pol = float(_values(cmodel, f'Pmax=? [ F "{GOAL}" ]', env)[mdp.init])
-    e_pol = float(_values(cmodel, f'R{{"moves"}}max=? [ F "{STOP}" ]', env)[mdp.init])
-    return dict(sub=sub, chain=chain, chosen=chosen, stop=stop, kept=int(keep.sum()),
-                rmin=float(rvals[mdp.init]), probability=p_pol,
-                expected_moves=e_pol if math.isfinite(e_pol) else math.inf)  # fmt: skip
+
+    def one_pass(tol: np.ndarray) -> dict[str, Any]:
+        keep = (q >= vs - tol[owner]) | (q >= qmax[owner]) | (counts[owner] == 1)
+        sub = restrict(mdp, keep, labels)
+        rvals = _values(sparse_to_storm(sub), f'R{{"moves"}}min=? [ F "{STOP}" ]', coarse)
+        chosen = _greedy(sub, rvals)
+        chain = induced(sub, chosen, labels)
+        cmodel = sparse_to_storm(chain)
+        p_pol = float(_values(cmodel, f'Pmax=? [ F "{GOAL}" ]', env)[mdp.init])
+        return dict(sub=sub, chain=chain, cmodel=cmodel, chosen=chosen, kept=int(keep.sum()),
+                    rmin=float(rvals[mdp.init]), probability=p_pol)  # fmt: skip
+
+    best = attain(tie_schedule(v, tie, 4.0 * choose_precision), one_pass, hi, promise)
+    e_pol = float(_values(best["cmodel"], f'R{{"moves"}}max=? [ F "{STOP}" ]', env)[mdp.init])
+    return dict(best, stop=stop, expected_moves=e_pol if math.isfinite(e_pol) else math.inf)
