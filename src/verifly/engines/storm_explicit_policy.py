@@ -197,21 +197,26 @@ def solve_region(
         ph.done("build")
         model = sparse_to_storm(mdp)
         ph.done("load")
-        # Values to choose by (plain value iteration: they only pick choices) and the
-        # sound upper bound.
-        v = _values(model, f'Pmax=? [ F "{GOAL}" ]', coarse)
-        target = f'"{GOAL}"' if whole else f'("{GOAL}" | "{OUT}")'
-        # On a whole big model the sound bound converges too slowly (a drone that keeps
-        # correcting loses probability very slowly), so it is checked coarser there.
-        bound_env = env
-        if whole and mdp.states > WHOLE_FINE_STATES:
-            bound_env, desc = _environment(WHOLE_PRECISION)
-        hi = float(_values(model, f"Pmax=? [ F {target} ]", bound_env)[mdp.init])
+        if whole and mdp.states <= WHOLE_FINE_STATES:
+            # Storm's sound Pmax both bounds and chooses: one check, not two.
+            v = _values(model, f'Pmax=? [ F "{GOAL}" ]', env)
+            v_error, hi = precision, float(v[mdp.init])
+        else:
+            # Values to choose by (plain value iteration: they only pick choices) and
+            # the sound upper bound. On a whole big model it converges too slowly (a
+            # drone that keeps correcting loses probability very slowly), so it is
+            # checked coarser there.
+            v = _values(model, f'Pmax=? [ F "{GOAL}" ]', coarse)
+            v_error, bound_env = choose_precision, env
+            if whole:
+                bound_env, desc = _environment(WHOLE_PRECISION)
+            target = f'"{GOAL}"' if whole else f'("{GOAL}" | "{OUT}")'
+            hi = float(_values(model, f"Pmax=? [ F {target} ]", bound_env)[mdp.init])
         ph.done("check")
         if whole or hi - float(v[mdp.init]) <= gap:  # the region holds what matters
             break
         r = r * 2 if r is not None and r * 2 < 3 * max(space.shape) else None
-    pol = _policy(mdp, v, hi, tie, promise, choose_precision, coarse, env)
+    pol = _policy(mdp, v, hi, tie, promise, v_error, coarse, env)
     ph.done("expected_moves")
     p_pol, e_pol = pol["probability"], pol["expected_moves"]
     shortfall = max(0.0, hi - p_pol)
@@ -268,11 +273,12 @@ def _policy(
     hi: float,
     tie: float,
     promise: float,
-    choose_precision: float,
+    v_error: float,
     coarse: Any,
     env: Any,
 ) -> dict[str, Any]:
-    """The lexicographic policy on `mdp` from Pmax values `v`, and its own values (env).
+    """The lexicographic policy on `mdp` from Pmax values `v` (within `v_error`, relative,
+    of the truth), and its own values (env).
 
     Tie passes (`tie_schedule`, `attain`): the relative `tie` first, then absolute ties
     ten times smaller each, until the policy's own sound probability is within `promise`
@@ -298,6 +304,6 @@ def _policy(
         return dict(sub=sub, chain=chain, cmodel=cmodel, chosen=chosen, kept=int(keep.sum()),
                     rmin=float(rvals[mdp.init]), probability=p_pol)  # fmt: skip
 
-    best = attain(tie_schedule(v, tie, 4.0 * choose_precision), one_pass, hi, promise)
+    best = attain(tie_schedule(v, tie, 4.0 * v_error), one_pass, hi, promise)
     e_pol = float(_values(best["cmodel"], f'R{{"moves"}}max=? [ F "{STOP}" ]', env)[mdp.init])
     return dict(best, stop=stop, expected_moves=e_pol if math.isfinite(e_pol) else math.inf)
