@@ -39,6 +39,7 @@ from pathlib import Path
 from typing import Any
 
 from verifly.engines.base import Engine, PrismModel
+from verifly.engines.policy_ties import PMAX_PRECISION
 from verifly.engines.storm import StormEngine
 from verifly.engines.storm_policy import POLICY_PRECISION, TIE_TOLERANCE, StormPolicyEngine
 from verifly.errors import EngineUnavailable, InputError
@@ -383,6 +384,7 @@ def _plan_explicit(
             message=f"{' and '.join(blocked)} inside an obstacle: nothing to check", **common,
         )  # fmt: skip
     tie = float(getattr(engine, "tie", TIE_TOLERANCE))
+    promise = float(getattr(engine, "pmax_precision", PMAX_PRECISION))
     space = FreeSpace.from_blocked(world.blocked)
     left = max(1e-3, timeout - generate)
     if kind == "wind":
@@ -390,14 +392,14 @@ def _plan_explicit(
         out = solve_wind(
             space, s, goal, success=w.success,  # type: ignore[arg-type]
             drift=w.drift, direction=tuple(w.direction) if w.direction is not None else None,
-            tie=tie, timeout=left,
+            tie=tie, promise=promise, timeout=left,
         )  # fmt: skip
     else:
         assert drone is not None
         chain = drone_chain(route, (~world.blocked).tolist(), world.shape, drone.p_advance,
                             drone.p_hover, drone.p_drift)  # fmt: skip
         out = solve_prob_drone(space, s, goal, chain=chain, safety=drone.safety_distance,  # type: ignore[arg-type]
-                               tie=tie, timeout=left)  # fmt: skip
+                               tie=tie, promise=promise, timeout=left)  # fmt: skip
     probability = float(out["probability"])
     reachable = probability > 0.0
     timings = {k: float(v) for k, v in out["timings"].items()}

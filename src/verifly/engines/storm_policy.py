@@ -52,6 +52,7 @@ from typing import Any
 import numpy as np
 
 from verifly.engines.base import PrismModel
+from verifly.engines.policy_ties import OBJECTIVE, PMAX_PRECISION, attain, tie_schedule
 from verifly.engines.storm import (
     DEFAULT_PRECISION,
     StormEngine,
@@ -119,6 +120,7 @@ def solve_policy_file(
     *,
     precision: float = DEFAULT_PRECISION,
     tie: float = TIE_TOLERANCE,
+    promise: float = PMAX_PRECISION,
     progress: Any = None,
 ) -> dict[str, Any]:
     """The lexicographic policy of a PRISM file (see the module doc); plain data out."""
@@ -158,55 +160,31 @@ def solve_policy_file(
     group, q = _one_step_values(model, vv)
     counts = np.diff(group)
     row_state = np.repeat(np.arange(model.nr_states), counts)
-    tol = max(tie, 4.0 * precision) * vv
     vs = vv[row_state]
-    # Single-choice and v = 0 states keep everything; elsewhere the near-optimal rows.
-    keep_rows = (counts[row_state] == 1) | (vs == 0.0) | (q >= vs - tol[row_state])
-    multi = np.flatnonzero((counts > 1) & (vv != 0.0))
-    for st in multi.tolist():  # Storm's own Pmax choice, so no state loses all of them
-        keep_rows[group[st] + pmax_sched.get_choice(st).get_deterministic_choice()] = True
-    kept = int(keep_rows.sum())
-    keep = stormpy.datastructures.BitVector(model.nr_choices, np.flatnonzero(keep_rows).tolist())
+    # Storm's own Pmax choice is always kept, so no state loses all of them.
+    pmax_rows = np.zeros(model.nr_choices, dtype=bool)
+    for st in np.flatnonzero((counts > 1) & (vv != 0.0)).tolist():
+        pmax_rows[group[st] + pmax_sched.get_choice(st).get_deterministic_choice()] = True
     everything = stormpy.datastructures.BitVector(model.nr_states, True)
-    sub_opts = stormpy.transformations.SubsystemBuilderOptions()
-    sub_opts.build_action_mapping = True
-    sub_opts.build_state_mapping = True
-    sub = stormpy.transformations.build_submodel(
-        model, everything, keep, keep_unreachable_states=True, options=sub_opts
-    )
-    smodel = sub.model
-    new_to_old = list(sub.new_to_old_state_index_mapping)
-    old_to_new = {o: n for n, o in enumerate(new_to_old)}
-    smodel.labeling.add_label(STOP)
-    for n, o in enumerate(new_to_old):
-        if goal.get(o) or crash.get(o) or v[o] == 0.0:
-            smodel.labeling.add_label_to_state(STOP, n)
     timings["sub_mdp"] = time.perf_counter() - t3
 
     phase("expected moves")
     t4 = time.perf_counter()
-    rprop = stormpy.parse_properties(f'R{{"{REWARD}"}}min=? [ F "{STOP}" ]')[0]
-    try:
-        rres = stormpy.model_checking(smodel, rprop, extract_scheduler=True, environment=env)
-    except RuntimeError as exc:
-        raise EngineError(f"Storm could not check Rmin: {_storm_message(exc)}") from None
-    rvals = list(rres.get_value_vector())
-    sched = rres.get_scheduler()
-    sinit = old_to_new[init]
-    # Evaluate the policy as the sub-MDP with only its choices, so the min-max solver's
-    # sound precision applies (the DTMC solver would run at Storm's default 1e-6).
-    chosen = stormpy.datastructures.BitVector(smodel.nr_choices, False)
-    smatrix = smodel.transition_matrix
-    for s in range(smodel.nr_states):
-        row = smatrix.get_row_group_start(s) + sched.get_choice(s).get_deterministic_choice()
-        chosen.set(row, True)
-    induced = stormpy.transformations.build_submodel(
-        smodel, everything, chosen, keep_unreachable_states=True
-    ).model
-    ev_p = stormpy.parse_properties(f'Pmax=? [ F "{GOAL}" ]')[0]
+
+    def one_pass(tol: np.ndarray) -> dict[str, Any]:
+        # Single-choice and v = 0 states keep everything; elsewhere the near-optimal rows.
+        keep_rows = (counts[row_state] == 1) | (vs == 0.0) | (q >= vs - tol[row_state])
+        keep_rows |= pmax_rows
+        out = _lexicographic(model, keep_rows, everything, goal, crash, v, init, env)
+        out["kept"] = int(keep_rows.sum())
+        return out
+
+    chosen_pass = attain(tie_schedule(vv, tie, 4.0 * precision), one_pass, float(v[init]), promise)
+    cp = chosen_pass
+    smodel, sched, rvals, induced = cp["smodel"], cp["sched"], cp["rvals"], cp["induced"]
+    sinit, kept = cp["sinit"], cp["kept"]
     ev_r = stormpy.parse_properties(f'R{{"{REWARD}"}}max=? [ F "{STOP}" ]')[0]
     try:
-        p_pol = stormpy.model_checking(induced, ev_p, environment=env).get_value_vector()
         r_pol = stormpy.model_checking(induced, ev_r, environment=env).get_value_vector()
     except RuntimeError as exc:
         raise EngineError(f"Storm could not evaluate the policy: {_storm_message(exc)}") from None
@@ -264,7 +242,7 @@ def solve_policy_file(
     timings["policy"] = time.perf_counter() - t5
     return {
         "pmax": float(v[init]),
-        "probability": float(p_pol[dinit]),
+        "probability": float(cp["probability"]),
         "expected_moves": float(r_pol[dinit]) if math.isfinite(r_pol[dinit]) else math.inf,
         "rmin": float(rvals[sinit]),
         "policy": policy,
@@ -276,15 +254,76 @@ def solve_policy_file(
         "kept_choices": int(kept),
         "timings": timings,
         "precision": desc,
-        "tie": float(tie),
+        "tie": cp["tie"],
+        "tie_kind": cp["tie_kind"],
+        "pmax_precision": float(promise),
+        "objective": OBJECTIVE,
     }
 
 
-def _child(conn: Connection, model_path: str, precision: float, tie: float) -> None:
+def _lexicographic(
+    model: Any,
+    keep_rows: np.ndarray,
+    everything: Any,
+    goal: Any,
+    crash: Any,
+    v: list[float],
+    init: int,
+    env: Any,
+) -> dict[str, Any]:
+    """One tie pass (`policy_ties`): the sub-MDP of `keep_rows`, Storm's Rmin scheduler
+    on it, and that policy's own probability of the goal (sound, on its induced chain)."""
+    import stormpy
+
+    keep = stormpy.datastructures.BitVector(model.nr_choices, np.flatnonzero(keep_rows).tolist())
+    sub_opts = stormpy.transformations.SubsystemBuilderOptions()
+    sub_opts.build_action_mapping = True
+    sub_opts.build_state_mapping = True
+    sub = stormpy.transformations.build_submodel(
+        model, everything, keep, keep_unreachable_states=True, options=sub_opts
+    )
+    smodel = sub.model
+    new_to_old = list(sub.new_to_old_state_index_mapping)
+    smodel.labeling.add_label(STOP)
+    for n, o in enumerate(new_to_old):
+        if goal.get(o) or crash.get(o) or v[o] == 0.0:
+            smodel.labeling.add_label_to_state(STOP, n)
+    rprop = stormpy.parse_properties(f'R{{"{REWARD}"}}min=? [ F "{STOP}" ]')[0]
+    try:
+        rres = stormpy.model_checking(smodel, rprop, extract_scheduler=True, environment=env)
+    except RuntimeError as exc:
+        raise EngineError(f"Storm could not check Rmin: {_storm_message(exc)}") from None
+    rvals = list(rres.get_value_vector())
+    sched = rres.get_scheduler()
+    sinit = new_to_old.index(init)
+    # Evaluate the policy as the sub-MDP with only its choices, so the min-max solver's
+    # sound precision applies (the DTMC solver would run at Storm's default 1e-6).
+    chosen = stormpy.datastructures.BitVector(smodel.nr_choices, False)
+    smatrix = smodel.transition_matrix
+    for s in range(smodel.nr_states):
+        row = smatrix.get_row_group_start(s) + sched.get_choice(s).get_deterministic_choice()
+        chosen.set(row, True)
+    induced = stormpy.transformations.build_submodel(
+        smodel, everything, chosen, keep_unreachable_states=True
+    ).model
+    ev_p = stormpy.parse_properties(f'Pmax=? [ F "{GOAL}" ]')[0]
+    try:
+        p_pol = stormpy.model_checking(induced, ev_p, environment=env).get_value_vector()
+    except RuntimeError as exc:
+        raise EngineError(f"Storm could not evaluate the policy: {_storm_message(exc)}") from None
+    return dict(smodel=smodel, sched=sched, rvals=rvals, induced=induced, sinit=sinit,
+                rmin=float(rvals[sinit]), probability=float(p_pol[sinit]))  # fmt: skip
+
+
+def _child(conn: Connection, model_path: str, precision: float, tie: float, promise: float) -> None:
     answer(
         conn,
         lambda: solve_policy_file(
-            model_path, precision=precision, tie=tie, progress=lambda p: conn.send(("phase", p))
+            model_path,
+            precision=precision,
+            tie=tie,
+            promise=promise,
+            progress=lambda p: conn.send(("phase", p)),
         ),
     )
 
@@ -294,7 +333,8 @@ class StormPolicyEngine(StormEngine):
 
     Default precision 1e-10: the policy's probability can fall below Pmax by about the
     tolerance times the expected moves, so a finer precision keeps it within 1e-6.
-    `tie`: one-step probabilities this close (relative) count as equal (module doc).
+    `tie`: one-step probabilities this close (relative) count as equal (module doc), or
+    closer (absolute) until the policy is within `pmax_precision` of Pmax (`policy_ties`).
     """
 
     def __init__(
@@ -303,9 +343,11 @@ class StormPolicyEngine(StormEngine):
         isolate: bool = True,
         precision: float = POLICY_PRECISION,
         tie: float = TIE_TOLERANCE,
+        pmax_precision: float = PMAX_PRECISION,
     ) -> None:
         super().__init__(isolate=isolate, precision=precision)
         self.tie = float(tie)
+        self.pmax_precision = float(pmax_precision)
 
     def solve_policy(self, model: PrismModel, *, workdir: Path, timeout: float) -> dict[str, Any]:
         """Write the model and compute its policy (see the module doc); plain data out."""
@@ -315,7 +357,10 @@ class StormPolicyEngine(StormEngine):
         model_path, _ = model.write(Path(workdir))
         t0 = time.perf_counter()
         if not self.isolate:
-            out = solve_policy_file(str(model_path), precision=self.precision, tie=self.tie)
+            out = solve_policy_file(
+                str(model_path), precision=self.precision, tie=self.tie,
+                promise=self.pmax_precision,
+            )  # fmt: skip
             if time.perf_counter() - t0 > timeout:
                 raise EngineTimeout(
                     f"Storm took {time.perf_counter() - t0:.1f} s, over the {timeout:g} s "
@@ -327,4 +372,6 @@ class StormPolicyEngine(StormEngine):
         return out
 
     def _policy_isolated(self, model_path: str, timeout: float) -> dict[str, Any]:
-        return run_isolated(_child, (model_path, self.precision, self.tie), model_path, timeout)
+        return run_isolated(
+            _child, (model_path, self.precision, self.tie, self.pmax_precision), model_path, timeout
+        )
