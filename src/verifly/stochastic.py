@@ -36,7 +36,7 @@ import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 from verifly.engines.base import Engine, PrismModel
 from verifly.engines.policy_ties import PMAX_PRECISION
@@ -270,7 +270,7 @@ def plan_stochastic(
     if explicit:
         return _plan_explicit(world, scenario, model, kind, route, engine, Path(workdir),
                               timeout, t0)  # fmt: skip
-    s = tuple(int(c) for c in model.meta["start"])  # type: ignore[union-attr]
+    s = _start_of(model)
     goal = world.goal_index
     enc = str(model.meta["encoding"])
     generate = time.perf_counter() - t0
@@ -287,6 +287,7 @@ def plan_stochastic(
             timings={"generate": generate, "total": time.perf_counter() - t0}, precision="",
             message=f"{' and '.join(blocked)} inside an obstacle: nothing to check", **common,
         )  # fmt: skip
+    assert solve_policy is not None  # checked above, the route not being explicit
     out = solve_policy(model, workdir=Path(workdir), timeout=max(1e-3, timeout - generate))
     policy: dict[PolicyKey, Index3] = {}
     for valuation, action in out["policy"]:
@@ -345,6 +346,12 @@ OBJECTIVE = (
 )
 
 
+def _start_of(model: PrismModel) -> Index3:
+    """The start grid point the model was built from (its metadata)."""
+    x, y, z = (int(c) for c in cast("Sequence[int]", model.meta["start"]))
+    return (x, y, z)
+
+
 def _plan_explicit(
     world: World,
     scenario: Any,
@@ -365,7 +372,7 @@ def _plan_explicit(
     from verifly.wavefront import FreeSpace
 
     model_path, _ = model.write(workdir)
-    s = tuple(int(c) for c in model.meta["start"])  # type: ignore[union-attr]
+    s = _start_of(model)
     goal = world.goal_index
     generate = time.perf_counter() - t0
     common: dict[str, Any] = dict(encoding="explicit", kind=kind, start=s, goal=goal,
