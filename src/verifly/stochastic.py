@@ -8,10 +8,10 @@ compute the lexicographic policy (`verifly.engines.storm_policy`) and returns a
   without crashing (into an obstacle after a drift, out of the grid, or within the
   safety distance of the other drone). It is the policy's own value on its induced
   Markov chain, computed by Storm's sound solver. It is at most `pmax` (the maximum
-  over all policies) and at least `pmax - tie * expected_moves`: probabilities within
-  `tie` (relative, default 1e-6) of the best in a state count as equal, or the policy
-  would circle waiting for a favourable drift to gain 1e-7 (see
-  `verifly.engines.storm_policy`).
+  over all policies) and, on Storm's routes, within `pmax_precision` (default 2e-6) of
+  it: probabilities within `tie` (relative 1e-6, then absolute and smaller until that
+  promise holds) of the best in a state count as equal, or the policy would circle
+  waiting for a favourable drift to gain 1e-7 (see `verifly.engines.policy_ties`).
 * `expected_moves`: among the policies that achieve that maximum (so understood), the
   fewest expected commands (moves, and waits for the other-drone model) until the run ends, a run
   ending at the goal, at a crash, or in a state from which the goal cannot be reached

@@ -25,9 +25,12 @@ the goal never reached if every move succeeds, to gain 1e-7. With `tie` such cho
 count as equal and the policy flies straight (27 expected moves). Each state gives up
 at most `tol`, so the policy's probability is at least
 `pmax - tie * expected_moves` (minus the solver's precision); it is reported as
-evaluated, not assumed. `tie=0` gives the strict order (genuine ties, equal within the
-solver's precision, are always kept: `4 * precision` covers the error of `v` and of the
-one-step values computed from it).
+evaluated, not assumed. If that policy falls more than `promise` (`pmax_precision`,
+default 2e-6) below Pmax, steps 2-3 run again with an absolute tie ten times smaller
+each pass until it does not (`verifly.engines.policy_ties`; the explicit route does the
+same). `tie=0` gives the strict order (genuine ties, equal within the solver's
+precision, are always kept: `4 * precision` covers the error of `v` and of the one-step
+values computed from it).
 
 The resulting memoryless scheduler is then *evaluated* on its own induced Markov chain
 (the sub-MDP with only its choices: `P=? [ F "goal" ]`, `R=? [ F "stop" ]`), so the probability and expected moves reported
