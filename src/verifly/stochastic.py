@@ -8,10 +8,10 @@ compute the lexicographic policy (`verifly.engines.storm_policy`) and returns a
   without crashing (into an obstacle after a drift, out of the grid, or within the
   safety distance of the other drone). It is the policy's own value on its induced
   Markov chain, computed by Storm's sound solver. It is at most `pmax` (the maximum
-  over all policies) and at least `pmax - tie * expected_moves`: probabilities within
-  `tie` (relative, default 1e-6) of the best in a state count as equal, or the policy
-  would circle waiting for a favourable drift to gain 1e-7 (see
-  `verifly.engines.storm_policy`).
+  over all policies) and, on Storm's routes, within `pmax_precision` (default 2e-6) of
+  it: probabilities within `tie` (relative 1e-6, then absolute and smaller until that
+  promise holds) of the best in a state count as equal, or the policy would circle
+  waiting for a favourable drift to gain 1e-7 (see `verifly.engines.policy_ties`).
 * `expected_moves`: among the policies that achieve that maximum (so understood), the
   fewest expected commands (moves, and waits for the other-drone model) until the run ends, a run
   ending at the goal, at a crash, or in a state from which the goal cannot be reached
@@ -36,7 +36,7 @@ import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 from verifly.engines.base import Engine, PrismModel
 from verifly.errors import EngineUnavailable, InputError
@@ -128,6 +128,8 @@ class PolicyPlan:
             "pmax_shortfall": self.extra.get(
                 "pmax_shortfall", max(0.0, self.pmax - self.probability)
             ),
+            # What the policy promises: pmax_shortfall <= pmax_precision (policy_ties).
+            "pmax_precision": self.extra.get("pmax_precision"),
         }
 
 
@@ -254,7 +256,7 @@ def plan_stochastic(
     if explicit:
         return _plan_explicit(world, scenario, model, kind, route, engine, Path(workdir),
                               timeout, t0)  # fmt: skip
-    s = tuple(int(c) for c in model.meta["start"])  # type: ignore[union-attr]
+    s = _start_of(model)
     goal = world.goal_index
     enc = str(model.meta["encoding"])
     generate = time.perf_counter() - t0
@@ -316,6 +318,8 @@ def plan_stochastic(
             "kept_choices": out["kept_choices"],
             "tie": out.get("tie", 0.0),
             "rmin": out.get("rmin"),
+            "objective": out.get("objective", OBJECTIVE),
+            "pmax_precision": out.get("pmax_precision"),
         },
         **common,
     )
@@ -325,6 +329,12 @@ OBJECTIVE = (
     "max probability of reaching the goal safely, choices within tie (relative) of the "
     "best one-step probability counting as equal; then fewest expected moves"
 )
+
+
+def _start_of(model: PrismModel) -> Index3:
+    """The start grid point the model was built from (its metadata)."""
+    x, y, z = (int(c) for c in cast("Sequence[int]", model.meta["start"]))
+    return (x, y, z)
 
 
 def _plan_explicit(
@@ -347,7 +357,7 @@ def _plan_explicit(
     from verifly.wavefront import FreeSpace
 
     model_path, _ = model.write(workdir)
-    s = tuple(int(c) for c in model.meta["start"])  # type: ignore[union-attr]
+    s = _start_of(model)
     goal = world.goal_index
     generate = time.perf_counter() - t0
     common: dict[str, Any] = dict(encoding="explicit", kind=kind, start=s, goal=goal,
@@ -372,7 +382,7 @@ def _plan_explicit(
         out = engine.solve_explicit(model, "wind", lambda ex: solve_wind(
             space, s, goal, success=w.success,  # type: ignore[arg-type]
             drift=w.drift, direction=tuple(w.direction) if w.direction is not None else None,
-            tie=ex.tie, timeout=left,
+            tie=ex.tie, promise=ex.pmax_precision, timeout=left,
         ), timeout=left)  # fmt: skip
     else:
         assert drone is not None
@@ -380,7 +390,7 @@ def _plan_explicit(
                             drone.p_hover, drone.p_drift)  # fmt: skip
         out = engine.solve_explicit(model, "prob_drone", lambda ex: solve_prob_drone(
             space, s, goal, chain=chain, safety=drone.safety_distance,  # type: ignore[arg-type]
-            tie=ex.tie, timeout=left), timeout=left)  # fmt: skip
+            tie=ex.tie, promise=ex.pmax_precision, timeout=left), timeout=left)  # fmt: skip
     probability = float(out["probability"])
     reachable = probability > 0.0
     timings = {k: float(v) for k, v in out["timings"].items()}
@@ -397,6 +407,7 @@ def _plan_explicit(
     precision = (
         f"{out['precision']}; {bound}; the policy's own probability {probability:.12g} "
         f"(its chain, sound), so it falls short of Pmax by at most {shortfall:.3g}"
+        f" (promised: at most {float(out.get('pmax_precision') or 0.0):.3g})"
     )
     path = tuple(out["run"]) if out["run_reaches_goal"] else ()
     return PolicyPlan(
@@ -418,8 +429,9 @@ def _plan_explicit(
             "kept_choices": out["kept_choices"],
             "tie": out["tie"],
             "rmin": out["rmin"],
-            "objective": OBJECTIVE,
+            "objective": out.get("objective", OBJECTIVE),
             "pmax_shortfall": shortfall,
+            "pmax_precision": out.get("pmax_precision"),
             "scope": out["scope"],
         },
         **common,

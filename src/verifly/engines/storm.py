@@ -267,6 +267,7 @@ class StormEngine(Engine):
 
     name = "storm"
     tie: float | None = None  # `StormPolicyEngine`'s tie tolerance, also for explicit policies
+    pmax_precision: float | None = None  # its promise (pmax - probability), likewise
 
     def __init__(self, *, isolate: bool = True, precision: float = DEFAULT_PRECISION) -> None:
         self.isolate = isolate
@@ -302,8 +303,12 @@ class StormEngine(Engine):
         """`work` on a default `ExplicitStormEngine` (numpy-built models, in this process)."""
         from verifly.engines.storm_explicit import ExplicitStormEngine
 
-        tie = self.tie
-        return work(ExplicitStormEngine() if tie is None else ExplicitStormEngine(tie=tie))
+        kwargs: dict[str, float] = {}
+        if self.tie is not None:
+            kwargs["tie"] = self.tie
+        if self.pmax_precision is not None:
+            kwargs["pmax_precision"] = self.pmax_precision
+        return work(ExplicitStormEngine(**kwargs))
 
     def available(self) -> tuple[bool, str]:
         try:

@@ -89,6 +89,7 @@ from typing import Any, Literal
 import numpy as np
 
 from verifly.engines.base import Capabilities, Engine, EngineResult, ExplicitRoute, PrismModel, R
+from verifly.engines.policy_ties import PMAX_PRECISION
 from verifly.engines.storm import StormEngine, storm_capabilities
 from verifly.engines.storm_explicit_checks import _check, _environment, _Phases, potential_ok, tube
 from verifly.engines.storm_policy import POLICY_PRECISION, TIE_TOLERANCE, StormPolicyEngine
@@ -165,6 +166,7 @@ class ExplicitStormEngine(Engine):
         corridor_cap: int = 20_000,
         tube_radius: int = 2,
         tie: float = TIE_TOLERANCE,
+        pmax_precision: float = PMAX_PRECISION,
     ) -> None:
         if method not in ("corridor", "full"):
             raise ValueError(f"method must be 'corridor' or 'full', not {method!r}")
@@ -177,6 +179,7 @@ class ExplicitStormEngine(Engine):
         self.corridor_cap = corridor_cap
         self.tube_radius = tube_radius
         self.tie = float(tie)  # for the policy routes (`storm_explicit_policy`)
+        self.pmax_precision = float(pmax_precision)  # their promise, pmax - probability
 
     @property
     def capabilities(self) -> Capabilities:  # type: ignore[override]
@@ -195,7 +198,12 @@ class ExplicitStormEngine(Engine):
 
     def solve_policy(self, model: PrismModel, *, workdir: Path, timeout: float) -> dict[str, Any]:
         """The text route's policy, by Storm in this process (`StormPolicyEngine`)."""
-        policy = StormPolicyEngine(isolate=False, precision=POLICY_PRECISION, tie=self.tie)
+        policy = StormPolicyEngine(
+            isolate=False,
+            precision=POLICY_PRECISION,
+            tie=self.tie,
+            pmax_precision=self.pmax_precision,
+        )
         return policy.solve_policy(model, workdir=workdir, timeout=timeout)
 
     def available(self) -> tuple[bool, str]:
