@@ -75,18 +75,10 @@ class CrossCheck:
 
 def scenario_model(scenario: Scenario) -> PrismModel:
     """The model `verifly plan` would check for this scenario (from its start)."""
-    from verifly.mission import MissionFeatures, build_mission_model
-    from verifly.model import build_model
+    from verifly.model.missions import mission_model
+    from verifly.planning import Mission
 
-    world = World.from_scenario(scenario)
-    features = MissionFeatures.from_scenario(scenario)
-    if features.empty:
-        return build_model(world, encoding="lean")
-    if features.stochastic:
-        from verifly.stochastic import build_stochastic_model
-
-        return build_stochastic_model(world, scenario)[0]
-    return build_mission_model(world, features)
+    return mission_model(World.from_scenario(scenario), Mission.from_scenario(scenario))
 
 
 @contextlib.contextmanager

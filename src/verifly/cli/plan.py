@@ -1,10 +1,10 @@
 """`verifly plan SCENARIO`: the fastest path to the goal, proved by a model checker.
 
 Every section of the scenario applies (battery, cost areas, other drones, wind), through
-`mission.plan_mission`; without them it is the plain fewest-moves plan. The plan is the
-result object: `--json` prints its `to_dict()` plus `probability`, `expected_moves` and
-`battery_left` (null where they do not apply) and where it ran and why that engine; the
-human output is written from the same dict, so the two cannot drift apart. Each run gets its own folder (default `runs/plan-<timestamp>`) with
+`planning.plan`; without them it is the plain fewest-moves plan. The plan is the result
+object: `--json` prints its `to_dict()` (the keys of `verifly/data/plan.schema.json`,
+the same for every kind of plan) plus the scenario, the run folder and why that engine;
+the human output is written from the same dict, so the two cannot drift apart. Each run gets its own folder (default `runs/plan-<timestamp>`) with
 the model, its properties and `plan.json`; an existing non-empty folder is never
 written into, a fresh subfolder is made instead.
 """
@@ -21,8 +21,8 @@ from typing import Any
 from verifly.cli.options import writable_folder
 from verifly.engines.resolve import ENGINE_NAMES, resolve_engine
 from verifly.errors import ExitCode, InputError
-from verifly.mission import MissionFeatures, plan_mission, plan_summary
 from verifly.model import ENCODINGS
+from verifly.planning import Mission, plan
 from verifly.scenario import load_scenario
 from verifly.scenarios import resolve
 from verifly.world import World
@@ -128,23 +128,22 @@ def run(args: argparse.Namespace) -> int:
     encoding = args.encoding or settings.encoding
     world = World.from_scenario(scenario)
     folder = run_folder(args.out)
-    plan = plan_mission(
+    result = plan(
         world,
-        MissionFeatures.from_scenario(scenario),
-        engine=engine,
+        Mission.from_scenario(scenario),
+        engine,
         encoding=encoding,
         workdir=folder,
         timeout=settings.timeout,
     )
-    d = plan.to_dict()
-    d.update(plan_summary(plan))
+    d = result.to_dict()
     d.update(scenario=scenario.name, out=str(folder), engine_reason=reason)
     (folder / "plan.json").write_text(json.dumps(d, indent=2) + "\n", encoding="utf-8")
     if args.json:
         sys.stdout.write(json.dumps(d) + "\n")
     else:
         print(render_text(d))
-    if not plan.reachable:
+    if not result.reachable:
         reason_text = d.get("message") or "no path to the goal"
         print(f"verifly plan: goal unreachable: {reason_text}", file=sys.stderr)
         return int(ExitCode.UNREACHABLE)

@@ -30,8 +30,8 @@ plan with waits and time steps) the pilot starts each move at the start of its p
 time step and hovers through the waits; with "policy" (wind, a probabilistic drone) it
 decides once per step from the grid point it actually reached (and the other drone's
 observed progress) and, off the policy, asks the checker for a new plan. The checker then
-re-checks with `mission.check_mission` (every feature on) and re-plans with
-`mission.plan_mission` from the committed point, the battery left and the time step.
+re-checks with `planning.check` (every feature on) and re-plans with
+`planning.plan` from the committed point, the battery left and the time step.
 
 The committed point: while the pilot flies a segment, the drone is committed to every
 point it can no longer stop before (`Checker.braking`: v·t + v²/2a ahead); a block
@@ -68,9 +68,8 @@ from verifly.errors import (
     UnreachableGoal,
     VeriflyError,
 )
-from verifly.mission import MissionPlan, check_mission, plan_mission
-from verifly.planner import check_path, plan_path
-from verifly.stochastic import PolicyPlan, progress_of
+from verifly.planning import PolicyPlan, check, plan, progress_of
+from verifly.planning import SchedulePlan as MissionPlan
 from verifly.trust import verify_path
 from verifly.world import Box, Index3, Vec3
 
@@ -129,7 +128,7 @@ class MissionContext:
     failsafe: Any = None  # controller.failsafe.Failsafe, or None: no failsafes
     # Issue 5: "path" (fly point to point, as fast as allowed), "timed" or "policy".
     mode: str = "path"
-    features: Any = None  # mission.MissionFeatures when the scenario has any
+    features: Any = None  # planning.Mission when the scenario has any
     step_duration: float = 1.0  # simulated seconds per mission time step
     battery_capacity: int | None = None
     plan_wall: float = 0.0  # wall seconds the last engine call took (re-plan lead time)
@@ -590,23 +589,24 @@ class Checker(Loop):
         s = self.state
         plan = s.plan
         if self.ctx.mode != "timed" or not isinstance(plan, MissionPlan):
-            return check_path(
+            return check(
                 snap,
+                None,
+                self.ctx.engine,
                 remaining,
-                engine=self.ctx.engine,
                 workdir=self.ctx.model_dir("check"),
                 timeout=self.ctx.engine_timeout,
             )
         step = plan.times[k] if k < len(plan.times) else s.time_step
         cap = self.ctx.battery_capacity
-        return check_mission(
+        return check(
             snap,
             self.ctx.features,
+            self.ctx.engine,
             remaining,
-            plan.waits[k:],
+            waits=plan.waits[k:],
             battery_level=None if cap is None else max(0, cap - step),
-            start_step=step,
-            engine=self.ctx.engine,
+            step=step,
             workdir=self.ctx.model_dir("check"),
             timeout=self.ctx.engine_timeout,
         )
@@ -627,34 +627,34 @@ class Checker(Loop):
         """A new plan from `start`: the path model, or the mission's own planner."""
         s = self.state
         if self.ctx.mode == "path":
-            plan = plan_path(
+            new = plan(
                 snap,
+                None,
+                self.ctx.engine,
                 start=start,
-                kind="new_path",
-                engine=self.ctx.engine,
                 encoding=self.ctx.encoding,
                 workdir=self.ctx.model_dir("new_path"),
                 timeout=self.ctx.engine_timeout,
             )
-            return plan, {}
+            return new, {}
         with s.cond:
             step = self._start_step() if self.ctx.mode == "timed" else s.time_step
         cap = self.ctx.battery_capacity
         level = None if cap is None or self.ctx.mode != "timed" else max(0, cap - step)
         t = s.clock.wall()
-        plan = plan_mission(
+        new = plan(
             snap,
             self.ctx.features,
+            self.ctx.engine,
             start=start,
             battery_level=level,
-            start_step=step if self.ctx.mode == "timed" else 0,
-            engine=self.ctx.engine,
+            step=step if self.ctx.mode == "timed" else 0,
             encoding=self.ctx.encoding,
             workdir=self.ctx.model_dir("new_path"),
             timeout=self.ctx.engine_timeout,
         )
         self.ctx.plan_wall = s.clock.wall() - t
-        return plan, {"start_step": step, "battery_level": level}
+        return new, {"start_step": step, "battery_level": level}
 
     def _replan(self) -> None:
         assert self.client is not None
@@ -946,9 +946,7 @@ class Pilot(Loop):
         return True
 
     def _other_spec(self) -> Any:
-        features = self.ctx.features
-        scenario = getattr(features, "scenario", None)
-        drones = [d for d in getattr(scenario, "other_drones", ()) if d.mode == "probabilistic"]
+        drones = getattr(self.ctx.features, "probabilistic_drones", ())
         return drones[0] if drones else None
 
     def _start_move(self) -> None:

@@ -19,7 +19,7 @@ control, and write the report folder:
     summary.json        the `MissionResult`
 
 Issue-5 scenarios (battery, cost areas, other drones, wind) are planned with
-`mission.plan_mission` and flown on the mission's clock (`timing`): a `MissionPlan`
+`planning.plan` and flown on the mission's clock (`timing`): a `SchedulePlan`
 "timed", step by step with its waits; a `PolicyPlan` as a "policy", from wherever the
 drone actually is. Other drones are flown by one `traffic.Traffic` loop each
 (`fly_others`, built-in simulator only); `gust_seed` injects the wind model's drifts.
@@ -70,9 +70,8 @@ from verifly.controller.state import Event, EventLog, MissionClock, MissionState
 from verifly.controller.timing import Gusts, default_step_duration, gusty_factory
 from verifly.controller.traffic import Traffic
 from verifly.errors import ExitCode, VeriflyError
-from verifly.mission import MissionFeatures, plan_mission
 from verifly.objectfile import write_object_file
-from verifly.planner import plan_path
+from verifly.planning import Mission, plan as plan_mission
 
 if TYPE_CHECKING:
     from verifly.engines.base import Engine
@@ -153,6 +152,8 @@ class MissionResult:
     battery_left: int | None = None  # on arrival (or at the end): capacity - time steps
     probability: float | None = None  # the first plan's guaranteed probability
     expected_moves: float | None = None
+    # The first plan, as `verifly plan --json` prints it (its policy rows left out).
+    plan: dict[str, Any] | None = None
     drifts: int = 0  # injected gusts that moved the drone to a neighbour
     off_policy: int = 0  # times the drone was where the policy had no move
     # Issue 16: how fast it flew, against the fastest its flown path allows.
@@ -306,7 +307,7 @@ def run_mission(
             ctx.failsafe = Failsafe(
                 state, scenario.failsafe, client_factory, hold_timeout=opts.hold_timeout
             )
-        features = MissionFeatures.from_scenario(scenario)
+        features = Mission.from_scenario(scenario)
         ctx.mode = "path" if features.empty else "policy" if features.stochastic else "timed"
         ctx.features = features
         ctx.battery_capacity = scenario.battery.capacity if scenario.battery else None
@@ -322,23 +323,14 @@ def run_mission(
                 client.host, client.port, gusts, rpc_timeout=client.rpc_timeout
             )
         t_plan = clock.wall()
-        if ctx.mode == "path":
-            plan: Any = plan_path(
-                state.world.copy(),
-                engine=engine,
-                encoding=ctx.encoding,
-                workdir=ctx.model_dir("plan"),
-                timeout=ctx.engine_timeout,
-            )
-        else:
-            plan = plan_mission(
-                state.world.copy(),
-                features,
-                engine=engine,
-                encoding=ctx.encoding,
-                workdir=ctx.model_dir("plan"),
-                timeout=ctx.engine_timeout,
-            )
+        plan = plan_mission(
+            state.world.copy(),
+            features,
+            engine,
+            encoding=ctx.encoding,
+            workdir=ctx.model_dir("plan"),
+            timeout=ctx.engine_timeout,
+        )
         ctx.plan_wall = clock.wall() - t_plan
         state.emit(
             "plan",
@@ -355,6 +347,7 @@ def run_mission(
             mode=ctx.mode,
             features=list(features.names),
             step_duration=ctx.step_duration,
+            plan=plan.to_dict(policy=False),
             **plan_figures(plan),
         )
         show_new()
@@ -532,6 +525,7 @@ def _report(
         battery_left=None if cap is None else cap - state.time_step,
         probability=first.get("probability"),
         expected_moves=first.get("expected_moves"),
+        plan=first.get("plan"),
         drifts=len(gusts.drifts) if gusts is not None else 0,
         off_policy=sum(1 for e in events if e["kind"] == "off_policy"),
     )

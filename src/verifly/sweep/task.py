@@ -132,13 +132,14 @@ def run_task(task: Task) -> dict[str, Any]:
 
 
 def _plan(task: Task, sc: Any, engine: Any, folder: Path, row: dict[str, Any]) -> None:
-    from verifly.mission import MissionFeatures, plan_mission
+    from verifly.planning import Mission, SchedulePlan
+    from verifly.planning import plan as plan_mission
     from verifly.world import World
 
     plan = plan_mission(
         World.from_scenario(sc),
-        MissionFeatures.from_scenario(sc),
-        engine=engine,
+        Mission.from_scenario(sc),
+        engine,
         encoding=sc.planning.encoding,
         workdir=folder,
         timeout=sc.planning.timeout,
@@ -149,15 +150,13 @@ def _plan(task: Task, sc: Any, engine: Any, folder: Path, row: dict[str, Any]) -
         exit_code=0 if plan.reachable else 3,
         message=plan.message or "",
         moves=plan.length if plan.reachable else None,
-        probability=getattr(plan, "probability", None) if plan.reachable else 0.0,
-        expected_moves=getattr(plan, "expected_moves", None),
-        battery_left=getattr(plan, "battery_left", None),
+        probability=plan.probability,
+        expected_moves=plan.expected_moves,
+        battery_left=plan.battery_left if isinstance(plan, SchedulePlan) else None,
         engine=plan.engine,
         engine_time=float(plan.timings.get("total", 0.0)),
         states=plan.states,
     )
-    if plan.reachable and row["probability"] is None:
-        row["probability"] = 1.0  # a plain or timed plan is certain
 
 
 def _fly(task: Task, sc: Any, engine: Any, folder: Path, row: dict[str, Any]) -> None:

@@ -1,0 +1,229 @@
+"""Policy plans, for worlds where moves are uncertain: wind, a randomly moving drone.
+
+The mission's model (`verifly.model.missions.build_stochastic_model`) goes to Storm for
+the lexicographic policy (`verifly.engines.storm_policy`, or on the explicit route
+`verifly.engines.storm_explicit_policy`); the answer is a `PolicyPlan`:
+
+* `probability`: that the drone, following `policy`, reaches the goal without crashing
+  (into an obstacle after a drift, out of the grid, or within the safety distance of
+  the other drone): the policy's own value on its induced Markov chain (Storm's sound
+  solver). At most `pmax`, at least `pmax - tie * expected_moves`: probabilities within
+  `tie` (relative) of the best in a state count as equal, or the policy would circle
+  waiting for a favourable drift to gain 1e-7.
+* `expected_moves`: among those policies, the fewest expected commands (moves, and
+  waits for the other-drone model: one per time step) until the run ends at the goal,
+  at a crash, or where the goal is out of reach.
+* `policy`: what to do in every state the policy can reach (`result.next_move` reads
+  it); the controller asks after every move from wherever the drone actually is, so a
+  drift the model foresaw needs no re-plan. `path`: the likeliest run without a crash.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+from verifly.engines.base import Engine, PrismModel
+from verifly.engines.storm import StormEngine
+from verifly.engines.storm_policy import POLICY_PRECISION, TIE_TOLERANCE, StormPolicyEngine
+from verifly.errors import EngineUnavailable
+from verifly.model.parts import MOVES
+from verifly.model.stochastic import WAIT, drone_chain
+from verifly.model.missions import build_stochastic_model
+from verifly.planning.common import ned_path
+from verifly.planning.features import Mission
+from verifly.planning.result import PolicyKey, PolicyPlan
+from verifly.world import Index3, World
+
+_DELTA = {m.action: tuple(m.delta if k == m.axis else 0 for k in range(3)) for m in MOVES}
+_DELTA[WAIT] = (0, 0, 0)
+
+
+def _pos(v: Mapping[str, int]) -> Index3:
+    return (int(v["x"]), int(v["y"]), int(v["z"]))
+
+
+def _start(model: PrismModel) -> Index3:
+    x, y, z = (int(c) for c in model.meta["start"])  # type: ignore[union-attr]
+    return (x, y, z)
+
+
+def _blocked(world: World, s: Index3, goal: Index3, mission: Mission, route: tuple[Index3, ...]) -> str:
+    blocked = [what for what, p in (("start", s), ("goal", goal)) if not world.is_free(p)]
+    drone = mission.probabilistic_drones[0] if mission.probabilistic_drones else None
+    if drone is not None and route:
+        near = max(abs(a - b) for a, b in zip(s, route[0], strict=True))
+        if near <= drone.safety_distance:
+            blocked.append("start (within the other drone's safety distance)")
+    return f"{' and '.join(blocked)} inside an obstacle: nothing to check" if blocked else ""
+
+
+def _unreachable(message: str, engine: str, generate: float, t0: float, **common: Any) -> PolicyPlan:
+    return PolicyPlan(
+        reachable=False, probability=0.0, expected_moves=None, path=(), path_ned=(),
+        engine=engine, states=0, transitions=0, precision="", value=0.0,
+        timings={"generate": generate, "total": time.perf_counter() - t0},
+        message=message, **common,
+    )  # fmt: skip
+
+
+def policy_engine(engine: Engine) -> Any:
+    """The engine that exports policies for the text route (Storm's policy engine)."""
+    if not hasattr(engine, "solve_policy") and isinstance(engine, StormEngine):
+        engine = StormPolicyEngine(
+            isolate=engine.isolate,
+            precision=min(engine.precision, POLICY_PRECISION),
+            tie=TIE_TOLERANCE,
+        )
+    if getattr(engine, "solve_policy", None) is None:
+        raise EngineUnavailable(
+            f"policies need Storm (engine {engine.name!r} has no policy export); the written "
+            "model still checks in PRISM: prism MODEL.pm -pf 'Pmax=? [ F \"goal\" ]'"
+        )
+    return engine
+
+
+def _steps(path: tuple[Index3, ...]) -> int | None:
+    return len(path) - 1 if path else None
+
+
+def plan_text(
+    world: World,
+    mission: Mission,
+    *,
+    start: Index3 | None,
+    engine: Engine,
+    encoding: str | None,
+    workdir: Path,
+    timeout: float,
+) -> PolicyPlan:
+    """The policy of maximal probability, then fewest expected commands, on the PRISM text.
+
+    `encoding` chooses the other-drone encoding (`progress`, default, or `product`).
+    """
+    t0 = time.perf_counter()
+    solver = policy_engine(engine)
+    model, kind, route = build_stochastic_model(world, mission, start=start, encoding=encoding)
+    s = _start(model)
+    goal = world.goal_index
+    generate = time.perf_counter() - t0
+    common: dict[str, Any] = dict(
+        encoding=str(model.meta["encoding"]), kind=kind, start=s, goal=goal, route=route,
+        model_file=str(workdir / f"{model.name}.pm"), features=mission.names,
+    )  # fmt: skip
+    blocked = [what for what, p in (("start", s), ("goal", goal)) if not world.is_free(p)]
+    if blocked:
+        model.write(workdir)
+        message = f"{' and '.join(blocked)} inside an obstacle: nothing to check"
+        return _unreachable(message, solver.name, generate, t0, **common)
+    out = solver.solve_policy(model, workdir=workdir, timeout=max(1e-3, timeout - generate))
+    policy: dict[PolicyKey, Index3] = {}
+    for valuation, action in out["policy"]:
+        p = _pos(valuation)
+        d = _DELTA.get(action)
+        if d is None:
+            continue
+        nxt = (p[0] + d[0], p[1] + d[1], p[2] + d[2])
+        if kind == "wind":
+            key: PolicyKey = p
+        elif "ox" in valuation:
+            key = (p, int(valuation["k"]), (valuation["ox"], valuation["oy"], valuation["oz"]))
+        else:
+            key = (p, int(valuation["k"]))
+        policy[key] = nxt
+    # Hovering shows as a repeated point: kept, it is one step of the likeliest run.
+    run = [_pos(v) for v in out["run"] if v.get("c", 0) == 0]
+    path = tuple(run) if out["run_reaches_goal"] else ()
+    probability = float(out["probability"])
+    reachable = probability > 0.0
+    took = {k: float(v) for k, v in out["timings"].items()}
+    took["generate"] = generate
+    took["total"] = time.perf_counter() - t0
+    return PolicyPlan(
+        reachable=reachable, probability=probability, value=probability,
+        expected_moves=out["expected_moves"] if reachable else None, policy=policy,
+        path=path, path_ned=ned_path(world, path), time_steps=_steps(path),
+        engine=solver.name, states=out["states"], transitions=out["transitions"],
+        timings=took, precision=out["precision"], pmax=float(out["pmax"]),
+        tie=float(out.get("tie", 0.0)),
+        message="" if reachable else "the goal cannot be reached safely",
+        extra={"choices": out["choices"], "kept_choices": out["kept_choices"],
+               "rmin": out.get("rmin")},
+        **common,
+    )  # fmt: skip
+
+
+def plan_explicit(
+    world: World,
+    mission: Mission,
+    *,
+    start: Index3 | None,
+    engine: Engine,
+    workdir: Path,
+    timeout: float,
+) -> PolicyPlan:
+    """The same policy on Storm's numpy-built model (`storm_explicit_policy`).
+
+    The PRISM text is still written to `workdir`: it is what a user opens.
+    """
+    from verifly.engines.storm_explicit_policy import solve_prob_drone, solve_wind
+    from verifly.wavefront import FreeSpace
+
+    t0 = time.perf_counter()
+    model, kind, route = build_stochastic_model(world, mission, start=start)
+    model_path, _ = model.write(workdir)
+    s = _start(model)
+    goal = world.goal_index
+    generate = time.perf_counter() - t0
+    common: dict[str, Any] = dict(encoding="explicit", kind=kind, start=s, goal=goal,
+                                  route=route, model_file=str(model_path),
+                                  features=mission.names)  # fmt: skip
+    blocked = _blocked(world, s, goal, mission, route)
+    if blocked:
+        return _unreachable(blocked, "storm", generate, t0, **common)
+    tie = float(getattr(engine, "tie", TIE_TOLERANCE))
+    space = FreeSpace.from_blocked(world.blocked)
+    left = max(1e-3, timeout - generate)
+    if mission.wind is not None:
+        w = mission.wind
+        direction = tuple(w.direction) if w.direction is not None else None
+        out = solve_wind(space, s, goal, success=w.success, drift=w.drift,
+                         direction=direction, tie=tie, timeout=left)  # type: ignore[arg-type]  # fmt: skip
+    else:
+        drone = mission.probabilistic_drones[0]
+        chain = drone_chain(route, (~world.blocked).tolist(), world.shape, drone.p_advance,
+                            drone.p_hover, drone.p_drift)  # fmt: skip
+        out = solve_prob_drone(space, s, goal, chain=chain, safety=drone.safety_distance,
+                               tie=tie, timeout=left)  # fmt: skip
+    probability = float(out["probability"])
+    reachable = probability > 0.0
+    took = {k: float(v) for k, v in out["timings"].items()}
+    took["generate"] = generate + took.pop("bfs", 0.0)
+    took["total"] = time.perf_counter() - t0
+    shortfall = float(out.get("pmax_shortfall", 0.0))
+    whole = str(out["scope"]).startswith("every point")
+    bound = (
+        f"Pmax {out['pmax']:.12g} on {out['scope']}"
+        if whole
+        else f"Pmax <= {out['pmax']:.12g}, an upper bound from {out['scope']} (counted as "
+        "reaching the goal)"
+    )
+    precision = (
+        f"{out['precision']}; {bound}; the policy's own probability {probability:.12g} "
+        f"(its chain, sound), so it falls short of Pmax by at most {shortfall:.3g}"
+    )
+    path = tuple(out["run"]) if out["run_reaches_goal"] else ()
+    return PolicyPlan(
+        reachable=reachable, probability=probability, value=probability,
+        expected_moves=out["expected_moves"] if reachable else None, policy=out["policy"],
+        path=path, path_ned=ned_path(world, path), time_steps=_steps(path),
+        engine="storm", states=out["states"], transitions=out["transitions"],
+        timings=took, precision=precision, pmax=float(out["pmax"]), tie=float(out["tie"]),
+        pmax_shortfall=shortfall,
+        message="" if reachable else "the goal cannot be reached safely",
+        extra={"choices": out["choices"], "kept_choices": out["kept_choices"],
+               "rmin": out["rmin"], "scope": out["scope"]},
+        **common,
+    )  # fmt: skip
