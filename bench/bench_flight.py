@@ -37,7 +37,7 @@ from drop_box import fly_drop  # noqa: E402
 from verifly.controller import MissionOptions, client_factory, run_mission  # noqa: E402
 from verifly.controller.mission import REACTION_WALL  # noqa: E402
 from verifly.engines.resolve import make_engine  # noqa: E402
-from verifly.mission import MissionFeatures  # noqa: E402
+from verifly.planning import Mission  # noqa: E402
 from verifly.scenario import load_scenario  # noqa: E402
 from verifly.scenarios import resolve  # noqa: E402
 from verifly.sim import Scene, Simulator  # noqa: E402
@@ -50,7 +50,7 @@ def fly_once(name: str, clock: float, segments: bool = True) -> dict[str, Any]:
     """One mission of a bundled scenario; its speed figures from the summary."""
     sc = load_scenario(resolve(name))
     # Timed plans and policies at 10x at most, as their tests fly them (a step's slack).
-    speed = clock if MissionFeatures.from_scenario(sc).empty else min(clock, 10.0)
+    speed = clock if Mission.from_scenario(sc).empty else min(clock, 10.0)
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp)
         with Simulator(Scene.from_scenario(sc), port=0, clock_speed=speed, out_dir=out) as sim:

@@ -71,18 +71,18 @@ def run_case(world_spec: str, method: str, repeat: int, limit: float) -> dict[st
         out["transitions"] = None
     else:
         engine_name, encoding = method.split("-", 1)
-        from verifly.planner import plan_path
+        from verifly.planning import plan as plan_world
 
         engine = _engine(engine_name)
         plan = None
         for _ in range(repeat):
             with tempfile.TemporaryDirectory(prefix="verifly-bench-") as tmp:
                 t = time.perf_counter()
-                plan = plan_path(
+                plan = plan_world(
                     world,
-                    engine=engine,
+                    None,
+                    engine,
                     encoding=encoding,
-                    kind="basic",
                     workdir=Path(tmp),
                     timeout=limit,
                 )

@@ -8,7 +8,7 @@
 
 World `N x N x 2`, no obstacles; we fly from one corner to the opposite one while the
 other drone crosses the grid on a diagonal staircase route of about 2N points (advance
-0.6, hover 0.3, drift 0.1). Each case is the whole `plan_stochastic` (write the model,
+0.6, hover 0.3, drift 0.1). Each case is the whole `planning.plan` (write the model,
 Storm parses and builds it, Pmax, max-prob sub-MDP, Rmin, policy evaluation and
 extraction) in Storm's killable child process, with a time limit; a case is skipped
 when its estimated states exceed `--max-states`, and an encoding stops after its
@@ -27,10 +27,11 @@ from pathlib import Path
 from types import SimpleNamespace
 from typing import Any
 
+from verifly import planning
 from verifly.engines.storm_policy import StormPolicyEngine
 from verifly.errors import EngineError
+from verifly.planning import Mission
 from verifly.scenario import OtherDroneSpec
-from verifly.stochastic import plan_stochastic
 from verifly.world import Grid, World
 
 HERE = Path(__file__).resolve().parent
@@ -73,7 +74,7 @@ def run(sizes: list[int], limit: float, max_states: int) -> list[dict[str, Any]]
                 t0 = time.perf_counter()
                 try:
                     with tempfile.TemporaryDirectory() as tmp:
-                        p = plan_stochastic(world, sc, engine=engine, workdir=Path(tmp),
+                        p = planning.plan(world, Mission.from_scenario(sc), engine=engine, workdir=Path(tmp),
                                             timeout=limit, encoding=enc)  # fmt: skip
                     row.update(
                         status="ok", states=p.states, transitions=p.transitions,

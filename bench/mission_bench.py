@@ -1,11 +1,11 @@
 """The mission-model section of `bench/run.py` (issue 13): each world on two routes.
 
-* ``explicit``: verifly's planner as a user runs it (`plan_mission` with
+* ``explicit``: verifly's planner as a user runs it (`planning.plan` with
   `encoding="auto"` and the Storm engine): numpy-built models handed to Storm, the
   PRISM text still written to the run folder.
 * ``storm-text``: the same planner on the PRISM text of the same model
   (`encoding="lean"`: Storm parses and builds the text; for wind and the patrol drone
-  `plan_stochastic` on the written model, as before issue 13).
+  the policy route on the written model, as before issue 13).
 
 Worlds (`mission_worlds.py`): ``mission:battery_costs`` (demo world, battery 120, a
 cost area across the route), ``mission:known_drone`` (demo world, a drone crossing the
@@ -50,11 +50,11 @@ def make(spec: str) -> tuple[Any, Any]:
 
 def run_mission_case(spec: str, method: str, repeat: int, limit: float) -> dict[str, Any]:
     """One (mission world, route): medians and what the plan says."""
+    from verifly import planning
     from verifly.engines.storm import StormEngine
-    from verifly.mission import MissionFeatures, plan_mission
 
     world, scenario = make(spec)
-    features = MissionFeatures.from_scenario(scenario)
+    features = planning.Mission.from_scenario(scenario)
     encoding = "auto" if method == "explicit" else "lean"
     engine = StormEngine()
     times: list[float] = []
@@ -62,7 +62,7 @@ def run_mission_case(spec: str, method: str, repeat: int, limit: float) -> dict[
     for i in range(repeat):
         with tempfile.TemporaryDirectory(prefix="verifly-bench-") as tmp:
             t = time.perf_counter()
-            plan = plan_mission(world.copy(), features, engine=engine, workdir=Path(tmp),
+            plan = planning.plan(world.copy(), features, engine=engine, workdir=Path(tmp),
                                 timeout=limit, encoding=encoding)  # fmt: skip
             times.append(time.perf_counter() - t)
         if i == 0 and times[0] > NO_REPEAT_AFTER:

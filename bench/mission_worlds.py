@@ -2,7 +2,7 @@
 area, a known drone, a probabilistic patrol drone, and wind worlds with two walls.
 
 Each is a `(World, Scenario)` pair built from the shipped demo scenario or from a plain
-box, so `plan_mission` / `plan_stochastic` see them exactly as a user's scenario file.
+box, so `planning.plan` sees them exactly as a user's scenario file.
 `small=True` gives a smaller version of the same layout (for the fly tests).
 """
 

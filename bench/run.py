@@ -21,9 +21,9 @@ Methods, each timed from a World to a certified path (nothing cached between run
   check, whichever `lower="auto"` picks), ``explicit-storm`` / ``explicit-potential``
   force one of the two, ``explicit-full`` gives Storm the whole model (value iteration
   over the grid).
-* ``planner-explicit``: verifly's planner end to end, `plan_path(encoding="explicit")`:
+* ``planner-explicit``: verifly's planner end to end, `planning.plan(encoding="explicit")`:
   the explicit route plus writing the lean PRISM file, returning a `Plan`.
-* ``storm-lean``, ``storm-seed``: verifly's planner (`plan_path`) with the Storm engine on
+* ``storm-lean``, ``storm-seed``: verifly's planner (`planning.plan`) with the Storm engine on
   the PRISM text of each encoding; ``prism-lean``, ``prism-seed`` likewise with PRISM,
   when `prism` runs here.
 * replanning after one box appears on the current path (a 3x3x3 box around the path's
@@ -271,18 +271,17 @@ def run_case(spec: str, method: str, repeat: int, limit: float) -> dict[str, Any
         extra["phases"] = {k: round(v, 5) for k, v in result.timings.items()}
         extra["message"] = result.message
     else:
-        from verifly.planner import plan_path
+        from verifly.planning import plan as plan_world
 
         engine_name, encoding = base.split("-", 1)
-        if engine_name == "planner":  # planner-explicit: plan_path(encoding="explicit")
+        if engine_name == "planner":  # planner-explicit: plan(..., encoding="explicit")
             engine_name = "storm"
         engine = _engine(engine_name)
 
         def once() -> Any:
             with tempfile.TemporaryDirectory(prefix="verifly-bench-") as tmp:
-                return plan_path(world, start=here if replan else None, engine=engine,
-                                 encoding=encoding, kind="new_path" if replan else "basic",
-                                 workdir=Path(tmp), timeout=limit)  # fmt: skip
+                return plan_world(world, None, engine, start=here if replan else None,
+                                  encoding=encoding, workdir=Path(tmp), timeout=limit)  # fmt: skip
 
         times, plan = _timed(once, repeat)
         length, states, transitions = plan.length, plan.states, plan.transitions

@@ -121,7 +121,7 @@ def test_bad_engine_flag(engine: str, capsys) -> None:
 def test_auto_encoding_is_explicit_for_storm_and_lean_for_wrappers(capsys, tmp_path):
     from verifly.engines.faulty import FaultyEngine
     from verifly.engines.storm import StormEngine
-    from verifly.planner import auto_encoding
+    from verifly.planning import auto_encoding
 
     assert auto_encoding(StormEngine()) == "explicit"
     # A wrapper keeps the text route so that every call passes through its solve().

@@ -174,11 +174,13 @@ def test_incremental_replan_equals_a_plan_from_scratch(case: dict, extra: list) 
 @settings(max_examples=15)
 @given(case=world_cases(max_shape=(7, 6, 4), max_boxes=3))
 def test_planner_explicit_encoding_matches_lean(tmp_path_factory, case: dict) -> None:
-    from verifly.planner import plan_path
+    from verifly import planning
 
     world = make_world(case)
     plans = {
-        enc: plan_path(world, engine=TEXT, encoding=enc, workdir=tmp_path_factory.mktemp(enc))
+        enc: planning.plan(
+            world, None, engine=TEXT, encoding=enc, workdir=tmp_path_factory.mktemp(enc)
+        )
         for enc in ("lean", "explicit")
     }
     assert plans["explicit"].reachable == plans["lean"].reachable

@@ -45,6 +45,7 @@ from hypothesis.stateful import (
     run_state_machine_as_test,
 )
 
+from verifly import planning
 from verifly.controller.client import Telemetry
 from verifly.controller.discovery import Change, mission_margin, mission_world
 from verifly.controller.failsafe import Failsafe
@@ -53,7 +54,6 @@ from verifly.controller.state import MissionClock, MissionState
 from verifly.engines.faulty import FaultyEngine
 from verifly.engines.storm import StormEngine
 from verifly.errors import ConnectionLost
-from verifly.planner import plan_path
 from verifly.scenario import FailsafeSettings, scenario_from_dict
 from verifly.world import Box, Index3
 
@@ -181,7 +181,9 @@ class ControllerMachine(RuleBasedStateMachine):
         self.v = FakeVehicle()
         self.engine = FaultyEngine(STORM)
         clock = MissionClock(CLOCK)
-        plan = plan_path(world.copy(), engine=STORM, workdir=Path(self.tmp.name) / "plan")
+        plan = planning.plan(
+            world.copy(), None, engine=STORM, workdir=Path(self.tmp.name) / "plan", encoding="lean"
+        )
         assert plan.reachable
         state = MissionState(world, tuple(plan.path), clock=clock)
         state.plan = plan

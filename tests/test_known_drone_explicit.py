@@ -17,8 +17,8 @@ import pytest
 from fly_helpers import fly_toml
 from oracles import STEPS
 from test_mission_oracle import Mission, schedule_problems, to_verifly
+from verifly import planning
 from verifly.engines.storm import StormEngine
-from verifly.mission import plan_mission
 
 Point = tuple[int, int, int]
 
@@ -82,8 +82,8 @@ def test_small_grids_match_every_schedule(case: int, tmp_path: Path) -> None:
         m.boxes = []
     want = every_schedule(m, longest=9)
     world, features = to_verifly(m)
-    plan = plan_mission(world, features, engine=StormEngine(), workdir=tmp_path,
-                        start_step=m.start_step, encoding="auto")  # fmt: skip
+    plan = planning.plan(world, features, engine=StormEngine(), workdir=tmp_path,
+                        step=m.start_step, encoding="auto")  # fmt: skip
     assert Path(plan.model_file).exists()
     if want is None:
         # Nothing within 9 steps: then the plan, if any, takes longer, and still flies.
@@ -101,9 +101,9 @@ def test_explicit_and_prism_text_agree_in_storm(case: int, tmp_path: Path) -> No
     m = random_mission(rng, (7, 6, 2))
     m.level = None if case % 2 else 14
     world, features = to_verifly(m)
-    kw = dict(engine=StormEngine(), start_step=m.start_step)
-    explicit = plan_mission(world, features, workdir=tmp_path / "e", encoding="auto", **kw)  # type: ignore[arg-type]
-    text = plan_mission(world, features, workdir=tmp_path / "t", encoding="lean", **kw)  # type: ignore[arg-type]
+    kw = dict(engine=StormEngine(), step=m.start_step)
+    explicit = planning.plan(world, features, workdir=tmp_path / "e", encoding="auto", **kw)  # type: ignore[arg-type]
+    text = planning.plan(world, features, workdir=tmp_path / "t", encoding="lean", **kw)  # type: ignore[arg-type]
     assert explicit.encoding == "explicit" and text.encoding == "lean"
     assert (explicit.reachable, explicit.time_steps, explicit.battery_limited) == (
         text.reachable, text.time_steps, text.battery_limited), (m, explicit.message)  # fmt: skip

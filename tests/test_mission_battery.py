@@ -11,9 +11,10 @@ from hypothesis import strategies as st
 
 from oracles import world_cases
 from test_mission_oracle import Mission, optimum, schedule_problems, to_verifly
+from verifly import planning
 from verifly.cli.main import main
 from verifly.engines.storm import StormEngine
-from verifly.mission import MissionFeatures, build_mission_model, plan_mission
+from verifly.model.missions import build_mission_model
 from verifly.scenario import BatterySettings
 
 ENGINE = StormEngine()
@@ -32,7 +33,7 @@ def test_oracle_agrees_on_the_walled_world() -> None:
 def test_capacity_exactly_the_shortest_length(tmp_path: Path) -> None:
     m = walled(9)
     world, features = to_verifly(m)
-    plan = plan_mission(world, features, engine=ENGINE, workdir=tmp_path)
+    plan = planning.plan(world, features, engine=ENGINE, workdir=tmp_path, encoding="lean")
     assert plan.reachable and plan.length == plan.time_steps == optimum(m) == 9
     assert plan.battery_left == 0 and plan.battery_start == 9
     assert schedule_problems(m, plan.path, plan.waits, plan.times) == []
@@ -44,7 +45,7 @@ def test_one_unit_less_is_out_of_reach_with_a_clear_message(tmp_path: Path) -> N
     m = walled(8)
     assert optimum(m) is None
     world, features = to_verifly(m)
-    plan = plan_mission(world, features, engine=ENGINE, workdir=tmp_path)
+    plan = planning.plan(world, features, engine=ENGINE, workdir=tmp_path, encoding="lean")
     assert not plan.reachable and plan.battery_limited
     assert plan.path == () and plan.battery_left is None and plan.probability == 0.0
     assert plan.message.startswith("goal out of reach on the battery")
@@ -54,13 +55,25 @@ def test_one_unit_less_is_out_of_reach_with_a_clear_message(tmp_path: Path) -> N
 def test_a_replan_starts_from_what_is_left(tmp_path: Path) -> None:
     world, features = to_verifly(walled(20))
     # One move flown, to (0, 1, 0): 8 moves remain, and 8 units are just enough.
-    plan = plan_mission(
-        world, features, start=(0, 1, 0), battery_level=8, engine=ENGINE, workdir=tmp_path
+    plan = planning.plan(
+        world,
+        features,
+        start=(0, 1, 0),
+        battery_level=8,
+        engine=ENGINE,
+        workdir=tmp_path,
+        encoding="lean",
     )
     assert plan.reachable and plan.length == 8 and plan.battery_left == 0
     assert plan.battery_capacity == 20 and plan.battery_start == 8
-    low = plan_mission(
-        world, features, start=(0, 1, 0), battery_level=7, engine=ENGINE, workdir=tmp_path / "b"
+    low = planning.plan(
+        world,
+        features,
+        start=(0, 1, 0),
+        battery_level=7,
+        engine=ENGINE,
+        workdir=tmp_path / "b",
+        encoding="lean",
     )
     assert not low.reachable and low.battery_limited
 
@@ -70,7 +83,7 @@ def test_battery_level_is_checked() -> None:
     with pytest.raises(ValueError, match="outside 0..5"):
         build_mission_model(world, features, battery_level=6)
     with pytest.raises(ValueError, match="no battery"):
-        build_mission_model(world, MissionFeatures(), battery_level=3)
+        build_mission_model(world, planning.Mission(), battery_level=3)
 
 
 def test_the_model_has_a_synchronising_battery_module() -> None:
@@ -90,7 +103,9 @@ def test_battery_bound_against_the_oracle(tmp_path_factory, case: dict, slack: i
     m = Mission(case["shape"], case["start"], case["goal"], boxes=case["boxes"], level=level)
     expected = optimum(m)
     world, features = to_verifly(m)
-    plan = plan_mission(world, features, engine=ENGINE, workdir=tmp_path_factory.mktemp("b"))
+    plan = planning.plan(
+        world, features, engine=ENGINE, workdir=tmp_path_factory.mktemp("b"), encoding="lean"
+    )
     if expected is None:
         assert not plan.reachable
         assert plan.battery_limited == (shortest is not None)
@@ -160,6 +175,6 @@ def test_features_from_scenario_battery(tmp_path: Path) -> None:
 
     path = tmp_path / "s.toml"
     path.write_text(SCENARIO + "\n[battery]\ncapacity = 7\n")
-    f = MissionFeatures.from_scenario(load_scenario(path))
+    f = planning.Mission.from_scenario(load_scenario(path))
     assert f.battery == BatterySettings(capacity=7) and not f.empty
     assert f.names == ("battery",)

@@ -13,9 +13,9 @@ from pathlib import Path
 import pytest
 
 from test_mission_oracle import Mission, optimum, schedule_problems, to_verifly
+from verifly import planning
 from verifly.engines.storm import StormEngine
-from verifly.mission import check_mission, flight_actions, plan_mission
-from verifly.planner import check_path
+from verifly.model.missions import flight_actions
 from verifly.world import Box
 
 ENGINE = StormEngine()
@@ -47,13 +47,13 @@ def worlds() -> dict[str, Mission]:
 def test_a_fresh_plan_checks_ok(tmp_path: Path, name: str) -> None:
     m = worlds()[name]
     world, features = to_verifly(m)
-    plan = plan_mission(world, features, engine=ENGINE, workdir=tmp_path)
+    plan = planning.plan(world, features, engine=ENGINE, workdir=tmp_path, encoding="lean")
     assert plan.time_steps == optimum(m)
-    result = check_mission(
-        world, features, plan.path, plan.waits, engine=ENGINE, workdir=tmp_path / "check"
+    result = planning.check(
+        world, features, path=plan.path, waits=plan.waits, engine=ENGINE, workdir=tmp_path / "check"
     )
     assert result.ok and result.reached == len(plan.path) - 1 and result.blocked_at is None
-    assert check_path(world, plan.path, engine=ENGINE, workdir=tmp_path / "grid").ok
+    assert planning.check(world, None, path=plan.path, engine=ENGINE, workdir=tmp_path / "grid").ok
 
 
 def test_the_actions_spell_out_owed_and_voluntary_waits() -> None:
@@ -67,10 +67,10 @@ def test_the_actions_spell_out_owed_and_voluntary_waits() -> None:
 def test_an_obstacle_on_the_rest_of_the_path_is_found(tmp_path: Path) -> None:
     m = worlds()["wait"]
     world, features = to_verifly(m)
-    plan = plan_mission(world, features, engine=ENGINE, workdir=tmp_path)
+    plan = planning.plan(world, features, engine=ENGINE, workdir=tmp_path, encoding="lean")
     world.add_object(Box((250.0, 150.0, -50.0), (300.0, 250.0, 50.0)))  # blocks (2..3, 1..3)
-    result = check_mission(
-        world, features, plan.path, plan.waits, engine=ENGINE, workdir=tmp_path / "c"
+    result = planning.check(
+        world, features, path=plan.path, waits=plan.waits, engine=ENGINE, workdir=tmp_path / "c"
     )
     assert not result.ok and result.reached == 1 and result.blocked_at == 2
 
@@ -78,11 +78,11 @@ def test_an_obstacle_on_the_rest_of_the_path_is_found(tmp_path: Path) -> None:
 def test_too_little_battery_left_fails_the_check(tmp_path: Path) -> None:
     m = worlds()["wait"]
     world, features = to_verifly(m)
-    plan = plan_mission(world, features, engine=ENGINE, workdir=tmp_path)
+    plan = planning.plan(world, features, engine=ENGINE, workdir=tmp_path, encoding="lean")
     assert plan.time_steps == 6
-    ok = check_mission(world, features, plan.path, plan.waits, battery_level=6,
+    ok = planning.check(world, features, path=plan.path, waits=plan.waits, battery_level=6,
                        engine=ENGINE, workdir=tmp_path / "ok")  # fmt: skip
-    low = check_mission(world, features, plan.path, plan.waits, battery_level=5,
+    low = planning.check(world, features, path=plan.path, waits=plan.waits, battery_level=5,
                         engine=ENGINE, workdir=tmp_path / "low")  # fmt: skip
     assert ok.ok and not low.ok
 
@@ -95,7 +95,7 @@ def test_the_clock_decides_whether_a_straight_flight_meets_the_drone(tmp_path: P
     path = [(x, 2, 0) for x in range(7)]
     checks, replays = [], []
     for k in range(7):
-        r = check_mission(world, features, path, [0] * 7, start_step=k, engine=ENGINE,
+        r = planning.check(world, features, path=path, waits=[0] * 7, step=k, engine=ENGINE,
                           workdir=tmp_path / f"k{k}")  # fmt: skip
         checks.append(r.ok)
         late = Mission(m.shape, m.start, m.goal, drones=m.drones, start_step=k)
@@ -112,7 +112,9 @@ def test_prism_agrees_with_the_oracle(needs_prism: str, tmp_path: Path, name: st
 
     m = worlds()[name]
     world, features = to_verifly(m)
-    plan = plan_mission(world, features, engine=PrismEngine(needs_prism), workdir=tmp_path)
+    plan = planning.plan(
+        world, features, engine=PrismEngine(needs_prism), workdir=tmp_path, encoding="lean"
+    )
     assert plan.reachable and plan.time_steps == optimum(m)
     assert schedule_problems(m, plan.path, plan.waits, plan.times) == []
 
@@ -124,5 +126,7 @@ def test_prism_battery_out_of_reach(needs_prism: str, tmp_path: Path) -> None:
     m = worlds()["battery"]
     m.level = 8
     world, features = to_verifly(m)
-    plan = plan_mission(world, features, engine=PrismEngine(needs_prism), workdir=tmp_path)
+    plan = planning.plan(
+        world, features, engine=PrismEngine(needs_prism), workdir=tmp_path, encoding="lean"
+    )
     assert not plan.reachable and plan.battery_limited

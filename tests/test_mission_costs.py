@@ -10,9 +10,10 @@ from hypothesis import strategies as st
 
 from oracles import world_cases
 from test_mission_oracle import Mission, optimum, schedule_problems, to_verifly
+from verifly import planning
 from verifly.engines.storm import StormEngine
-from verifly.mission import build_mission_model, plan_mission
 from verifly.model.costs import area_points
+from verifly.model.missions import build_mission_model
 from verifly.world import Box, Grid
 
 ENGINE = StormEngine()
@@ -29,12 +30,13 @@ def band(wait: int, level: int | None = None) -> Mission:
 def test_small_waits_go_through_and_wait(tmp_path: Path, wait: int) -> None:
     m = band(wait)
     world, features = to_verifly(m)
-    plan = plan_mission(world, features, engine=ENGINE, workdir=tmp_path)
+    plan = planning.plan(world, features, engine=ENGINE, workdir=tmp_path, encoding="lean")
     assert plan.reachable and plan.time_steps == optimum(m) == 4 + wait
     assert plan.path == tuple((x, 2, 0) for x in range(5))
     assert plan.waits == (0, 0, wait, 0, 0)
     assert plan.times == (0, 1, 2, 3 + wait, 4 + wait)
-    assert plan.length == 4 and plan.expected_moves == 4.0
+    # expected_moves counts every command, waits too: the time steps of a schedule.
+    assert plan.length == 4 and plan.expected_moves == 4.0 + wait
     assert schedule_problems(m, plan.path, plan.waits, plan.times) == []
 
 
@@ -42,7 +44,7 @@ def test_small_waits_go_through_and_wait(tmp_path: Path, wait: int) -> None:
 def test_large_waits_detour(tmp_path: Path, wait: int) -> None:
     m = band(wait)
     world, features = to_verifly(m)
-    plan = plan_mission(world, features, engine=ENGINE, workdir=tmp_path)
+    plan = planning.plan(world, features, engine=ENGINE, workdir=tmp_path, encoding="lean")
     assert plan.reachable and plan.time_steps == optimum(m) == 8
     assert sum(plan.waits) == 0 and plan.length == 8
     assert all(not (p[0] == 2 and 1 <= p[1] <= 3) for p in plan.path)
@@ -53,10 +55,10 @@ def test_waits_spend_battery(tmp_path: Path) -> None:
     # Through with 3 waits takes 7 steps; a battery of 7 allows it, of 6 does not (the
     # detour takes 8).
     world, features = to_verifly(band(3, level=7))
-    plan = plan_mission(world, features, engine=ENGINE, workdir=tmp_path)
+    plan = planning.plan(world, features, engine=ENGINE, workdir=tmp_path, encoding="lean")
     assert plan.reachable and plan.battery_left == 0 and sum(plan.waits) == 3
     world, features = to_verifly(band(3, level=6))
-    plan = plan_mission(world, features, engine=ENGINE, workdir=tmp_path / "low")
+    plan = planning.plan(world, features, engine=ENGINE, workdir=tmp_path / "low", encoding="lean")
     assert not plan.reachable and plan.battery_limited and "7 steps" in plan.message
 
 
@@ -71,7 +73,7 @@ def test_overlapping_areas_cost_the_largest_wait(tmp_path: Path, order: int) -> 
     m = Mission((5, 1, 1), (0, 0, 0), (4, 0, 0), areas=areas)
     assert m.cost((2, 0, 0)) == 6 and m.cost((1, 0, 0)) == 1 and optimum(m) == 12
     world, features = to_verifly(m)
-    plan = plan_mission(world, features, engine=ENGINE, workdir=tmp_path)
+    plan = planning.plan(world, features, engine=ENGINE, workdir=tmp_path, encoding="lean")
     assert plan.time_steps == 12 and plan.waits == (0, 1, 6, 1, 0)
     assert schedule_problems(m, plan.path, plan.waits, plan.times) == []
     text = build_mission_model(world, features).text
@@ -87,14 +89,14 @@ def test_area_points_are_the_points_inside_the_box() -> None:
 
 
 def test_bundled_battery_costs(tmp_path: Path) -> None:
-    from verifly.mission import MissionFeatures
+    from verifly import planning
     from verifly.scenario import load_scenario
     from verifly.scenarios import resolve
     from verifly.world import World
 
     scenario = load_scenario(resolve("battery_costs"))
     world = World.from_scenario(scenario)
-    features = MissionFeatures.from_scenario(scenario)
+    features = planning.Mission.from_scenario(scenario)
     m = Mission(
         world.shape,
         world.start_index,
@@ -103,7 +105,7 @@ def test_bundled_battery_costs(tmp_path: Path) -> None:
         areas=[(a.min, a.max, a.wait_steps) for a in scenario.cost_areas],
         level=scenario.battery.capacity if scenario.battery else None,
     )
-    plan = plan_mission(world, features, engine=ENGINE, workdir=tmp_path)
+    plan = planning.plan(world, features, engine=ENGINE, workdir=tmp_path, encoding="lean")
     assert plan.reachable and plan.time_steps == optimum(m) == 18
     assert sum(plan.waits) == 1 and plan.battery_left == 24 - 18
     assert schedule_problems(m, plan.path, plan.waits, plan.times) == []
@@ -131,7 +133,9 @@ def test_costs_against_the_oracle(tmp_path_factory, case: dict, areas: list, bat
     )
     expected = optimum(m)
     world, features = to_verifly(m)
-    plan = plan_mission(world, features, engine=ENGINE, workdir=tmp_path_factory.mktemp("c"))
+    plan = planning.plan(
+        world, features, engine=ENGINE, workdir=tmp_path_factory.mktemp("c"), encoding="lean"
+    )
     if expected is None:
         assert not plan.reachable
         return

@@ -19,8 +19,8 @@ import pytest
 from fly_helpers import fly_toml
 from oracles import ALPHA, STEPS
 from test_mission_oracle import Mission, schedule_problems, to_verifly
+from verifly import planning
 from verifly.engines.storm import StormEngine
-from verifly.mission import plan_mission
 from verifly.model.explicit_costs import entry_costs, weighted_distances, weighted_potential_ok
 from verifly.wavefront import UNREACHED, FreeSpace
 
@@ -84,7 +84,7 @@ def test_random_worlds_match_dijkstra(case: int, tmp_path: Path) -> None:
     for level in levels:
         m.level = level
         world, features = to_verifly(m)
-        plan = plan_mission(world, features, engine=StormEngine(), workdir=tmp_path,
+        plan = planning.plan(world, features, engine=StormEngine(), workdir=tmp_path,
                             encoding="auto")  # fmt: skip
         assert Path(plan.model_file).exists()  # the PRISM text is still the exported model
         fits = expected is not None and (level is None or expected <= level)
@@ -110,9 +110,9 @@ def test_explicit_and_prism_text_agree_in_storm(case: int, tmp_path: Path) -> No
     expected = dijkstra(m)
     m.level = None if expected is None else max(1, expected - int(rng.integers(0, 2)))
     world, features = to_verifly(m)
-    explicit = plan_mission(world, features, engine=StormEngine(), workdir=tmp_path / "e",
+    explicit = planning.plan(world, features, engine=StormEngine(), workdir=tmp_path / "e",
                             encoding="auto")  # fmt: skip
-    text = plan_mission(world, features, engine=StormEngine(), workdir=tmp_path / "t",
+    text = planning.plan(world, features, engine=StormEngine(), workdir=tmp_path / "t",
                         encoding="lean")  # fmt: skip
     assert explicit.encoding == "explicit" and text.encoding == "lean"
     assert (explicit.reachable, explicit.time_steps, explicit.battery_left) == (
@@ -126,7 +126,7 @@ def test_weighted_distances_match_dijkstra_everywhere() -> None:
     m.start = next(p for p in np.ndindex(m.shape) if not m.blocked[p])  # type: ignore[assignment]
     world, features = to_verifly(m)
     space = FreeSpace.from_blocked(world.blocked)
-    from verifly.mission import cost_areas_of
+    from verifly.model.missions import cost_areas_of
 
     cost = entry_costs(space, cost_areas_of(world, features.cost_areas), space.flat(m.goal))
     ds = weighted_distances(space, space.flat(m.start), cost)
@@ -143,7 +143,7 @@ def test_weighted_distances_match_dijkstra_everywhere() -> None:
 def test_potential_check_rejects_a_wrong_lower_bound() -> None:
     m = Mission((6, 4, 1), (0, 1, 0), (5, 1, 0), areas=[((150, -50, -50), (250, 350, 50), 2)])
     world, features = to_verifly(m)
-    from verifly.mission import cost_areas_of
+    from verifly.model.missions import cost_areas_of
 
     space = FreeSpace.from_blocked(world.blocked)
     s, g = space.flat(m.start), space.flat(m.goal)

@@ -11,8 +11,9 @@ from hypothesis import strategies as st
 
 from oracles import STEPS, world_cases
 from test_mission_oracle import Mission, optimum, schedule_problems, to_verifly
+from verifly import planning
 from verifly.engines.storm import StormEngine
-from verifly.mission import MissionFeatures, build_mission_model, plan_mission
+from verifly.model.missions import build_mission_model
 from verifly.scenario import load_scenario
 from verifly.scenarios import resolve
 from verifly.world import World
@@ -22,9 +23,8 @@ ENGINE = StormEngine()
 
 def plan_of(m: Mission, tmp_path: Path, **kw):
     world, features = to_verifly(m)
-    return plan_mission(
-        world, features, engine=ENGINE, workdir=tmp_path, start_step=m.start_step, **kw
-    )
+    kw.setdefault("encoding", "lean")
+    return planning.plan(world, features, ENGINE, workdir=tmp_path, step=m.start_step, **kw)
 
 
 def test_head_on_in_a_corridor_is_unreachable_because_swaps_are_forbidden(tmp_path: Path) -> None:
@@ -112,10 +112,10 @@ def test_the_model_waits_and_shares_one_clock() -> None:
 def test_bundled_known_drone(tmp_path: Path) -> None:
     scenario = load_scenario(resolve("known_drone"))
     world = World.from_scenario(scenario)
-    features = MissionFeatures.from_scenario(scenario)
+    features = planning.Mission.from_scenario(scenario)
     drones = [(list(map(tuple, d.grid_path)), d.safety_distance) for d in scenario.other_drones]
     m = Mission(world.shape, world.start_index, world.goal_index, drones=drones)
-    plan = plan_mission(world, features, engine=ENGINE, workdir=tmp_path)
+    plan = planning.plan(world, features, engine=ENGINE, workdir=tmp_path, encoding="lean")
     assert plan.reachable and plan.time_steps == optimum(m)
     assert schedule_problems(m, plan.path, plan.waits, plan.times) == []
 
@@ -202,15 +202,13 @@ def test_bundled_scenarios_through_the_cli(tmp_path: Path, capsys, name: str) ->
     assert main(["plan", name, "--json", "--out", str(tmp_path)]) == 0
     data = json.loads(capsys.readouterr().out)
     assert data["probability"] == 1.0 and len(data["times"]) == len(data["path"])
-    assert data["expected_moves"] == data["length"]
+    # expected_moves counts waits too: for a schedule it is its time steps.
+    assert data["expected_moves"] == data["time_steps"] == data["length"] + sum(data["waits"])
 
 
-def test_stochastic_features_go_to_verifly_stochastic(tmp_path: Path, monkeypatch) -> None:
-    import sys
-    import types
-
-    import verifly
-    from verifly.errors import VeriflyError
+def test_stochastic_features_choose_the_policy_route(tmp_path: Path) -> None:
+    from verifly.errors import InputError
+    from verifly.planning.result import MAX_PROBABILITY
     from verifly.scenario import scenario_from_dict
 
     data = {
@@ -220,20 +218,14 @@ def test_stochastic_features_go_to_verifly_stochastic(tmp_path: Path, monkeypatc
         "wind": {"success": 0.9}, "battery": {"capacity": 9},
     }  # fmt: skip
     scenario = scenario_from_dict(data)
-    features = MissionFeatures.from_scenario(scenario)
+    features = planning.Mission.from_scenario(scenario)
     assert features.stochastic == ("wind",) and features.battery is not None
+    route = planning.choose(features, ENGINE)
+    assert (route.kind, route.encoding, route.objective) == ("policy", "explicit", MAX_PROBABILITY)
+    assert planning.choose(features, ENGINE, encoding="lean").encoding == "progress"
+    with pytest.raises(InputError, match="battery level"):
+        planning.choose(features, ENGINE, battery_level=5)
     world = World.from_scenario(scenario)
-    calls = []
-    fake = types.ModuleType("verifly.stochastic")
-    fake.plan_stochastic = lambda *a, **kw: calls.append((a, kw)) or "stochastic plan"  # type: ignore[attr-defined]
-    monkeypatch.setitem(sys.modules, "verifly.stochastic", fake)
-    monkeypatch.setattr(verifly, "stochastic", fake, raising=False)
-    out = plan_mission(world, features, battery_level=5, engine=ENGINE, workdir=tmp_path)
-    assert out == "stochastic plan"
-    ((args, kw),) = calls
-    assert args == (world, scenario) and kw["battery_level"] == 5 and kw["start"] is None
-    empty = types.ModuleType("verifly.stochastic")
-    monkeypatch.setitem(sys.modules, "verifly.stochastic", empty)
-    monkeypatch.setattr(verifly, "stochastic", empty, raising=False)
-    with pytest.raises(VeriflyError, match="not available yet"):
-        plan_mission(world, features, engine=ENGINE, workdir=tmp_path)
+    # Wind with a battery is not modelled yet: refused, not planned with the battery ignored.
+    with pytest.raises(InputError, match="does not support a battery"):
+        planning.plan(world, features, ENGINE, workdir=tmp_path)

@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from oracles import ALPHA, STEPS, blocked_mask
-from verifly.mission import MissionFeatures
+from verifly import planning
 from verifly.scenario import BatterySettings, CostAreaSpec, OtherDroneSpec
 from verifly.world import Box, Grid, World
 
@@ -164,13 +164,13 @@ def schedule_problems(
     return out
 
 
-def to_verifly(m: Mission) -> tuple[World, MissionFeatures]:
-    """The same mission as verifly's World and MissionFeatures (the thing under test)."""
+def to_verifly(m: Mission) -> tuple[World, planning.Mission]:
+    """The same mission as verifly's World and planning.Mission (the thing under test)."""
     grid = Grid(ALPHA, (0.0, 0.0, 0.0), m.shape)
     world = World(grid, grid.point(m.start), grid.point(m.goal))
     for lo, hi in m.boxes:
         world.add_object(Box(lo, hi))
-    features = MissionFeatures(
+    features = planning.Mission(
         battery=BatterySettings(capacity=m.level) if m.level else None,
         cost_areas=tuple(CostAreaSpec(min=lo, max=hi, wait_steps=w) for lo, hi, w in m.areas),
         known_drones=tuple(

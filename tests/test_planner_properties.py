@@ -12,8 +12,8 @@ import pytest
 from hypothesis import event, given, settings
 
 from oracles import ALPHA, bfs, bfs_distances, blocked_mask, path_problems, world_cases
+from verifly import planning
 from verifly.engines.storm import StormEngine
-from verifly.planner import check_path, plan_path
 from verifly.world import Box, Grid, World
 
 ENGINE = StormEngine()
@@ -42,7 +42,7 @@ def test_plan_is_valid_and_optimal(tmp_path_factory, encoding: str, case: dict) 
     mask = oracle_mask(case)
     expected = bfs(mask, case["start"], case["goal"])
     workdir = tmp_path_factory.mktemp("plan")
-    plan = plan_path(world, engine=ENGINE, encoding=encoding, workdir=workdir, timeout=60)
+    plan = planning.plan(world, None, engine=ENGINE, encoding=encoding, workdir=workdir, timeout=60)
     assert Path(plan.model_file).is_file()
     event("unreachable" if expected is None else f"reachable, {len(case['boxes'])} box(es)")
     if expected is None:
@@ -64,7 +64,9 @@ def test_seed_and_lean_agree(tmp_path_factory, case: dict) -> None:
     lengths = {}
     for encoding in ("lean", "seed"):
         workdir = tmp_path_factory.mktemp(encoding)
-        plan = plan_path(world, engine=ENGINE, encoding=encoding, workdir=workdir, timeout=60)
+        plan = planning.plan(
+            world, None, engine=ENGINE, encoding=encoding, workdir=workdir, timeout=60
+        )
         lengths[encoding] = plan.length
     assert lengths["lean"] == lengths["seed"]
 
@@ -73,10 +75,19 @@ def test_seed_and_lean_agree(tmp_path_factory, case: dict) -> None:
 @given(case=world_cases(max_boxes=3))
 def test_check_model_on_free_and_blocked_paths(tmp_path_factory, case: dict) -> None:
     world = make_world(case)
-    plan = plan_path(world, engine=ENGINE, workdir=tmp_path_factory.mktemp("p"), timeout=60)
+    plan = planning.plan(
+        world,
+        None,
+        engine=ENGINE,
+        workdir=tmp_path_factory.mktemp("p"),
+        timeout=60,
+        encoding="lean",
+    )
     if not plan.reachable or plan.length < 2:
         return
-    ok = check_path(world, plan.path, engine=ENGINE, workdir=tmp_path_factory.mktemp("c"))
+    ok = planning.check(
+        world, None, path=plan.path, engine=ENGINE, workdir=tmp_path_factory.mktemp("c")
+    )
     assert ok.ok and ok.blocked_at is None and ok.reached == plan.length
 
     # Drop a small box on a point in the middle of the path.
@@ -87,20 +98,23 @@ def test_check_model_on_free_and_blocked_paths(tmp_path_factory, case: dict) -> 
     world.add_object(Box(lo, hi))
     mask = blocked_mask(case["shape"], (0.0, 0.0, 0.0), ALPHA, [*case["boxes"], (lo, hi)])
     first_blocked = next(i for i, p in enumerate(plan.path) if mask[p])
-    bad = check_path(world, plan.path, engine=ENGINE, workdir=tmp_path_factory.mktemp("b"))
+    bad = planning.check(
+        world, None, path=plan.path, engine=ENGINE, workdir=tmp_path_factory.mktemp("b")
+    )
     assert not bad.ok
     assert bad.blocked_at == first_blocked
 
     # Re-plan from the last point the check reached: the new-path model from there.
     if first_blocked > 0:
         mid = plan.path[first_blocked - 1]
-        new = plan_path(
+        new = planning.plan(
             world,
+            None,
             start=mid,
-            kind="new_path",
             engine=ENGINE,
             workdir=tmp_path_factory.mktemp("n"),
             timeout=60,
+            encoding="lean",
         )
         assert new.length == bfs_distances(mask, mid).get(case["goal"])
         if new.reachable:
@@ -118,8 +132,8 @@ def test_unreachable_behind_a_wall(tmp_path: Path) -> None:
     }
     assert bfs(oracle_mask(case), case["start"], case["goal"]) is None
     for encoding in ("lean", "seed"):
-        plan = plan_path(
-            make_world(case), engine=ENGINE, encoding=encoding, workdir=tmp_path / encoding
+        plan = planning.plan(
+            make_world(case), None, engine=ENGINE, encoding=encoding, workdir=tmp_path / encoding
         )
         assert not plan.reachable and plan.length is None
         assert plan.states > 0  # the engine really ran
@@ -142,7 +156,7 @@ def test_demo_scenario_optimum(tmp_path: Path) -> None:
     manhattan = sum(abs(a - b) for a, b in zip(start, goal, strict=True))
     assert manhattan == 39
     mask = blocked_mask(world.shape, scenario.origin, alpha, [(tower_lo, tower_hi)])
-    plan = plan_path(world, engine=ENGINE, workdir=tmp_path, timeout=120)
+    plan = planning.plan(world, None, engine=ENGINE, workdir=tmp_path, timeout=120, encoding="lean")
     assert plan.reachable and plan.length == manhattan
     assert path_problems(plan.path, mask, tuple(start), tuple(goal)) == []
     assert plan.timings["total"] >= plan.timings["build"] + plan.timings["check"] - 1e-9
@@ -153,7 +167,9 @@ def test_check_model_whose_first_move_is_blocked(tmp_path: Path) -> None:
     # no command that can fire; Storm then simplifies every variable into a constant.
     case = {"shape": (4, 2, 1), "boxes": [], "start": (0, 0, 0), "goal": (3, 0, 0)}
     world = make_world(case)
-    plan = plan_path(world, engine=ENGINE, workdir=tmp_path / "p", timeout=60)
+    plan = planning.plan(
+        world, None, engine=ENGINE, workdir=tmp_path / "p", timeout=60, encoding="lean"
+    )
     centre = world.grid_to_unreal(plan.path[2])
     world.add_object(Box(tuple(c - 10.0 for c in centre), tuple(c + 10.0 for c in centre)))
     mask = blocked_mask(
@@ -163,5 +179,5 @@ def test_check_model_whose_first_move_is_blocked(tmp_path: Path) -> None:
         [(tuple(c - 10.0 for c in centre), tuple(c + 10.0 for c in centre))],
     )
     first_blocked = next(i for i, p in enumerate(plan.path) if mask[p])
-    bad = check_path(world, plan.path, engine=ENGINE, workdir=tmp_path / "b")
+    bad = planning.check(world, None, path=plan.path, engine=ENGINE, workdir=tmp_path / "b")
     assert (bad.ok, bad.reached, bad.blocked_at) == (False, 0, first_blocked)

@@ -14,13 +14,14 @@ from pathlib import Path
 import pytest
 from tests.stochastic_oracles import bfs_length
 
+from verifly import planning
 from verifly.cli.main import main
 from verifly.crosscheck import cross_check, scenario_model
 from verifly.engines.prism import PrismEngine, _is_probability
 from verifly.engines.storm import StormEngine
 from verifly.errors import EngineError, EngineTimeout, EngineUnavailable
-from verifly.mission import MissionFeatures, build_mission_check_model, plan_mission
 from verifly.model import build_check_model, build_model
+from verifly.model.missions import build_mission_check_model
 from verifly.scenario import load_scenario
 from verifly.scenarios import bundled_names, resolve
 from verifly.world import Grid, World
@@ -88,8 +89,10 @@ def _mission_check_models(tmp_path: Path) -> list:
     out = []
     for name in ("battery_costs", "known_drone"):
         sc = load_scenario(resolve(name))
-        world, features = World.from_scenario(sc), MissionFeatures.from_scenario(sc)
-        plan = plan_mission(world, features, engine=StormEngine(), workdir=tmp_path / name)
+        world, features = World.from_scenario(sc), planning.Mission.from_scenario(sc)
+        plan = planning.plan(
+            world, features, engine=StormEngine(), workdir=tmp_path / name, encoding="lean"
+        )
         out.append(build_mission_check_model(world, features, plan.path, plan.waits,
                                              name=f"{name}_check"))  # fmt: skip
     return out

@@ -20,10 +20,11 @@ import pytest
 
 from fly_helpers import fly_toml
 from test_wind_explicit import world_of
+from verifly import planning
 from verifly.engines.storm import StormEngine
 from verifly.engines.storm_policy import TIE_TOLERANCE, StormPolicyEngine
+from verifly.planning import Mission
 from verifly.scenario import OtherDroneSpec
-from verifly.stochastic import plan_stochastic
 
 ACTIONS = [(1, 0, 0), (-1, 0, 0), (0, 1, 0), (0, -1, 0), (0, 0, 1), (0, 0, -1), (0, 0, 0)]
 
@@ -126,7 +127,7 @@ def scenario(route, sd):  # type: ignore[no-untyped-def]
 def test_random_worlds_match_the_numpy_oracle(case: int, tmp_path: Path) -> None:
     blocked, start, goal, route, sd = random_case(7700 + case)
     world = world_of(blocked, start, goal)
-    p = plan_stochastic(world, scenario(route, sd), engine=StormEngine(), workdir=tmp_path,
+    p = planning.plan(world, Mission.from_scenario(scenario(route, sd)), engine=StormEngine(), workdir=tmp_path,
                         encoding="explicit")  # fmt: skip
     want_p, want_e = numpy_oracle(blocked, start, goal, route, 0.6, 0.3, 0.1, sd)
     assert p.encoding == "explicit" and Path(p.model_file).exists()
@@ -150,10 +151,10 @@ def test_explicit_and_prism_text_agree_in_storm(case: int, tmp_path: Path) -> No
     blocked, start, goal, route, sd = random_case(8800 + case)
     world = world_of(blocked, start, goal)
     sc = scenario(route, sd)
-    explicit = plan_stochastic(world, sc, engine=StormEngine(), workdir=tmp_path / "e",
+    explicit = planning.plan(world, Mission.from_scenario(sc), engine=StormEngine(), workdir=tmp_path / "e",
                                encoding="explicit")  # fmt: skip
-    text = plan_stochastic(world, sc, engine=StormPolicyEngine(isolate=False),
-                           workdir=tmp_path / "t")  # fmt: skip
+    text = planning.plan(world, Mission.from_scenario(sc), engine=StormPolicyEngine(isolate=False),
+                           workdir=tmp_path / "t", encoding="progress")  # fmt: skip
     assert text.encoding == "progress"
     assert explicit.pmax == pytest.approx(text.pmax, abs=1e-8)
     assert explicit.probability == pytest.approx(text.probability, abs=1e-7)

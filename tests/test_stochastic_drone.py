@@ -16,10 +16,11 @@ import pytest
 
 from stochastic_oracles import drone_optimum
 from test_stochastic_wind import world_of
+from verifly import planning
 from verifly.engines.storm_policy import StormPolicyEngine
+from verifly.planning import Mission, next_move, progress_of
 from verifly.scenario import OtherDroneSpec, load_scenario
 from verifly.scenarios import resolve
-from verifly.stochastic import next_move, plan_stochastic, progress_of
 from verifly.world import World
 
 ENGINE = StormPolicyEngine(isolate=False)
@@ -41,7 +42,7 @@ def test_wait_for_it_by_hand(tmp_path: Path) -> None:
     world = world_of(np.zeros((3, 2, 1), bool), (0, 0, 0), (2, 0, 0))
     sc = scenario([(1, 0, 0), (1, 1, 0)], 0.5, 0.5, 0.0)
     for enc in ("progress", "product"):
-        p = plan_stochastic(world, sc, engine=ENGINE, workdir=tmp_path / enc, timeout=60,
+        p = planning.plan(world, Mission.from_scenario(sc), engine=ENGINE, workdir=tmp_path / enc, timeout=60,
                             encoding=enc)  # fmt: skip
         assert p.probability == pytest.approx(1.0, abs=1e-9)
         assert p.expected_moves == pytest.approx(4.0, abs=1e-6)
@@ -51,8 +52,8 @@ def test_wait_for_it_by_hand(tmp_path: Path) -> None:
 
 def test_parked_on_the_only_way_is_unreachable(tmp_path: Path) -> None:
     world = world_of(np.zeros((3, 1, 1), bool), (0, 0, 0), (2, 0, 0))
-    p = plan_stochastic(world, scenario([(1, 0, 0)], 1.0, 0.0, 0.0), engine=ENGINE,
-                        workdir=tmp_path, timeout=60)  # fmt: skip
+    p = planning.plan(world, Mission.from_scenario(scenario([(1, 0, 0)], 1.0, 0.0, 0.0)), engine=ENGINE,
+                        workdir=tmp_path, timeout=60, encoding="progress")  # fmt: skip
     assert not p.reachable and p.probability == 0.0 and p.expected_moves is None
 
 
@@ -80,7 +81,7 @@ def test_both_encodings_match_the_reactive_optimum(case: int, tmp_path: Path) ->
     want_p, want_e = drone_optimum(blocked, start, goal, route, pa, ph, pd, sd)
     got = {}
     for enc in ("progress", "product"):
-        p = plan_stochastic(world, scenario(route, pa, ph, pd, sd), engine=ENGINE,
+        p = planning.plan(world, Mission.from_scenario(scenario(route, pa, ph, pd, sd)), engine=ENGINE,
                             workdir=tmp_path / enc, timeout=60, encoding=enc)  # fmt: skip
         assert p.probability == pytest.approx(want_p, abs=1e-6), enc
         if want_p > 0:
@@ -95,7 +96,14 @@ def test_bundled_prob_drone_scenario(tmp_path: Path) -> None:
     world = World.from_scenario(sc)
     d = sc.other_drones[0]
     route = [tuple(p) for p in d.grid_path]
-    p = plan_stochastic(world, sc, engine=ENGINE, workdir=tmp_path, timeout=60)
+    p = planning.plan(
+        world,
+        Mission.from_scenario(sc),
+        engine=ENGINE,
+        workdir=tmp_path,
+        timeout=60,
+        encoding="progress",
+    )
     want_p, want_e = drone_optimum(world.blocked, world.start_index, world.goal_index, route,
                                    d.p_advance, d.p_hover, d.p_drift, d.safety_distance)  # fmt: skip
     assert p.probability == pytest.approx(want_p, abs=1e-6)

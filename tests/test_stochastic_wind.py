@@ -29,10 +29,11 @@ from stochastic_oracles import (
     wind_optimum,
     wind_transitions,
 )
+from verifly import planning
 from verifly.engines.storm_policy import TIE_TOLERANCE, StormPolicyEngine
+from verifly.planning import Mission, next_move
 from verifly.scenario import WindModelSettings, load_scenario
 from verifly.scenarios import resolve
-from verifly.stochastic import next_move, plan_stochastic
 from verifly.world import Box, Grid, World
 
 ENGINE = StormPolicyEngine(isolate=False)
@@ -57,7 +58,14 @@ def scenario(**wind: object) -> SimpleNamespace:
 
 
 def plan(world: World, tmp_path: Path, **wind: object):  # type: ignore[no-untyped-def]
-    return plan_stochastic(world, scenario(**wind), engine=ENGINE, workdir=tmp_path, timeout=60)
+    return planning.plan(
+        world,
+        Mission.from_scenario(scenario(**wind)),
+        engine=ENGINE,
+        workdir=tmp_path,
+        timeout=60,
+        encoding="progress",
+    )
 
 
 def test_downwind_off_the_grid_by_hand(tmp_path: Path) -> None:
@@ -128,7 +136,14 @@ def assert_policy_is_what_it_says(  # type: ignore[no-untyped-def]
 def test_bundled_wind_scenario(tmp_path: Path) -> None:
     sc = load_scenario(resolve("wind"))
     world = World.from_scenario(sc)
-    p = plan_stochastic(world, sc, engine=ENGINE, workdir=tmp_path, timeout=60)
+    p = planning.plan(
+        world,
+        Mission.from_scenario(sc),
+        engine=ENGINE,
+        workdir=tmp_path,
+        timeout=60,
+        encoding="progress",
+    )
     want_p, want_e = wind_optimum(
         world.blocked,
         world.start_index,
@@ -154,7 +169,14 @@ def test_bundled_wind_flies_straight_when_every_move_succeeds(tmp_path: Path) ->
     # Issue: the policy went round in circles, (1,7) <-> (2,7), waiting for a drift.
     sc = load_scenario(resolve("wind"))
     world = World.from_scenario(sc)
-    p = plan_stochastic(world, sc, engine=ENGINE, workdir=tmp_path, timeout=60)
+    p = planning.plan(
+        world,
+        Mission.from_scenario(sc),
+        engine=ENGINE,
+        workdir=tmp_path,
+        timeout=60,
+        encoding="progress",
+    )
     # The shortest way that never stands where every move can crash (the corridor: the
     # straight way is 11 moves through it, round the walls 17).
     safe = has_safe_move(wind_transitions(world.blocked, world.goal_index, 0.8), world.blocked)
@@ -178,7 +200,14 @@ def test_strict_order_circles_on_the_bundled_world(tmp_path: Path) -> None:
     sc = load_scenario(resolve("wind"))
     world = World.from_scenario(sc)
     strict = StormPolicyEngine(isolate=False, tie=0.0)
-    p = plan_stochastic(world, sc, engine=strict, workdir=tmp_path, timeout=60)
+    p = planning.plan(
+        world,
+        Mission.from_scenario(sc),
+        engine=strict,
+        workdir=tmp_path,
+        timeout=60,
+        encoding="progress",
+    )
     want_e = wind_optimum(world.blocked, world.start_index, world.goal_index, 0.8, tie=0.0)[1]
     assert p.expected_moves > 70 and want_e > 70
     assert p.probability > plan(world, tmp_path / "tie", success=0.8).probability
@@ -188,7 +217,14 @@ def test_policy_follows_a_drift(tmp_path: Path) -> None:
     # After a drift the controller asks again from where the drone is: no re-plan.
     sc = load_scenario(resolve("wind"))
     world = World.from_scenario(sc)
-    p = plan_stochastic(world, sc, engine=ENGINE, workdir=tmp_path, timeout=60)
+    p = planning.plan(
+        world,
+        Mission.from_scenario(sc),
+        engine=ENGINE,
+        workdir=tmp_path,
+        timeout=60,
+        encoding="progress",
+    )
     here = p.path[1]
     drifted = next(
         q

@@ -7,10 +7,11 @@ from pathlib import Path
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from verifly import planning
 from verifly.engines.resolve import make_engine
+from verifly.planning import Mission
 from verifly.scenario import load_scenario
 from verifly.scenarios import resolve
-from verifly.stochastic import plan_stochastic
 from verifly.trust import verify_path, verify_policy, wind_transitions
 from verifly.world import Box, World
 
@@ -67,7 +68,13 @@ def test_random_paths_never_pass_unless_valid(points) -> None:
 def test_wind_policy_value_is_bounded_independently(tmp_path: Path) -> None:
     sc = load_scenario(resolve("wind"))
     w = World.from_scenario(sc)
-    plan = plan_stochastic(w, sc, engine=make_engine("storm"), workdir=tmp_path)
+    plan = planning.plan(
+        w,
+        Mission.from_scenario(sc),
+        engine=make_engine("storm"),
+        workdir=tmp_path,
+        encoding="progress",
+    )
     rule = wind_transitions(w, sc.wind.success, sc.wind.drift, sc.wind.direction)
     assert verify_policy(w, plan.policy, plan.start, plan.goal, plan.probability, rule) == []
     wrong = verify_policy(w, plan.policy, plan.start, plan.goal, plan.probability - 0.05, rule)

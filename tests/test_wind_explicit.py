@@ -19,11 +19,12 @@ import pytest
 
 from fly_helpers import fly_toml
 from stochastic_oracles import policy_value, wind_transitions
+from verifly import planning
 from verifly.engines.storm import StormEngine
 from verifly.engines.storm_explicit_policy import solve_wind
 from verifly.engines.storm_policy import TIE_TOLERANCE, StormPolicyEngine
+from verifly.planning import Mission
 from verifly.scenario import WindModelSettings
-from verifly.stochastic import plan_stochastic
 from verifly.wavefront import FreeSpace
 from verifly.world import Box, Grid, World
 
@@ -143,7 +144,13 @@ def test_random_worlds_match_the_numpy_oracle(case: int, tmp_path: Path) -> None
         drift, direction = "perpendicular", None
     world = world_of(blocked, start, goal)
     sc = scenario(success=success, drift=drift, direction=direction)
-    p = plan_stochastic(world, sc, engine=StormEngine(), workdir=tmp_path, encoding="explicit")
+    p = planning.plan(
+        world,
+        Mission.from_scenario(sc),
+        engine=StormEngine(),
+        workdir=tmp_path,
+        encoding="explicit",
+    )
     assert p.encoding == "explicit" and Path(p.model_file).exists()
     want_p, want_e = numpy_oracle(blocked, start, goal, success, drift, direction)
     assert p.pmax == pytest.approx(want_p, abs=1e-6)
@@ -169,10 +176,10 @@ def test_explicit_and_prism_text_agree_in_storm(case: int, tmp_path: Path) -> No
     blocked, start, goal = random_case(5300 + case)
     world = world_of(blocked, start, goal)
     sc = scenario(success=0.75)
-    explicit = plan_stochastic(world, sc, engine=StormEngine(), workdir=tmp_path / "e",
+    explicit = planning.plan(world, Mission.from_scenario(sc), engine=StormEngine(), workdir=tmp_path / "e",
                                encoding="explicit")  # fmt: skip
-    text = plan_stochastic(world, sc, engine=StormPolicyEngine(isolate=False),
-                           workdir=tmp_path / "t")  # fmt: skip
+    text = planning.plan(world, Mission.from_scenario(sc), engine=StormPolicyEngine(isolate=False),
+                           workdir=tmp_path / "t", encoding="progress")  # fmt: skip
     assert text.encoding == "wind" and explicit.encoding == "explicit"
     assert explicit.pmax == pytest.approx(text.pmax, abs=1e-8)
     assert explicit.probability == pytest.approx(text.probability, abs=1e-8)
@@ -185,7 +192,7 @@ def test_policy_attains_pmax_where_no_choice_is_near_a_tie(tmp_path: Path) -> No
     blocked = np.zeros((6, 3, 1), bool)
     blocked[1:5, 0, 0] = blocked[1:5, 2, 0] = True
     world = world_of(blocked, (0, 1, 0), (5, 1, 0))
-    p = plan_stochastic(world, scenario(success=0.9), engine=StormEngine(), workdir=tmp_path,
+    p = planning.plan(world, Mission.from_scenario(scenario(success=0.9)), engine=StormEngine(), workdir=tmp_path,
                         encoding="explicit")  # fmt: skip
     assert p.probability == pytest.approx(p.pmax, abs=1e-9)
     assert p.to_dict()["pmax_shortfall"] <= 1e-9

@@ -71,7 +71,8 @@ from verifly.controller.timing import Gusts, default_step_duration, gusty_factor
 from verifly.controller.traffic import Traffic
 from verifly.errors import ExitCode, VeriflyError
 from verifly.objectfile import write_object_file
-from verifly.planning import Mission, plan as plan_mission
+from verifly.planning import Mission
+from verifly.planning import plan as plan_mission
 
 if TYPE_CHECKING:
     from verifly.engines.base import Engine

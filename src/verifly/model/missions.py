@@ -59,8 +59,7 @@ def cost_areas_of(world: World, specs: Sequence[CostAreaSpec]) -> tuple[CostArea
 
 def known_drones_of(specs: Sequence[OtherDroneSpec]) -> tuple[KnownDrone, ...]:
     return tuple(
-        KnownDrone(tuple(_index(p) for p in d.grid_path), d.safety_distance, d.name)
-        for d in specs
+        KnownDrone(tuple(_index(p) for p in d.grid_path), d.safety_distance, d.name) for d in specs
     )
 
 

@@ -22,8 +22,8 @@ from typing import Literal
 
 from verifly.engines.base import Engine
 from verifly.errors import EngineError, InputError
-from verifly.planning import checks
-from verifly.planning import path, policy, schedule
+from verifly.planning import checks, policy, schedule
+from verifly.planning import path as paths
 from verifly.planning.features import Mission
 from verifly.planning.result import (
     MAX_PROBABILITY,
@@ -138,10 +138,10 @@ def plan(
         )  # fmt: skip
     kind = "basic" if start is None else "new_path"
     if route.explicit:
-        return path.plan_explicit(
+        return paths.plan_explicit(
             world, start=start, kind=kind, engine=engine, workdir=workdir, timeout=timeout
         )
-    return path.plan_text(
+    return paths.plan_text(
         world, start=start, kind=kind, engine=engine, encoding=route.encoding,
         workdir=workdir, timeout=timeout,
     )  # fmt: skip
@@ -151,7 +151,7 @@ def check(
     world: World,
     mission: Mission | None,
     engine: Engine,
-    path_: Sequence[Index3],
+    path: Sequence[Index3],
     *,
     waits: Sequence[int] | None = None,
     step: int = 0,
@@ -159,14 +159,14 @@ def check(
     workdir: Path,
     timeout: float = 120.0,
 ) -> CheckResult:
-    """Whether `path_` (with `waits` after each point) can still be flown from its first
+    """Whether `path` (with `waits` after each point) can still be flown from its first
     point: the path's check model for a plain or policy mission, the schedule's (every
     feature on, from `step` on `battery_level`) for a battery / cost areas / known drones."""
     m = mission or Mission()
     if m.empty or m.stochastic:
-        return checks.check_path(world, path_, engine=engine, workdir=Path(workdir),
+        return checks.check_path(world, path, engine=engine, workdir=Path(workdir),
                                  timeout=timeout)  # fmt: skip
     return checks.check_schedule(
-        world, m, path_, waits, battery_level=battery_level, start_step=step,
+        world, m, path, waits, battery_level=battery_level, start_step=step,
         engine=engine, workdir=Path(workdir), timeout=timeout,
     )  # fmt: skip

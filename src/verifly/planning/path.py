@@ -14,7 +14,14 @@ from pathlib import Path
 from verifly.engines.base import Engine
 from verifly.errors import EngineError
 from verifly.model import build_model
-from verifly.planning.common import Clock, blocked_ends, explicit_timings, ned_path, positions, timings
+from verifly.planning.common import (
+    Clock,
+    blocked_ends,
+    explicit_timings,
+    ned_path,
+    positions,
+    timings,
+)
 from verifly.planning.result import MIN_MOVES, Plan
 from verifly.world import Index3, World
 

@@ -29,9 +29,9 @@ from verifly.engines.base import Engine, PrismModel
 from verifly.engines.storm import StormEngine
 from verifly.engines.storm_policy import POLICY_PRECISION, TIE_TOLERANCE, StormPolicyEngine
 from verifly.errors import EngineUnavailable
+from verifly.model.missions import build_stochastic_model
 from verifly.model.parts import MOVES
 from verifly.model.stochastic import WAIT, drone_chain
-from verifly.model.missions import build_stochastic_model
 from verifly.planning.common import ned_path
 from verifly.planning.features import Mission
 from verifly.planning.result import PolicyKey, PolicyPlan
@@ -50,7 +50,9 @@ def _start(model: PrismModel) -> Index3:
     return (x, y, z)
 
 
-def _blocked(world: World, s: Index3, goal: Index3, mission: Mission, route: tuple[Index3, ...]) -> str:
+def _blocked(
+    world: World, s: Index3, goal: Index3, mission: Mission, route: tuple[Index3, ...]
+) -> str:
     blocked = [what for what, p in (("start", s), ("goal", goal)) if not world.is_free(p)]
     drone = mission.probabilistic_drones[0] if mission.probabilistic_drones else None
     if drone is not None and route:
@@ -60,7 +62,9 @@ def _blocked(world: World, s: Index3, goal: Index3, mission: Mission, route: tup
     return f"{' and '.join(blocked)} inside an obstacle: nothing to check" if blocked else ""
 
 
-def _unreachable(message: str, engine: str, generate: float, t0: float, **common: Any) -> PolicyPlan:
+def _unreachable(
+    message: str, engine: str, generate: float, t0: float, **common: Any
+) -> PolicyPlan:
     return PolicyPlan(
         reachable=False, probability=0.0, expected_moves=None, path=(), path_ned=(),
         engine=engine, states=0, transitions=0, precision="", value=0.0,

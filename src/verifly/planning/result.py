@@ -80,12 +80,24 @@ class Plan:
     def moves(self) -> int | None:
         return self.length
 
+    # A plain plan is a schedule without waits, from step 0 (`SchedulePlan` has its own).
+    @property
+    def waits(self) -> tuple[int, ...]:
+        return (0,) * len(self.path)
+
+    @property
+    def times(self) -> tuple[int, ...]:
+        return tuple(range(len(self.path)))
+
+    def timeline(self) -> tuple[Index3, ...]:
+        """The drone's grid point at every time step from the start to arrival."""
+        return self.path
+
     def kind_fields(self) -> dict[str, Any]:
         """The JSON of the fields a kind adds; a plain plan is a schedule without waits."""
-        n = len(self.path) if self.reachable else 0
         return {
-            "waits": [0] * n,
-            "times": list(range(n)),
+            "waits": list(self.waits),
+            "times": list(self.times),
             "start_step": 0,
             "battery_capacity": None,
             "battery_start": None,
@@ -223,7 +235,9 @@ class PolicyPlan(Plan):
             policy=rows,
             route=[list(p) for p in self.route],
             tie=self.tie,
-            pmax_shortfall=max(0.0, self.pmax - self.probability) if shortfall is None else shortfall,
+            pmax_shortfall=max(0.0, self.pmax - self.probability)
+            if shortfall is None
+            else shortfall,
             extra={k: v for k, v in self.extra.items() if v is not None},
         )
         return d
