@@ -36,6 +36,7 @@ from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from verifly import planning
 from verifly.controller.client import NS, ClientFactory, to_ns
 from verifly.controller.discovery import (
     GROUND_NAME,
@@ -71,8 +72,6 @@ from verifly.controller.timing import Gusts, default_step_duration, gusty_factor
 from verifly.controller.traffic import Traffic
 from verifly.errors import ExitCode, VeriflyError
 from verifly.objectfile import write_object_file
-from verifly.planning import Mission
-from verifly.planning import plan as plan_mission
 
 if TYPE_CHECKING:
     from verifly.engines.base import Engine
@@ -308,7 +307,7 @@ def run_mission(
             ctx.failsafe = Failsafe(
                 state, scenario.failsafe, client_factory, hold_timeout=opts.hold_timeout
             )
-        features = Mission.from_scenario(scenario)
+        features = planning.Mission.from_scenario(scenario)
         ctx.mode = "path" if features.empty else "policy" if features.stochastic else "timed"
         ctx.features = features
         ctx.battery_capacity = scenario.battery.capacity if scenario.battery else None
@@ -324,7 +323,7 @@ def run_mission(
                 client.host, client.port, gusts, rpc_timeout=client.rpc_timeout
             )
         t_plan = clock.wall()
-        plan = plan_mission(
+        plan = planning.plan(
             state.world.copy(),
             features,
             engine,

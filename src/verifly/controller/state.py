@@ -224,7 +224,7 @@ class MissionState:
         self.pilot_arrived = False
         self.steps_flown = 0
         # timed plans and policies (issue 5): see verifly.controller.timing
-        self.plan: Any = None  # MissionPlan (waits, times), PolicyPlan, or a plain Plan
+        self.plan: Any = None  # planning.Plan: a SchedulePlan (waits, times), a PolicyPlan, or a plain Plan
         self.requests_served = 0
         self.step_clock: Any = None  # StepClock once the pilot started the steps
         self.time_step = 0  # mission time steps begun (moves and waits alike)

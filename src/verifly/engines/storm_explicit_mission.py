@@ -3,7 +3,7 @@
 What is certified (the plain route's argument, `verifly.engines.storm_explicit`, with
 weights). Let M be the lean grid MDP of the world from the start, every move into
 point q costing `cost(q) = 1 + wait(q)` time steps (`verifly.model.explicit_costs`):
-the mission model of `verifly.mission` without the battery, its wait counter folded
+the mission model of `verifly.model.missions` without the battery, its wait counter folded
 into the weights (nothing else can happen during the owed `[noop]`s). Its
 `R{"moves"}min=? [ F "goal" ]` at the start is an integer d, the fewest time steps.
 

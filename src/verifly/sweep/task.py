@@ -132,13 +132,12 @@ def run_task(task: Task) -> dict[str, Any]:
 
 
 def _plan(task: Task, sc: Any, engine: Any, folder: Path, row: dict[str, Any]) -> None:
-    from verifly.planning import Mission, SchedulePlan
-    from verifly.planning import plan as plan_mission
+    from verifly import planning
     from verifly.world import World
 
-    plan = plan_mission(
+    plan = planning.plan(
         World.from_scenario(sc),
-        Mission.from_scenario(sc),
+        planning.Mission.from_scenario(sc),
         engine,
         encoding=sc.planning.encoding,
         workdir=folder,
@@ -152,7 +151,7 @@ def _plan(task: Task, sc: Any, engine: Any, folder: Path, row: dict[str, Any]) -
         moves=plan.length if plan.reachable else None,
         probability=plan.probability,
         expected_moves=plan.expected_moves,
-        battery_left=plan.battery_left if isinstance(plan, SchedulePlan) else None,
+        battery_left=plan.battery_left if isinstance(plan, planning.SchedulePlan) else None,
         engine=plan.engine,
         engine_time=float(plan.timings.get("total", 0.0)),
         states=plan.states,
