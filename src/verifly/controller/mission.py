@@ -34,7 +34,7 @@ import threading
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, cast
 
 from verifly import planning
 from verifly.controller.client import NS, ClientFactory, to_ns
@@ -535,7 +535,7 @@ def _report(
             state.world.grid_to_ned, min(ctx.velocity, scenario.sim.max_speed),
             ctx.max_acceleration,
         )  # fmt: skip
-        result = replace(result, **speed)
+        result = replace(result, **cast("dict[str, Any]", speed))
     if opts.figure:
         try:
             outcome = {"goal": "goal reached", "collision": "COLLISION"}.get(reason, reason)

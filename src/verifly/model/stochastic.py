@@ -1,6 +1,6 @@
 """PRISM models where moves are uncertain: wind, and another drone moving at random.
 
-Both are MDPs whose plan is a *policy*; `verifly.planning.policy` turns Storm's answer into
+Both are MDPs whose plan is a *policy*; `verifly.stochastic` turns Storm's answer into
 one. Each model is plain PRISM text (it opens unchanged in PRISM 4.x) with the labels
 `"goal"` (at the goal, not crashed) and `"crash"`, the reward `"moves"` (1 per command
 the drone obeys) and the property `Pmax=? [ F "goal" ]`. Goal and crash are absorbing:
@@ -43,7 +43,7 @@ Two encodings of the same chain:
   PRISM text no longer has their position variables at all.
 
 Neither is open-loop: the policy reads `k`, so the controller has to observe the other
-drone (see `verifly.planning.progress_of`). What stays a product is inherent to
+drone (see `verifly.stochastic.progress_of`). What stays a product is inherent to
 reacting: the value of a point depends on how far along they are.
 """
 

@@ -23,7 +23,7 @@ from __future__ import annotations
 import time
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol, runtime_checkable
 
 from verifly.engines.base import Engine, PrismModel
 from verifly.engines.storm import StormEngine
@@ -46,8 +46,10 @@ def _pos(v: Mapping[str, int]) -> Index3:
 
 
 def _start(model: PrismModel) -> Index3:
-    x, y, z = (int(c) for c in model.meta["start"])  # type: ignore[union-attr]
-    return (x, y, z)
+    start = model.meta["start"]
+    if not isinstance(start, tuple | list) or len(start) != 3:
+        raise ValueError(f"model {model.name} does not say where it starts")
+    return (int(start[0]), int(start[1]), int(start[2]))
 
 
 def _blocked(
@@ -73,7 +75,18 @@ def _unreachable(
     )  # fmt: skip
 
 
-def policy_engine(engine: Engine) -> Any:
+@runtime_checkable
+class PolicySolver(Protocol):
+    """An engine that exports a policy (Storm's or PRISM's policy engine)."""
+
+    name: str
+
+    def solve_policy(
+        self, model: PrismModel, *, workdir: Path, timeout: float
+    ) -> dict[str, Any]: ...
+
+
+def policy_engine(engine: Engine) -> PolicySolver:
     """The engine that exports policies for the text route (Storm's policy engine)."""
     if not hasattr(engine, "solve_policy") and isinstance(engine, StormEngine):
         engine = StormPolicyEngine(
@@ -81,7 +94,7 @@ def policy_engine(engine: Engine) -> Any:
             precision=min(engine.precision, POLICY_PRECISION),
             tie=TIE_TOLERANCE,
         )
-    if getattr(engine, "solve_policy", None) is None:
+    if not isinstance(engine, PolicySolver):
         raise EngineUnavailable(
             f"policies need Storm (engine {engine.name!r} has no policy export); the written "
             "model still checks in PRISM: prism MODEL.pm -pf 'Pmax=? [ F \"goal\" ]'"
@@ -192,9 +205,10 @@ def plan_explicit(
     left = max(1e-3, timeout - generate)
     if mission.wind is not None:
         w = mission.wind
-        direction = tuple(w.direction) if w.direction is not None else None
+        d = w.direction
+        direction = (int(d[0]), int(d[1]), int(d[2])) if d is not None else None
         out = solve_wind(space, s, goal, success=w.success, drift=w.drift,
-                         direction=direction, tie=tie, timeout=left)  # type: ignore[arg-type]  # fmt: skip
+                         direction=direction, tie=tie, timeout=left)  # fmt: skip
     else:
         drone = mission.probabilistic_drones[0]
         chain = drone_chain(route, (~world.blocked).tolist(), world.shape, drone.p_advance,

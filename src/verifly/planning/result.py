@@ -33,7 +33,9 @@ MIN_TIME_STEPS = "min time steps"
 MIN_TIME_STEPS_BATTERY = "min time steps s.t. battery"
 MAX_PROBABILITY = "max probability (choices within tie of the best), then min expected time steps"
 
-PolicyKey = Any  # Index3 | tuple[Index3, int] | tuple[Index3, int, Index3]
+# A policy's state: our grid point; with another drone also its progress, and in the
+# product encoding its grid point.
+PolicyKey = Index3 | tuple[Index3, int] | tuple[Index3, int, Index3]
 
 
 def _finite(v: float | None) -> float | None:
@@ -255,10 +257,12 @@ def next_move(
     other-drone policy, and also `other` (its point) for a product-encoding policy.
     None: nothing to do (at the goal), or a state the policy never reaches (re-plan).
     """
-    p = tuple(int(c) for c in position)
+    p: Index3 = (int(position[0]), int(position[1]), int(position[2]))
     key: PolicyKey = p
-    if progress is not None:
-        key = (p, int(progress)) if other is None else (p, int(progress), tuple(other))
+    if progress is not None and other is None:
+        key = (p, int(progress))
+    elif progress is not None and other is not None:
+        key = (p, int(progress), (int(other[0]), int(other[1]), int(other[2])))
     return policy.get(key)
 
 

@@ -14,7 +14,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from verifly.engines.base import Engine, EngineResult
 from verifly.errors import EngineError
@@ -32,6 +32,9 @@ from verifly.planning.common import Clock, blocked_ends, explicit_timings, ned_p
 from verifly.planning.features import Mission
 from verifly.planning.result import MIN_TIME_STEPS, MIN_TIME_STEPS_BATTERY, SchedulePlan
 from verifly.world import Index3, World
+
+if TYPE_CHECKING:
+    from verifly.wavefront import FreeSpace
 
 
 def schedule_of(
@@ -282,7 +285,7 @@ def plan_explicit(
 def _known_drones_explicit(
     world: World,
     mission: Mission,
-    space: Any,
+    space: FreeSpace,
     s: Index3,
     level: int | None,
     start_step: int,
