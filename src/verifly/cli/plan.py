@@ -81,11 +81,13 @@ def _point(p: Any) -> str:
 def render_text(d: dict[str, Any]) -> str:
     """Human output, from the same dict `--json` prints."""
     t = d["timings"]
-    if d["reachable"]:
-        head = f"{d['scenario']}: path found, {d['length']} moves"
-        waits = sum(d.get("waits") or [])
+    if d["reachable"] and d["moves"] is None:
+        head = f"{d['scenario']}: policy found (its likeliest run does not reach the goal)"
+    elif d["reachable"]:
+        head = f"{d['scenario']}: path found, {d['moves']} moves"
+        waits = sum(d["waits"] or [])
         if waits:
-            head += f" and {waits} wait steps ({d['length'] + waits} steps)"
+            head += f" and {waits} wait steps ({d['time_steps']} steps)"
         if d.get("battery_left") is not None:
             head += f", battery left {d['battery_left']}"
     elif d.get("battery_limited"):
@@ -96,6 +98,7 @@ def render_text(d: dict[str, Any]) -> str:
         head,
         f"  from {_point(d['start'])} to {_point(d['goal'])} (grid points)",
         f"  engine {d['engine_reason']}, {d['encoding']} encoding; {d['precision'] or 'no check run'}",
+        f"  objective: {d['objective']}",
         f"  model {d['model_file']}: {d['states']:,} states, {d['transitions']:,} transitions",
         f"  time: build {t['build']:.2f} s, check {t['check']:.2f} s, total {t['total']:.2f} s",
     ]
@@ -103,7 +106,7 @@ def render_text(d: dict[str, Any]) -> str:
         lines.append(f"  note: {d['message']}")
     prob, moves = d.get("probability"), d.get("expected_moves")
     if d["reachable"] and prob is not None and prob < 1.0:
-        more = f", expected moves {moves:.4g}" if moves is not None else ""
+        more = f", expected time steps {moves:.4g}" if moves is not None else ""
         lines.insert(2, f"  probability of reaching the goal safely {prob:.6g}{more}")
     if d.get("features"):
         lines.insert(2, "  with " + ", ".join(d["features"]))

@@ -147,7 +147,7 @@ def draw(spec: SweepSpec, s: dict[str, Any], out: Path) -> Path:
     for r in rows:
         if r.get("moves") is not None and r["outcome"] in ("goal", "collision"):
             crash = 1 if r["outcome"] == "collision" else 0  # the model counts that move
-            moves_by.setdefault(r["variant"], []).append(r["moves"] + crash)
+            moves_by.setdefault(r["variant"], []).append(r["moves"] + (r.get("waits") or 0) + crash)
     for v in verdicts:
         data = moves_by.get(v.variant, [])
         if data:

@@ -7,10 +7,11 @@ against H1: p < p* with the one-sided exact binomial test, p-value P(X <= k | n,
 Below alpha = 0.01 the guarantee is refuted by simulation (exit 7). Each variant is
 tested at alpha on its own (several variants: a family-wise error up to m * alpha).
 
-The mean number of moves is reported with its 95 % Student-t interval beside the plan's
-`expected_moves`, which counts the moves until the goal or a crash (the model's
-absorbing states): so the mean is over the flights that ended at the goal or in a
-collision, the colliding move counted (the controller does not count it as flown).
+The mean number of commands flown (moves and one-step waits) is reported with its 95 %
+Student-t interval beside the plan's `expected_moves`, which counts the same commands
+until the goal or a crash (the model's absorbing states): so the mean is over the
+flights that ended at the goal or in a collision, the colliding move counted (the
+controller does not count it as flown).
 That comparison is shown (`moves_agree`), not tested.
 """
 
@@ -94,7 +95,9 @@ def judge_variant(rows: Sequence[dict[str, Any]], plan_only: bool = False) -> Va
     )
     p_value = None if plan_only or certified is None else shortfall_p_value(k, n, certified)
     moves = [
-        float(r["moves"]) + (1.0 if r["outcome"] == "collision" else 0.0)
+        float(r["moves"])
+        + float(r.get("waits") or 0)
+        + (1.0 if r["outcome"] == "collision" else 0.0)
         for r in rows
         if r.get("moves") is not None and r["outcome"] in ("goal", "collision", "planned")
     ]

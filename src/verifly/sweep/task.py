@@ -149,6 +149,7 @@ def _plan(task: Task, sc: Any, engine: Any, folder: Path, row: dict[str, Any]) -
         exit_code=0 if plan.reachable else 3,
         message=plan.message or "",
         moves=plan.length if plan.reachable else None,
+        waits=sum(plan.waits) if isinstance(plan, planning.SchedulePlan) else None,
         probability=plan.probability,
         expected_moves=plan.expected_moves,
         battery_left=plan.battery_left if isinstance(plan, planning.SchedulePlan) else None,
