@@ -75,10 +75,9 @@ class CrossCheck:
 
 def scenario_model(scenario: Scenario) -> PrismModel:
     """The model `verifly plan` would check for this scenario (from its start)."""
-    from verifly.model.missions import mission_model
-    from verifly.planning import Mission
+    from verifly.planning import Mission, model_of
 
-    return mission_model(World.from_scenario(scenario), Mission.from_scenario(scenario))
+    return model_of(World.from_scenario(scenario), Mission.from_scenario(scenario))
 
 
 @contextlib.contextmanager

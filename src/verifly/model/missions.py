@@ -9,7 +9,6 @@
   fails where the world changed under the plan.
 * `build_stochastic_model`: wind or one probabilistic drone (`stochastic`), after
   refusing the combinations not modelled yet.
-* `mission_model`: the one `verifly plan` checks first for a mission (cross-checks).
 """
 
 from __future__ import annotations
@@ -22,7 +21,7 @@ from verifly.engines.base import PrismModel
 from verifly.errors import InputError
 from verifly.model.battery import Battery
 from verifly.model.costs import NOOP, CostArea, CostAreas, area_points, wait_steps_at
-from verifly.model.encodings import blocked_boxes, build_model, to_prism_model
+from verifly.model.encodings import blocked_boxes, to_prism_model
 from verifly.model.known_drone import WAIT, KnownDrone, KnownDrones
 from verifly.model.parts import (
     LEAN_NAMES,
@@ -311,12 +310,3 @@ def build_stochastic_model(
         encoding=encoding or "progress",
     )
     return model, "prob_drone", route
-
-
-def mission_model(world: World, mission: Mission) -> PrismModel:
-    """The model `verifly plan` checks for this mission from the world's start (lean text)."""
-    if mission.empty:
-        return build_model(world, encoding="lean")
-    if mission.stochastic:
-        return build_stochastic_model(world, mission)[0]
-    return build_mission_model(world, mission)

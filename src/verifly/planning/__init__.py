@@ -8,7 +8,7 @@ where the mission needs one); `check(...)` says whether a plan can still be flow
 """
 
 from verifly.planning.features import Mission
-from verifly.planning.front import Route, auto_encoding, check, choose, plan
+from verifly.planning.front import Route, auto_encoding, check, choose, kind_of, model_of, plan
 from verifly.planning.result import (
     CheckResult,
     Plan,
@@ -28,6 +28,8 @@ __all__ = [
     "auto_encoding",
     "check",
     "choose",
+    "kind_of",
+    "model_of",
     "next_move",
     "plan",
     "progress_of",

@@ -9,8 +9,9 @@ encoding asked for, which model is checked and for which objective:
   steps (`policy`).
 
 Each on the PRISM text (any engine) or, with Storm, on numpy-built models (`explicit`;
-`auto` picks it where it applies). Re-planning from a point is the same call with
-`start` (and `step`, `battery_level` for a schedule).
+`auto` picks it where it applies). `kind_of` is the feature half of that choice, and
+`model_of` the lean text of the chosen model (what a cross-check solves). Re-planning
+from a point is the same call with `start` (and `step`, `battery_level` for a schedule).
 """
 
 from __future__ import annotations
@@ -20,8 +21,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
-from verifly.engines.base import Engine
+from verifly.engines.base import Engine, PrismModel
 from verifly.errors import EngineError, InputError
+from verifly.model import build_model
+from verifly.model.missions import build_mission_model, build_stochastic_model
 from verifly.planning import checks, policy, schedule
 from verifly.planning import path as paths
 from verifly.planning.features import Mission
@@ -63,19 +66,38 @@ def auto_encoding(engine: Engine) -> str:
     return "explicit" if isinstance(engine, StormEngine | ExplicitStormEngine) else "lean"
 
 
+def kind_of(mission: Mission) -> Kind:
+    """The kind of plan a mission needs, from its features alone."""
+    if mission.stochastic:
+        return "policy"
+    return "path" if mission.empty else "schedule"
+
+
+def model_of(world: World, mission: Mission) -> PrismModel:
+    """The PRISM text (lean) of the model `plan` checks for `mission` from the world's
+    start: what a cross-check solves with every engine."""
+    kind = kind_of(mission)
+    if kind == "policy":
+        return build_stochastic_model(world, mission)[0]
+    if kind == "schedule":
+        return build_mission_model(world, mission)
+    return build_model(world, encoding="lean")
+
+
 def choose(
     mission: Mission, engine: Engine, *, encoding: str = "auto", battery_level: int | None = None
 ) -> Route:
     """The model and objective for `mission` on `engine` (InputError for what cannot be)."""
     storm = auto_encoding(engine) == "explicit"
-    if mission.stochastic:
+    kind = kind_of(mission)
+    if kind == "policy":
         if battery_level is not None:
             raise InputError("a battery level cannot be combined with wind / probabilistic drones")
         if encoding in ("auto", "explicit") and storm:
             return Route("policy", "explicit", MAX_PROBABILITY)
         text = encoding if encoding in ("progress", "product") else "progress"
         return Route("policy", text, MAX_PROBABILITY)
-    if mission.empty:
+    if kind == "path":
         if battery_level is not None:
             raise ValueError("a battery level was given but the mission has no battery")
         chosen = auto_encoding(engine) if encoding == "auto" else encoding
@@ -163,7 +185,7 @@ def check(
     point: the path's check model for a plain or policy mission, the schedule's (every
     feature on, from `step` on `battery_level`) for a battery / cost areas / known drones."""
     m = mission or Mission()
-    if m.empty or m.stochastic:
+    if kind_of(m) != "schedule":
         return checks.check_path(world, path, engine=engine, workdir=Path(workdir),
                                  timeout=timeout)  # fmt: skip
     return checks.check_schedule(
