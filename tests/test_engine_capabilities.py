@@ -14,6 +14,7 @@ from pathlib import Path
 import pytest
 
 from oracles import bfs
+from verifly import planning
 from verifly.cli.main import main
 from verifly.engines.base import Capabilities, Engine, Needs
 from verifly.engines.prism import PrismEngine
@@ -22,8 +23,7 @@ from verifly.engines.storm import StormEngine
 from verifly.engines.storm_explicit import ExplicitStormEngine
 from verifly.engines.storm_policy import StormPolicyEngine
 from verifly.errors import EngineError, InputError
-from verifly.mission import MissionFeatures, plan_mission
-from verifly.planner import plan_path
+from verifly.planning import Mission
 from verifly.scenario import load_scenario
 from verifly.scenarios import resolve
 from verifly.testing.faulty import FaultyEngine
@@ -33,9 +33,9 @@ pytestmark = pytest.mark.timeout(120)
 SRC = Path(__file__).resolve().parents[1] / "src" / "verifly"
 
 
-def _scenario(name: str) -> tuple[World, MissionFeatures]:
+def _scenario(name: str) -> tuple[World, Mission]:
     scenario = load_scenario(resolve(name))
-    return World.from_scenario(scenario), MissionFeatures.from_scenario(scenario)
+    return World.from_scenario(scenario), Mission.from_scenario(scenario)
 
 
 def test_every_engine_declares_what_it_solves() -> None:
@@ -118,7 +118,7 @@ def test_a_chosen_engine_that_does_not_fit_is_bad_input(
 def test_a_wrapped_storm_plans_on_the_explicit_route(tmp_path: Path) -> None:
     world, _ = _scenario("demo")
     wrapped = FaultyEngine(StormEngine())
-    plan = plan_path(world, engine=wrapped, encoding="auto", workdir=tmp_path / "w")
+    plan = planning.plan(world, None, wrapped, encoding="auto", workdir=tmp_path / "w")
     assert plan.encoding == "explicit" and "lower bound" in plan.precision
     assert plan.length == bfs(world.blocked, world.start_index, world.goal_index)
     assert wrapped.report()["routes"] == [
@@ -127,20 +127,20 @@ def test_a_wrapped_storm_plans_on_the_explicit_route(tmp_path: Path) -> None:
     # And the faults hit that route: a failing call, a dropped scheduler.
     failing = FaultyEngine(StormEngine(), fail_after=0)
     with pytest.raises(EngineError, match="fault injected"):
-        plan_path(world, engine=failing, encoding="auto", workdir=tmp_path / "f")
+        planning.plan(world, None, failing, encoding="auto", workdir=tmp_path / "f")
     dropped = FaultyEngine(StormEngine(), no_scheduler_rate=1.0)
     with pytest.raises(EngineError, match="scheduler dropped"):
-        plan_path(world, engine=dropped, encoding="auto", workdir=tmp_path / "d")
+        planning.plan(world, None, dropped, encoding="auto", workdir=tmp_path / "d")
     assert dropped.stripped == 1
 
 
 @pytest.mark.parametrize("name", ["battery_costs", "known_drone", "wind"])
 def test_a_wrapped_storm_plans_missions_as_storm_does(name: str, tmp_path: Path) -> None:
     world, features = _scenario(name)
-    bare = plan_mission(world, features, engine=StormEngine(), encoding="auto",
+    bare = planning.plan(world, features, StormEngine(), encoding="auto",
                         workdir=tmp_path / "bare")  # fmt: skip
     wrapped_engine = FaultyEngine(StormEngine())
-    wrapped = plan_mission(world, features, engine=wrapped_engine, encoding="auto",
+    wrapped = planning.plan(world, features, wrapped_engine, encoding="auto",
                            workdir=tmp_path / "wrapped")  # fmt: skip
     assert bare.encoding == wrapped.encoding == "explicit"
     assert wrapped.reachable and wrapped.path == bare.path
@@ -179,6 +179,6 @@ def test_an_engine_without_declarations_keeps_to_the_text(tmp_path: Path) -> Non
 
     world, _ = _scenario("demo")
     engine = Plain()
-    plan = plan_path(world, engine=engine, encoding="auto", workdir=tmp_path)
+    plan = planning.plan(world, None, engine, encoding="auto", workdir=tmp_path)
     assert plan.encoding == "lean" and engine.models == ["model"]
     assert plan.length == bfs(world.blocked, world.start_index, world.goal_index)

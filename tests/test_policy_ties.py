@@ -22,12 +22,12 @@ from test_prob_drone_explicit import numpy_oracle as drone_oracle
 from test_wind_explicit import numpy_oracle as wind_oracle
 from test_wind_explicit import scenario as wind_scenario
 from test_wind_explicit import world_of
+from verifly import planning
 from verifly.engines.policy_ties import attain, tie_schedule
 from verifly.engines.storm import StormEngine
 from verifly.engines.storm_policy import StormPolicyEngine
 from verifly.scenario import load_scenario
 from verifly.scenarios import bundled_names, resolve
-from verifly.stochastic import plan_stochastic
 from verifly.world import World
 
 ROUTES = {"explicit": "explicit", "text": None}
@@ -45,9 +45,11 @@ def stochastic_scenarios() -> list[str]:
 def plan(world: World, sc: object, route: str, tmp: Path, **engine: float) -> object:
     if route == "explicit":
         eng = StormPolicyEngine(isolate=False, **engine) if engine else StormEngine()
-        return plan_stochastic(world, sc, engine=eng, workdir=tmp, encoding="explicit")
-    return plan_stochastic(world, sc, engine=StormPolicyEngine(isolate=False, **engine),
-                           workdir=tmp)  # fmt: skip
+        return planning.plan(world, planning.Mission.from_scenario(sc), eng, workdir=tmp,
+                             encoding="explicit")  # fmt: skip
+    return planning.plan(world, planning.Mission.from_scenario(sc),
+                         StormPolicyEngine(isolate=False, **engine), workdir=tmp,
+                         encoding="progress")  # fmt: skip
 
 
 def drone_policy_value(policy: dict, start: tuple, goal: tuple, blocked: np.ndarray,

@@ -75,18 +75,10 @@ class CrossCheck:
 def scenario_model(scenario: Scenario) -> PrismModel:
     """The model `verifly plan` would check for this scenario (from its start)."""
     from verifly.controller.world_build import world_for
-    from verifly.mission import MissionFeatures, build_mission_model
-    from verifly.model import build_model
+    from verifly.planning import Mission, model_of
 
-    world = world_for(scenario)  # the world plan and fly plan in
-    features = MissionFeatures.from_scenario(scenario)
-    if features.empty:
-        return build_model(world, encoding="lean")
-    if features.stochastic:
-        from verifly.stochastic import build_stochastic_model
-
-        return build_stochastic_model(world, scenario)[0]
-    return build_mission_model(world, features)
+    # The world plan and fly plan in.
+    return model_of(world_for(scenario), Mission.from_scenario(scenario))
 
 
 def storm_value(

@@ -37,7 +37,7 @@ def _normalise(choice: str, source: str) -> str:
 
 
 class Features(Protocol):
-    """What `mission_needs` reads of a mission (`verifly.mission.MissionFeatures`)."""
+    """What `mission_needs` reads of a mission (`verifly.planning.Mission`)."""
 
     @property
     def battery(self) -> object: ...
