@@ -9,10 +9,10 @@ from typing import Any
 
 import pytest
 
-from verifly.compose_plan import plan_composed
 from verifly.engines.storm import StormEngine
 from verifly.errors import ExitCode, ScenarioError, UnreachableGoal
 from verifly.model.composition import Composition
+from verifly.planning.composed import plan_composed
 from verifly.scenario import scenario_from_dict
 from verifly.world import World
 

@@ -19,12 +19,12 @@ from pathlib import Path
 import pytest
 
 from test_mission_oracle import Mission, optimum
-from verifly.compose_plan import ComposedPlan, plan_composed
+from verifly import planning
 from verifly.engines.storm import StormEngine
 from verifly.model.composition import Composition
+from verifly.planning.composed import ComposedPlan, plan_composed
 from verifly.scenario import Scenario, load_scenario
 from verifly.scenarios import resolve
-from verifly.stochastic import plan_stochastic
 from verifly.world import World
 
 HERE = Path(__file__).parent / "data" / "compose"
@@ -45,8 +45,8 @@ def test_wind_battery(tmp_path: Path) -> None:
     p = plan(sc, world, tmp_path / "with")
     assert [d.split(":")[0] for d in p.description] == ["battery", "wind", "objective"]
     # Without the battery: the bundled wind planner's own answer (text route, same tie).
-    alone = plan_stochastic(world, load_scenario(resolve("wind")), engine=StormEngine(),
-                            workdir=tmp_path / "alone")  # fmt: skip
+    alone = planning.plan(world, planning.Mission.from_scenario(load_scenario(resolve("wind"))), StormEngine(),
+                          workdir=tmp_path / "alone", encoding="progress")  # fmt: skip
     free = plan(Composition.from_scenario(sc).without_battery(), world, tmp_path / "free")
     assert free.value == pytest.approx(alone.pmax, abs=1e-9)
     assert free.expected_time_steps == pytest.approx(alone.expected_moves, rel=1e-6)
@@ -65,8 +65,8 @@ def test_patrol_costs(tmp_path: Path) -> None:
         "cost areas", "probabilistic drone patrol", "objective"]  # fmt: skip
     # Without the park: the bundled prob_drone planner's own answer (both in the progress
     # encoding, from different code): the same probability and expected steps.
-    alone = plan_stochastic(world, load_scenario(resolve("prob_drone")), engine=StormEngine(),
-                            workdir=tmp_path / "alone")  # fmt: skip
+    alone = planning.plan(world, planning.Mission.from_scenario(load_scenario(resolve("prob_drone"))), StormEngine(),
+                          workdir=tmp_path / "alone", encoding="progress")  # fmt: skip
     no_park = dataclasses.replace(Composition.from_scenario(sc), cost_areas=())
     free = plan(no_park, world, tmp_path / "free")
     assert free.value == pytest.approx(alone.pmax, abs=1e-9)

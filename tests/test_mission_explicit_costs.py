@@ -16,11 +16,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fly_helpers import fly_toml
+from fly_helpers import fly_to_goal, small_scenario
 from oracles import ALPHA, STEPS
 from test_mission_oracle import Mission, schedule_problems, to_verifly
+from verifly import planning
 from verifly.engines.storm import StormEngine
-from verifly.mission import plan_mission
 from verifly.model.explicit_costs import entry_costs, weighted_distances, weighted_potential_ok
 from verifly.wavefront import UNREACHED, FreeSpace
 
@@ -84,7 +84,7 @@ def test_random_worlds_match_dijkstra(case: int, tmp_path: Path) -> None:
     for level in levels:
         m.level = level
         world, features = to_verifly(m)
-        plan = plan_mission(world, features, engine=StormEngine(), workdir=tmp_path,
+        plan = planning.plan(world, features, engine=StormEngine(), workdir=tmp_path,
                             encoding="auto")  # fmt: skip
         assert Path(plan.model_file).exists()  # the PRISM text is still the exported model
         fits = expected is not None and (level is None or expected <= level)
@@ -110,9 +110,9 @@ def test_explicit_and_prism_text_agree_in_storm(case: int, tmp_path: Path) -> No
     expected = dijkstra(m)
     m.level = None if expected is None else max(1, expected - int(rng.integers(0, 2)))
     world, features = to_verifly(m)
-    explicit = plan_mission(world, features, engine=StormEngine(), workdir=tmp_path / "e",
+    explicit = planning.plan(world, features, engine=StormEngine(), workdir=tmp_path / "e",
                             encoding="auto")  # fmt: skip
-    text = plan_mission(world, features, engine=StormEngine(), workdir=tmp_path / "t",
+    text = planning.plan(world, features, engine=StormEngine(), workdir=tmp_path / "t",
                         encoding="lean")  # fmt: skip
     assert explicit.encoding == "explicit" and text.encoding == "lean"
     assert (explicit.reachable, explicit.time_steps, explicit.battery_left) == (
@@ -126,7 +126,7 @@ def test_weighted_distances_match_dijkstra_everywhere() -> None:
     m.start = next(p for p in np.ndindex(m.shape) if not m.blocked[p])  # type: ignore[assignment]
     world, features = to_verifly(m)
     space = FreeSpace.from_blocked(world.blocked)
-    from verifly.mission import cost_areas_of
+    from verifly.model.missions import cost_areas_of
 
     cost = entry_costs(space, cost_areas_of(world, features.cost_areas), space.flat(m.goal))
     ds = weighted_distances(space, space.flat(m.start), cost)
@@ -143,7 +143,7 @@ def test_weighted_distances_match_dijkstra_everywhere() -> None:
 def test_potential_check_rejects_a_wrong_lower_bound() -> None:
     m = Mission((6, 4, 1), (0, 1, 0), (5, 1, 0), areas=[((150, -50, -50), (250, 350, 50), 2)])
     world, features = to_verifly(m)
-    from verifly.mission import cost_areas_of
+    from verifly.model.missions import cost_areas_of
 
     space = FreeSpace.from_blocked(world.blocked)
     s, g = space.flat(m.start), space.flat(m.goal)
@@ -158,27 +158,13 @@ def test_potential_check_rejects_a_wrong_lower_bound() -> None:
     assert not weighted_potential_ok(space, cost, bad, s, g, d)
 
 
-SMALL_BATTERY_COSTS = """
-name = "battery_costs_small"
-discretization_factor = 100
-x_0 = 0
-y_0 = 0
-z_0 = 0
-x_max = 1400
-y_max = 900
-z_max = 400
-start_x = 100
-start_y = 700
-start_z = 100
-goal_x = 1200
-goal_y = 200
-goal_z = 100
-
-[[objects]]
-name = "TemplateCube_Rounded_tower"
-min = [400, 300, -100]
-max = [600, 600, 300]
-
+SMALL_BATTERY_COSTS = small_scenario(
+    "battery_costs_small",
+    size=(1400, 900, 400),
+    start=(100, 700, 100),
+    goal=(1200, 200, 100),
+    objects=[("TemplateCube_Rounded_tower", (400, 300, -100), (600, 600, 300))],
+    extra="""
 [battery]
 capacity = 40
 
@@ -187,26 +173,19 @@ name = "across"
 min = [850, -100, -100]
 max = [950, 1000, 500]
 wait_steps = 2
-
-[sim]
-clock_speed = 10.0
-
-[fly]
-discovery = "scene"
-"""
+""",
+)
 
 
 def test_verifly_fly_small_battery_costs_world(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     """The demo layout in small (a tower, a cost area across the way, a battery), flown."""
-    code, plan, summary, err = fly_toml(tmp_path, capsys, SMALL_BATTERY_COSTS)
-    assert code == 0 and summary["outcome"] == "goal", err
+    # The PRISM text is written for the user, though the explicit route plans.
+    plan, _ = fly_to_goal(tmp_path, capsys, SMALL_BATTERY_COSTS, "mission_model.pm")
     m = Mission((14, 9, 4), (1, 7, 1), (12, 2, 1),
                 boxes=[((400, 300, -100), (600, 600, 300))],
                 areas=[((850, -100, -100), (950, 1000, 500), 2)], level=40)  # fmt: skip
-    model_dir = Path(plan["model_file"]).parent
-    assert (model_dir / "mission_model.pm").exists()  # the PRISM text, for the user
     assert plan["states"] < 14 * 9 * 4  # the explicit route: no battery product
     assert plan["time_steps"] == dijkstra(m) == len(plan["path"]) - 1 + sum(plan["waits"])
     assert plan["battery_left"] == 40 - plan["time_steps"]

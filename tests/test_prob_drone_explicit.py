@@ -18,12 +18,13 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from fly_helpers import fly_toml
+from fly_helpers import fly_to_goal, small_scenario
 from test_wind_explicit import world_of
+from verifly import planning
 from verifly.engines.storm import StormEngine
 from verifly.engines.storm_policy import TIE_TOLERANCE, StormPolicyEngine
+from verifly.planning import Mission
 from verifly.scenario import OtherDroneSpec
-from verifly.stochastic import plan_stochastic
 
 ACTIONS = [(1, 0, 0), (-1, 0, 0), (0, 1, 0), (0, -1, 0), (0, 0, 1), (0, 0, -1), (0, 0, 0)]
 
@@ -126,7 +127,7 @@ def scenario(route, sd):  # type: ignore[no-untyped-def]
 def test_random_worlds_match_the_numpy_oracle(case: int, tmp_path: Path) -> None:
     blocked, start, goal, route, sd = random_case(7700 + case)
     world = world_of(blocked, start, goal)
-    p = plan_stochastic(world, scenario(route, sd), engine=StormEngine(), workdir=tmp_path,
+    p = planning.plan(world, Mission.from_scenario(scenario(route, sd)), engine=StormEngine(), workdir=tmp_path,
                         encoding="explicit")  # fmt: skip
     want_p, want_e = numpy_oracle(blocked, start, goal, route, 0.6, 0.3, 0.1, sd)
     assert p.encoding == "explicit" and Path(p.model_file).exists()
@@ -150,10 +151,10 @@ def test_explicit_and_prism_text_agree_in_storm(case: int, tmp_path: Path) -> No
     blocked, start, goal, route, sd = random_case(8800 + case)
     world = world_of(blocked, start, goal)
     sc = scenario(route, sd)
-    explicit = plan_stochastic(world, sc, engine=StormEngine(), workdir=tmp_path / "e",
+    explicit = planning.plan(world, Mission.from_scenario(sc), engine=StormEngine(), workdir=tmp_path / "e",
                                encoding="explicit")  # fmt: skip
-    text = plan_stochastic(world, sc, engine=StormPolicyEngine(isolate=False),
-                           workdir=tmp_path / "t")  # fmt: skip
+    text = planning.plan(world, Mission.from_scenario(sc), engine=StormPolicyEngine(isolate=False),
+                           workdir=tmp_path / "t", encoding="progress")  # fmt: skip
     assert text.encoding == "progress"
     assert explicit.pmax == pytest.approx(text.pmax, abs=1e-8)
     assert explicit.probability == pytest.approx(text.probability, abs=1e-7)
@@ -161,27 +162,13 @@ def test_explicit_and_prism_text_agree_in_storm(case: int, tmp_path: Path) -> No
         assert explicit.expected_moves == pytest.approx(text.expected_moves, rel=1e-5, abs=1e-6)
 
 
-SMALL_PATROL = """
-name = "patrol_small"
-discretization_factor = 100
-x_0 = 0
-y_0 = 0
-z_0 = 0
-x_max = 1200
-y_max = 900
-z_max = 300
-start_x = 100
-start_y = 700
-start_z = 100
-goal_x = 1100
-goal_y = 400
-goal_z = 100
-
-[[objects]]
-name = "TemplateCube_Rounded_tower"
-min = [300, 100, -100]
-max = [400, 400, 300]
-
+SMALL_PATROL = small_scenario(
+    "patrol_small",
+    size=(1200, 900, 300),
+    start=(100, 700, 100),
+    goal=(1100, 400, 100),
+    objects=[("TemplateCube_Rounded_tower", (300, 100, -100), (400, 400, 300))],
+    extra="""
 [[other_drones]]
 name = "patrol"
 mode = "probabilistic"
@@ -191,19 +178,12 @@ p_hover = 0.2
 p_drift = 0.1
 grid_path = [[7, 8, 1], [7, 7, 1], [7, 6, 1], [7, 5, 1], [7, 4, 1], [7, 3, 1], [7, 2, 1],
              [7, 1, 1], [7, 0, 1]]
-
-[sim]
-clock_speed = 10.0
-
-[fly]
-discovery = "scene"
-"""
+""",
+)
 
 
 def test_verifly_fly_small_patrol_world(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     """The bench's patrol drone in small: the policy reads its progress while flying."""
-    code, plan, summary, err = fly_toml(tmp_path, capsys, SMALL_PATROL)
-    assert (Path(plan["model_file"]).parent / "prob_drone_model.pm").exists()
+    plan, _ = fly_to_goal(tmp_path, capsys, SMALL_PATROL, "prob_drone_model.pm")
     # Waiting for the patrol to pass is safe for sure: the policy promises 1 and gets there.
     assert plan["probability"] == pytest.approx(1.0, abs=1e-9)
-    assert summary["outcome"] == "goal" and code == 0, err

@@ -7,7 +7,7 @@ discovers the scene from it. Progress is shown live (rich on a terminal, one pla
 per event otherwise); the report folder (events, trajectory, models, figure) is printed
 at the end. Exit 0 at the goal; otherwise the `ExitCode` of what ended the mission, with
 a one-line reason on stderr. `--fault-engine SPEC` wraps the resolved engine in
-`engines.faulty.FaultyEngine.from_spec`, to watch the engine failsafes by hand.
+`verifly.testing.faulty.from_spec`, to watch the engine failsafes by hand.
 """
 
 from __future__ import annotations
@@ -26,11 +26,12 @@ from verifly.cli.signals import StopSignals
 from verifly.controller import MissionOptions, MissionResult, client_factory, run_mission
 from verifly.controller.discovery import SOURCES
 from verifly.controller.state import Event, MissionState
-from verifly.engines.faulty import from_spec
-from verifly.engines.resolve import ENGINE_NAMES, resolve_engine
+from verifly.engines.resolve import mission_needs, resolve_engine
 from verifly.errors import ExitCode, InputError
+from verifly.planning import Mission
 from verifly.scenario import Scenario, load_scenario
 from verifly.scenarios import resolve
+from verifly.testing.faulty import from_spec
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -42,7 +43,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
         "re-check it whenever the scene changes. Exit 0 at the goal, 6 on a collision, "
         "3 when no path exists, 5 when the simulator is lost, 4 on an engine failure.",
     )
-    p.add_argument("scenario", metavar="SCENARIO", help="scenario file or bundled name (demo_fly)")
+    options.add_scenario(p, "demo_fly")
     p.add_argument(
         "--airsim",
         type=options.address,
@@ -50,9 +51,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
         help="fly in a running AirSim or `verifly sim` (default: the built-in simulator, "
         "in-process)",
     )
-    p.add_argument("--engine", choices=ENGINE_NAMES, help="model checker (default: see docs)")
-    p.add_argument("--prism", metavar="PATH", help="PRISM executable (for --engine prism)")
-    p.add_argument("--out", type=Path, metavar="DIR", help="report folder (default runs/fly-TIME)")
+    options.add_engine(p)
+    options.add_out(p, "report folder (default runs/fly-TIME)")
     p.add_argument(
         "--write-objects",
         type=Path,
@@ -64,12 +64,10 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
         choices=SOURCES,
         help="where obstacles come from (default: the scenario's fly.discovery)",
     )
-    p.add_argument(
-        "--clock-speed",
-        type=options.clock_speed,
-        metavar="X",
-        help="simulated seconds per wall "
-        "second (default: the scenario's sim.clock_speed in-process, 1 with --airsim)",
+    options.add_clock_speed(
+        p,
+        "simulated seconds per wall second (default: the scenario's sim.clock_speed "
+        "in-process, 1 with --airsim)",
     )
     p.add_argument(
         "--hold-timeout",
@@ -94,7 +92,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
         metavar="SPEC",
         help="wrap the engine in a fault injector, e.g. 'fail_after=3,recover_after=6,slow=0.5' "
         "(keys: fail_after, recover_after, fail_rate, slow, no_scheduler_rate, seed, kinds; "
-        "see verifly.engines.faulty)",
+        "see verifly.testing.faulty); the report's fault_engine.json says what it did",
     )
     p.add_argument(
         "--fault-sim-speed",
@@ -102,7 +100,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
         metavar="FRACTION",
         help="built-in simulator only: run it at this fraction (0..1] of its clock speed",
     )
-    p.add_argument("--json", action="store_true", help="print the result as one JSON object")
+    options.add_json(p)
     p.set_defaults(run=run)
     return p
 
@@ -279,17 +277,23 @@ def fly(args: argparse.Namespace, progress: Any = None) -> MissionResult:
         args.engine,
         scenario.planning.engine,
         prism_path=args.prism or scenario.planning.prism_path,
+        needs=mission_needs(Mission.from_scenario(scenario), scenario.planning.encoding),
     )
     spec = getattr(args, "fault_engine", None)
+    drill = None
     if spec is not None:
         # Testing the failsafes by hand: the resolved engine, misbehaving on cue.
-        engine = from_spec(engine, spec)
+        engine = drill = from_spec(engine, spec)
     folder = report_folder(args.out)
     try:
         return _fly(args, scenario, engine, folder, progress)
     except KeyboardInterrupt:
         _startup_summary(folder, scenario)
         raise
+    finally:
+        if drill is not None:  # which calls went where, and which were faulted
+            text = json.dumps(dict(spec=spec, **drill.report()), indent=2) + "\n"
+            (folder / "fault_engine.json").write_text(text, encoding="utf-8")
 
 
 def _startup_summary(folder: Path, scenario: Scenario) -> None:

@@ -1,10 +1,10 @@
 """`verifly plan SCENARIO`: the fastest path to the goal, proved by a model checker.
 
 Every section of the scenario applies (battery, cost areas, other drones, wind), through
-`mission.plan_mission`; without them it is the plain fewest-moves plan. The plan is the
-result object: `--json` prints its `to_dict()` plus `probability`, `expected_moves` and
-`battery_left` (null where they do not apply) and where it ran and why that engine; the
-human output is written from the same dict, so the two cannot drift apart. Each run gets its own folder (default `runs/plan-<timestamp>`) with
+`planning.plan`; without them it is the plain fewest-moves plan. The plan is the result
+object: `--json` prints its `to_dict()` (the keys of `verifly/data/plan.schema.json`,
+the same for every kind of plan) plus the scenario, the run folder and why that engine;
+the human output is written from the same dict, so the two cannot drift apart. Each run gets its own folder (default `runs/plan-<timestamp>`) with
 the model, its properties and `plan.json`; an existing non-empty folder is never
 written into, a fresh subfolder is made instead.
 """
@@ -18,14 +18,17 @@ import time
 from pathlib import Path
 from typing import Any
 
+from verifly.cli import options
 from verifly.cli.options import writable_folder
-from verifly.engines.resolve import ENGINE_NAMES, resolve_engine
+from verifly.controller.client import client_factory
+from verifly.controller.discovery import SOURCES
+from verifly.controller.world_build import world_for, world_summary
+from verifly.engines.resolve import mission_needs, resolve_engine
 from verifly.errors import ExitCode, InputError
-from verifly.mission import MissionFeatures, plan_mission, plan_summary
 from verifly.model import ENCODINGS
+from verifly.planning import Mission, plan
 from verifly.scenario import load_scenario
 from verifly.scenarios import resolve
-from verifly.world import World
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -37,17 +40,28 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
         "the scenario's battery, cost areas and other drones. Exit 0 when a path exists, "
         "3 when the goal is unreachable (or out of reach on the battery), 2 on bad input.",
     )
-    p.add_argument("scenario", metavar="SCENARIO", help="scenario file or bundled name (demo)")
-    p.add_argument("--engine", choices=ENGINE_NAMES, help="model checker (default: see docs)")
-    p.add_argument("--prism", metavar="PATH", help="PRISM executable (for --engine prism)")
+    options.add_scenario(p, "demo")
+    options.add_engine(p)
     p.add_argument(
         "--encoding",
         choices=("auto", *ENCODINGS, "explicit"),
         help="model encoding (default: the scenario's planning.encoding, auto: explicit "
         "for Storm on plain worlds, lean otherwise)",
     )
-    p.add_argument("--out", type=Path, metavar="DIR", help="run folder (default runs/plan-TIME)")
-    p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    options.add_out(p, "run folder (default runs/plan-TIME)")
+    p.add_argument(
+        "--airsim",
+        type=options.address,
+        metavar="HOST:PORT",
+        help="read the obstacles from a running AirSim or `verifly sim`, as `verifly fly "
+        "--airsim` does (default: the built-in simulator's scene of the scenario)",
+    )
+    p.add_argument(
+        "--discovery",
+        choices=SOURCES,
+        help="where obstacles come from (default: the scenario's fly.discovery)",
+    )
+    options.add_json(p, "the plan")
     p.set_defaults(run=run)
     return p
 
@@ -81,11 +95,13 @@ def _point(p: Any) -> str:
 def render_text(d: dict[str, Any]) -> str:
     """Human output, from the same dict `--json` prints."""
     t = d["timings"]
-    if d["reachable"]:
-        head = f"{d['scenario']}: path found, {d['length']} moves"
-        waits = sum(d.get("waits") or [])
+    if d["reachable"] and d["moves"] is None:
+        head = f"{d['scenario']}: policy found (its likeliest run does not reach the goal)"
+    elif d["reachable"]:
+        head = f"{d['scenario']}: path found, {d['moves']} moves"
+        waits = sum(d["waits"] or [])
         if waits:
-            head += f" and {waits} wait steps ({d['length'] + waits} steps)"
+            head += f" and {waits} wait steps ({d['time_steps']} steps)"
         if d.get("battery_left") is not None:
             head += f", battery left {d['battery_left']}"
     elif d.get("battery_limited"):
@@ -96,6 +112,7 @@ def render_text(d: dict[str, Any]) -> str:
         head,
         f"  from {_point(d['start'])} to {_point(d['goal'])} (grid points)",
         f"  engine {d['engine_reason']}, {d['encoding']} encoding; {d['precision'] or 'no check run'}",
+        f"  objective: {d['objective']}",
         f"  model {d['model_file']}: {d['states']:,} states, {d['transitions']:,} transitions",
         f"  time: build {t['build']:.2f} s, check {t['check']:.2f} s, total {t['total']:.2f} s",
     ]
@@ -103,7 +120,7 @@ def render_text(d: dict[str, Any]) -> str:
         lines.append(f"  note: {d['message']}")
     prob, moves = d.get("probability"), d.get("expected_moves")
     if d["reachable"] and prob is not None and prob < 1.0:
-        more = f", expected moves {moves:.4g}" if moves is not None else ""
+        more = f", expected time steps {moves:.4g}" if moves is not None else ""
         lines.insert(2, f"  probability of reaching the goal safely {prob:.6g}{more}")
     if d.get("features"):
         lines.insert(2, "  with " + ", ".join(d["features"]))
@@ -122,29 +139,38 @@ def run(args: argparse.Namespace) -> int:
     """Plan, write the run folder, print; exit 0 (path), 3 (unreachable, reason on stderr)."""
     scenario = load_scenario(resolve(args.scenario))
     settings = scenario.planning
-    engine, reason = resolve_engine(
-        args.engine, settings.engine, prism_path=args.prism or settings.prism_path
-    )
     encoding = args.encoding or settings.encoding
-    world = World.from_scenario(scenario)
+    engine, reason = resolve_engine(
+        args.engine,
+        settings.engine,
+        prism_path=args.prism or settings.prism_path,
+        needs=mission_needs(Mission.from_scenario(scenario), encoding),
+    )
     folder = run_folder(args.out)
-    plan = plan_mission(
+    # The world `verifly fly` plans its first path in (controller.world_build).
+    if args.airsim is None:
+        world = world_for(scenario, args.discovery, out_dir=folder)
+    else:
+        with client_factory(*args.airsim, rpc_timeout=scenario.fly.rpc_timeout)() as client:
+            client.ping()
+            world = world_for(scenario, args.discovery, client=client, out_dir=folder)
+    result = plan(
         world,
-        MissionFeatures.from_scenario(scenario),
-        engine=engine,
+        Mission.from_scenario(scenario),
+        engine,
         encoding=encoding,
         workdir=folder,
         timeout=settings.timeout,
     )
-    d = plan.to_dict()
-    d.update(plan_summary(plan))
+    d = result.to_dict()
     d.update(scenario=scenario.name, out=str(folder), engine_reason=reason)
+    d.update(world=world_summary(world))
     (folder / "plan.json").write_text(json.dumps(d, indent=2) + "\n", encoding="utf-8")
     if args.json:
         sys.stdout.write(json.dumps(d) + "\n")
     else:
         print(render_text(d))
-    if not plan.reachable:
+    if not result.reachable:
         reason_text = d.get("message") or "no path to the goal"
         print(f"verifly plan: goal unreachable: {reason_text}", file=sys.stderr)
         return int(ExitCode.UNREACHABLE)

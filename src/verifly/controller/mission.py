@@ -19,7 +19,7 @@ control, and write the report folder:
     summary.json        the `MissionResult`
 
 Issue-5 scenarios (battery, cost areas, other drones, wind) are planned with
-`mission.plan_mission` and flown on the mission's clock (`timing`): a `MissionPlan`
+`planning.plan` and flown on the mission's clock (`timing`): a `SchedulePlan`
 "timed", step by step with its waits; a `PolicyPlan` as a "policy", from wherever the
 drone actually is. Other drones are flown by one `traffic.Traffic` loop each
 (`fly_others`, built-in simulator only); `gust_seed` injects the wind model's drifts.
@@ -36,17 +36,9 @@ from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from verifly import planning
 from verifly.controller.client import NS, ClientFactory, to_ns
-from verifly.controller.discovery import (
-    GROUND_NAME,
-    SceneSource,
-    VoxelSource,
-    file_boxes,
-    ground_box,
-    mission_margin,
-    mission_world,
-    populate,
-)
+from verifly.controller.discovery import mission_margin, mission_world
 from verifly.controller.failsafe import Failsafe
 from verifly.controller.flight import flight_figures
 from verifly.controller.loops import (
@@ -69,10 +61,9 @@ from verifly.controller.report import (
 from verifly.controller.state import Event, EventLog, MissionClock, MissionState
 from verifly.controller.timing import Gusts, default_step_duration, gusty_factory
 from verifly.controller.traffic import Traffic
+from verifly.controller.world_build import discover_world, world_summary
 from verifly.errors import ExitCode, VeriflyError
-from verifly.mission import MissionFeatures, plan_mission
 from verifly.objectfile import write_object_file
-from verifly.planner import plan_path
 
 if TYPE_CHECKING:
     from verifly.engines.base import Engine
@@ -153,6 +144,8 @@ class MissionResult:
     battery_left: int | None = None  # on arrival (or at the end): capacity - time steps
     probability: float | None = None  # the first plan's guaranteed probability
     expected_moves: float | None = None
+    # The first plan, as `verifly plan --json` prints it (its policy rows left out).
+    plan: dict[str, Any] | None = None
     drifts: int = 0  # injected gusts that moved the drone to a neighbour
     off_policy: int = 0  # times the drone was where the policy had no move
     # Issue 16: how fast it flew, against the fastest its flown path allows.
@@ -167,26 +160,6 @@ class MissionResult:
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
-
-
-def _discover(
-    scenario: Scenario, source_name: str, client: Any, out_dir: Path, voxel_res: float | None
-) -> tuple[Any, dict[str, Any], dict[str, Any]]:
-    """(watcher source, initial boxes for the world, the source's first reading)."""
-    if source_name == "scene":
-        src: Any = SceneSource(scenario)
-        boxes = src.read(client)
-        return src, boxes, boxes
-    if source_name == "voxel":
-        src = VoxelSource(scenario, out_dir / "voxels.binvox", voxel_res)
-        boxes = src.read(client)
-        return src, boxes, boxes
-    if source_name == "file":
-        # The file describes the static world; the scene is still watched for changes,
-        # counted from its first reading (those objects are what the file stands for).
-        src = SceneSource(scenario)
-        return src, file_boxes(scenario), src.read(client)
-    raise VeriflyError(f"unknown discovery source {source_name!r} (scene, voxel or file)")
 
 
 def step_duration(scenario: Scenario, opts: MissionOptions, velocity: float) -> float:
@@ -260,14 +233,15 @@ def run_mission(
             margin_cm=mission_margin(scenario),
             discovery=source_name,
         )
-        source, boxes, first_reading = _discover(scenario, source_name, client, out, opts.voxel_res)
+        found = discover_world(  # the one world construction `verifly plan` uses too
+            scenario, source_name, client=client, out_dir=out, voxel_res=opts.voxel_res,
+            ground=opts.ground,
+        )  # fmt: skip
         with state.cond:
-            ids = populate(state.world, boxes)
-            ground = ground_box(scenario) if opts.ground else None
-            if ground is not None:
-                state.world.add_object(ground, name=GROUND_NAME)
+            state.world = found.world
             state.world_version = state.checked_version = state.world.version
-        if ground is not None:
+        source, boxes, ids = found.watcher, found.boxes, found.ids
+        if found.ground is not None:
             state.emit(
                 "ground",
                 below_z=state.world.grid.nearest_index(scenario.start)[2],
@@ -278,7 +252,8 @@ def run_mission(
             source=source_name,
             count=len(boxes),
             objects=[{"name": n, "min": list(b.min), "max": list(b.max)} for n, b in boxes.items()],
-            skipped=list(getattr(source, "skipped", [])),
+            skipped=found.skipped,
+            world=world_summary(state.world),
         )
         if opts.write_objects is not None:
             written = write_object_file(opts.write_objects, boxes.values())
@@ -298,7 +273,7 @@ def run_mission(
             encoding=scenario.planning.encoding,
             collision_stamp=tel.collision_stamp,
             source=source,
-            known=dict(first_reading),
+            known=found.first_reading,
             ids=ids,
             takeoff=opts.takeoff,
         )
@@ -306,7 +281,7 @@ def run_mission(
             ctx.failsafe = Failsafe(
                 state, scenario.failsafe, client_factory, hold_timeout=opts.hold_timeout
             )
-        features = MissionFeatures.from_scenario(scenario)
+        features = planning.Mission.from_scenario(scenario)
         ctx.mode = "path" if features.empty else "policy" if features.stochastic else "timed"
         ctx.features = features
         ctx.battery_capacity = scenario.battery.capacity if scenario.battery else None
@@ -322,23 +297,14 @@ def run_mission(
                 client.host, client.port, gusts, rpc_timeout=client.rpc_timeout
             )
         t_plan = clock.wall()
-        if ctx.mode == "path":
-            plan: Any = plan_path(
-                state.world.copy(),
-                engine=engine,
-                encoding=ctx.encoding,
-                workdir=ctx.model_dir("plan"),
-                timeout=ctx.engine_timeout,
-            )
-        else:
-            plan = plan_mission(
-                state.world.copy(),
-                features,
-                engine=engine,
-                encoding=ctx.encoding,
-                workdir=ctx.model_dir("plan"),
-                timeout=ctx.engine_timeout,
-            )
+        plan = planning.plan(
+            state.world.copy(),
+            features,
+            engine,
+            encoding=ctx.encoding,
+            workdir=ctx.model_dir("plan"),
+            timeout=ctx.engine_timeout,
+        )
         ctx.plan_wall = clock.wall() - t_plan
         state.emit(
             "plan",
@@ -355,6 +321,7 @@ def run_mission(
             mode=ctx.mode,
             features=list(features.names),
             step_duration=ctx.step_duration,
+            plan=plan.to_dict(policy=False),
             **plan_figures(plan),
         )
         show_new()
@@ -532,6 +499,7 @@ def _report(
         battery_left=None if cap is None else cap - state.time_step,
         probability=first.get("probability"),
         expected_moves=first.get("expected_moves"),
+        plan=first.get("plan"),
         drifts=len(gusts.drifts) if gusts is not None else 0,
         off_policy=sum(1 for e in events if e["kind"] == "off_policy"),
     )
@@ -541,7 +509,13 @@ def _report(
             state.world.grid_to_ned, min(ctx.velocity, scenario.sim.max_speed),
             ctx.max_acceleration,
         )  # fmt: skip
-        result = replace(result, **speed)
+        result = replace(
+            result,
+            mission_time_s=speed["mission_time_s"],
+            average_speed=speed["average_speed"],
+            min_time_bound_s=speed["min_time_bound_s"],
+            time_ratio=speed["time_ratio"],
+        )
     if opts.figure:
         try:
             outcome = {"goal": "goal reached", "collision": "COLLISION"}.get(reason, reason)

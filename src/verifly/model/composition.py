@@ -3,7 +3,7 @@
 `Composition.from_scenario` reads the five features (battery, cost areas, known drones,
 probabilistic drones, wind; several drones of each mode). `build_composed_model` is then
 the one PRISM program of the mission: the deterministic mission model of
-`verifly.mission` when nothing is random, the stochastic composition of
+`verifly.model.missions` when nothing is random, the stochastic composition of
 `verifly.model.compose` otherwise. `Composition.describe` is what `verifly check` prints:
 what the model contains, one line per feature.
 
@@ -16,13 +16,13 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from verifly.engines.base import PrismModel
-from verifly.mission import TIME_OBJECTIVE, MissionFeatures, build_mission_model
-from verifly.mission import cost_areas_of as _cost_areas_of
-from verifly.mission import known_drones_of as _known_drones_of
 from verifly.model.compose import ProbDrone, Wind, build_stochastic_composition
+from verifly.model.missions import TIME_OBJECTIVE, build_mission_model
+from verifly.model.missions import cost_areas_of as _cost_areas_of
+from verifly.model.missions import known_drones_of as _known_drones_of
 from verifly.model.stochastic import GOAL_PROPERTY, drone_chain
 from verifly.scenario import (
     BatterySettings,
@@ -35,6 +35,9 @@ from verifly.world import Index3, World
 
 DETERMINISTIC_OBJECTIVE = "min_time_steps"
 STOCHASTIC_OBJECTIVE = "max_probability_then_min_expected_time_steps"
+
+if TYPE_CHECKING:
+    from verifly.planning.features import Mission
 
 
 @dataclass(frozen=True)
@@ -88,11 +91,11 @@ class Composition:
             ", subject to the battery" if self.battery else ""
         )
 
-    def mission_features(self) -> MissionFeatures:
-        """The deterministic features as `verifly.mission` takes them."""
-        return MissionFeatures(
-            battery=self.battery, cost_areas=self.cost_areas, known_drones=self.known
-        )
+    def mission_features(self) -> Mission:
+        """The deterministic features as the schedule planner takes them."""
+        from verifly.planning.features import Mission
+
+        return Mission(battery=self.battery, cost_areas=self.cost_areas, known_drones=self.known)
 
     def without_battery(self) -> Composition:
         return Composition(None, self.cost_areas, self.known, self.probabilistic, self.wind,

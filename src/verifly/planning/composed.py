@@ -4,7 +4,7 @@
 what its value is the value of:
 
 * deterministic missions (no wind, no probabilistic drone): the fewest time steps
-  subject to the battery (`verifly.mission.plan_mission` on the lean text model, so the
+  subject to the battery (`planning.schedule` on the lean text model, so the
   file solved is the file written); the result has the path and its schedule;
 * stochastic missions: the policy of maximal probability of reaching the goal with
   charge left, without a crash or a conflict, then the fewest expected time steps among
@@ -28,12 +28,10 @@ from pathlib import Path
 from typing import Any
 
 from verifly.engines.base import Engine
-from verifly.engines.storm import StormEngine
-from verifly.engines.storm_policy import POLICY_PRECISION, TIE_TOLERANCE, StormPolicyEngine
 from verifly.errors import EngineUnavailable, UnreachableGoal
-from verifly.mission import cost_areas_of, plan_mission
 from verifly.model.composition import Composition, build_composed_model
 from verifly.model.costs import wait_steps_at
+from verifly.model.missions import cost_areas_of
 from verifly.scenario import Scenario
 from verifly.world import Index3, World
 
@@ -128,16 +126,11 @@ class ComposedPlan:
         }
 
 
-def _policy_engine(engine: Engine) -> Any:
-    """An engine with `solve_policy` (Storm), or EngineUnavailable saying why not."""
-    if hasattr(engine, "solve_policy"):
+def _needs_policies(engine: Engine) -> Engine:
+    """The engine itself when it declares policies (`capabilities.policies`), else
+    EngineUnavailable saying why not."""
+    if engine.capabilities.policies:
         return engine
-    if isinstance(engine, StormEngine) or engine.name == "storm":
-        return StormPolicyEngine(
-            isolate=getattr(engine, "isolate", True),
-            precision=min(float(getattr(engine, "precision", POLICY_PRECISION)), POLICY_PRECISION),
-            tie=TIE_TOLERANCE,
-        )
     raise EngineUnavailable(
         f"a policy needs Storm (engine {engine.name!r} has no policy export); the written "
         "model still checks in PRISM: prism MODEL.pm -pf 'Pmax=? [ F \"goal\" ]'"
@@ -205,7 +198,7 @@ def plan_composed(
     model = build_composed_model(world, c, start=s, battery_level=battery_level,
                                  start_step=start_step, progress=progress)  # fmt: skip
     model_path, _ = model.write(Path(workdir))
-    solver = _policy_engine(engine)
+    solver = _needs_policies(engine)
     generate = time.perf_counter() - t0
     blocked = [what for what, p in (("start", s), ("goal", world.goal_index))
                if not world.is_free(p)]  # fmt: skip
@@ -310,14 +303,14 @@ def _deterministic(
     timeout: float,
     common: dict[str, Any],
 ) -> ComposedPlan:
-    """The fewest time steps on the lean text model (`verifly.mission`)."""
-    from verifly.engines.storm_explicit import ExplicitStormEngine
+    """The fewest time steps on the lean text model (`planning.schedule`), so the file
+    written is the file solved."""
+    from verifly.planning import schedule
 
-    text_engine: Engine = StormEngine() if isinstance(engine, ExplicitStormEngine) else engine
-    plan = plan_mission(
+    plan = schedule.plan_text(
         world, c.mission_features(), start=s if s != world.start_index else None,
-        battery_level=battery_level, start_step=start_step, engine=text_engine,
-        workdir=workdir, timeout=timeout, encoding="lean",
+        battery_level=battery_level, start_step=start_step, engine=engine,
+        workdir=workdir, timeout=timeout,
     )  # fmt: skip
     steps = plan.time_steps if plan.reachable else None
     return ComposedPlan(
