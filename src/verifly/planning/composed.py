@@ -27,11 +27,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from verifly.engines.base import Engine
+from verifly.engines.base import Engine, PrismModel
 from verifly.errors import EngineUnavailable, UnreachableGoal
 from verifly.model.composition import Composition, build_composed_model
 from verifly.model.costs import wait_steps_at
 from verifly.model.missions import cost_areas_of
+from verifly.planning.common import ned_path
+from verifly.planning.features import Mission
+from verifly.planning.result import MAX_PROBABILITY, PolicyPlan
 from verifly.scenario import Scenario
 from verifly.world import Index3, World
 
@@ -244,6 +247,7 @@ def plan_composed(
         expected_time_steps=em,
         extra={
             "tie": out.get("tie"),
+            "pmax_precision": out.get("pmax_precision"),
             "rmin": out.get("rmin"),
             "choices": out.get("choices"),
             "kept_choices": out.get("kept_choices"),
@@ -334,3 +338,56 @@ def _deterministic(
         expected_time_steps=float(steps) if steps is not None else None,
         **common,
     )
+
+
+def composition_of(mission: Mission) -> Composition:
+    """The composition of a mission's features (the same fields, one model)."""
+    return Composition(mission.battery, mission.cost_areas, mission.known_drones,
+                       mission.probabilistic_drones, mission.wind, mission.source)  # fmt: skip
+
+
+def model_of(world: World, mission: Mission) -> PrismModel:
+    """The composed model of `mission` from the world's start (what a cross-check solves)."""
+    return build_composed_model(world, composition_of(mission))
+
+
+def plan_policy(
+    world: World,
+    mission: Mission,
+    engine: Engine,
+    *,
+    start: Index3 | None,
+    battery_level: int | None,
+    workdir: Path,
+    timeout: float,
+) -> PolicyPlan:
+    """The front door's answer for a stochastic mission that combines features
+    (`model.missions.stochastic_unsupported` names them): the composed model's policy as
+    a `PolicyPlan` of kind "composed".
+
+    Its policy is over the whole composed state (charge, the known drones' clock, each
+    probabilistic drone's point or progress, wait counters), so it is kept as rows of
+    (state, action) in `extra["state_policy"]`; `policy` (grid point to next point) is
+    empty, and the pilot does not fly such a plan yet.
+    """
+    p = plan_composed(world, composition_of(mission), engine=engine, workdir=workdir, start=start,
+                      battery_level=battery_level, timeout=timeout)  # fmt: skip
+    path = p.path if p.reachable else ()
+    return PolicyPlan(
+        reachable=p.reachable, path=path, path_ned=ned_path(world, path), engine=p.engine,
+        states=p.states, transitions=p.transitions, timings=dict(p.timings),
+        model_file=p.model_file, precision=p.precision, encoding="composed",
+        kind="composed", start=p.start, goal=p.goal, value=float(p.pmax or 0.0),
+        objective=MAX_PROBABILITY, message=p.message,
+        probability=float(p.probability or 0.0), expected_moves=p.expected_time_steps,
+        time_steps=len(path) - 1 if path else None, pmax=float(p.pmax or 0.0),
+        tie=_float(p.extra.get("tie")), pmax_precision=_float(p.extra.get("pmax_precision")),
+        features=p.features,
+        extra={"description": list(p.description),
+               "state_policy": [{"state": dict(v), "action": a} for v, a in p.policy],
+               **{k: v for k, v in p.extra.items() if k not in ("tie", "pmax_precision")}},
+    )  # fmt: skip
+
+
+def _float(v: object) -> float | None:
+    return None if v is None else float(v)  # type: ignore[arg-type]

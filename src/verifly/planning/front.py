@@ -24,8 +24,12 @@ from typing import Literal
 from verifly.engines.base import Engine, PrismModel
 from verifly.errors import EngineError, InputError
 from verifly.model import build_model
-from verifly.model.missions import build_mission_model, build_stochastic_model
-from verifly.planning import checks, policy, schedule
+from verifly.model.missions import (
+    build_mission_model,
+    build_stochastic_model,
+    stochastic_unsupported,
+)
+from verifly.planning import checks, composed, policy, schedule
 from verifly.planning import path as paths
 from verifly.planning.features import Mission
 from verifly.planning.result import (
@@ -72,6 +76,8 @@ def model_of(world: World, mission: Mission) -> PrismModel:
     """The PRISM text (lean) of the model `plan` checks for `mission` from the world's
     start: what a cross-check solves with every engine."""
     kind = kind_of(mission)
+    if kind == "policy" and stochastic_unsupported(mission):
+        return composed.model_of(world, mission)
     if kind == "policy":
         return build_stochastic_model(world, mission)[0]
     if kind == "schedule":
@@ -90,6 +96,8 @@ def choose(
     explicit = engine.capabilities.route(mission_needs(mission, encoding)) == "explicit"
     kind = kind_of(mission)
     if kind == "policy":
+        if stochastic_unsupported(mission):  # features combined: the composed model
+            return Route("policy", "composed", MAX_PROBABILITY)
         if battery_level is not None:
             raise InputError("a battery level cannot be combined with wind / probabilistic drones")
         if explicit:
@@ -142,6 +150,11 @@ def plan(
     route = choose(m, engine, encoding=encoding, battery_level=battery_level)
     workdir = Path(workdir)
     if route.kind == "policy":
+        if route.encoding == "composed":
+            return composed.plan_policy(
+                world, m, engine, start=start, battery_level=battery_level,
+                workdir=workdir, timeout=timeout,
+            )  # fmt: skip
         if route.explicit:
             return policy.plan_explicit(
                 world, m, start=start, engine=engine, workdir=workdir, timeout=timeout
