@@ -166,14 +166,15 @@ def _big(tmp_path: Path):  # type: ignore[no-untyped-def]
 
 
 def test_prisms_own_timeout(tmp_path: Path, needs_prism: str) -> None:
-    # 2 M states: PRISM needs minutes; its own timer (15 s) must end it before verifly's
-    # kill (20 s), however slowly its JVM starts on a loaded machine (within 5 s).
+    # 2 M states: PRISM needs minutes; its own timer (8 s) must end it before verifly's
+    # kill (60 s). The wide gap is for a loaded machine, where PRISM's JVM start, its
+    # timer thread and its exit have each been seen to take several seconds.
     grid = Grid(100.0, (0.0, 0.0, 0.0), (200, 200, 50))
     huge = build_model(World(grid, (0.0, 0.0, 0.0), (19900.0, 19900.0, 4900.0)), name="big")
     with pytest.raises(EngineTimeout, match="PRISM timed out: Timeout") as info:
-        PrismEngine(needs_prism).solve(huge, workdir=tmp_path, timeout=20.0)
+        PrismEngine(needs_prism, own_timeout=8).solve(huge, workdir=tmp_path, timeout=60.0)
     assert "\n" not in str(info.value) and "big.pm" in str(info.value)
-    assert (tmp_path / "big.pm").exists() and "-timeout" in (tmp_path / "prism.log").read_text()
+    assert (tmp_path / "big.pm").exists() and "-timeout 8" in (tmp_path / "prism.log").read_text()
 
 
 def test_out_of_memory(tmp_path: Path, needs_prism: str) -> None:

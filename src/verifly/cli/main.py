@@ -13,6 +13,7 @@ for a tool that the shell's SIGPIPE ended.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import logging
 import os
 import sys
@@ -63,9 +64,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         sys.stdout.flush()
         return code
     except KeyboardInterrupt:
-        by = f" by {stops.name}" if stops.name and stops.name != "SIGINT" else ""
-        print(f"{command}: interrupted{by}", file=sys.stderr)
-        return int(ExitCode.INTERRUPTED)
+        return _interrupted(command, stops)
+    except Exception:
+        # A stop signal can surface as another error: a C extension whose start-up it
+        # interrupts fails its import ("ImportError: initialization failed").
+        if stops.received:
+            log.debug("error after a stop signal", exc_info=True)
+            return _interrupted(command, stops)
+        raise
     except BrokenPipeError:
         # Python flushes stdout again at exit and would complain: point it at nothing.
         devnull = os.open(os.devnull, os.O_WRONLY)
@@ -75,5 +81,31 @@ def main(argv: Sequence[str] | None = None) -> int:
         stops.restore()
 
 
+def _interrupted(command: str, stops: StopSignals) -> int:
+    by = f" by {stops.name}" if stops.name and stops.name != "SIGINT" else ""
+    print(f"{command}: interrupted{by}", file=sys.stderr)
+    return int(ExitCode.INTERRUPTED)
+
+
+def entry() -> None:
+    """The console script (and `python -m verifly.cli.main`): exit with `main`'s code.
+
+    After a Ctrl-C that `main` caught during start-up, CPython can still end the process
+    by SIGINT at exit (exit status -2 instead of 130, about one start-up Ctrl-C in ten
+    here): a KeyboardInterrupt that crossed one of the interpreter's own code-running
+    paths while modules were imported marks it "unhandled" for good. The interrupted
+    exit is therefore made by hand, once everything `main` began has been ended in its
+    `finally` blocks and the streams are flushed.
+    """
+    code = main()
+    if code == int(ExitCode.INTERRUPTED):
+        for stream in (sys.stdout, sys.stderr):
+            with contextlib.suppress(OSError, ValueError):
+                stream.flush()
+        logging.shutdown()
+        os._exit(code)
+    sys.exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    entry()

@@ -109,6 +109,7 @@ class PrismEngine(Engine):
         java_max_mem: str | None = None,
         extra_args: Sequence[str] = (),
         version_timeout: float = 30.0,
+        own_timeout: float | None = None,
     ) -> None:
         if mode not in ("strategy", "witness"):
             raise ValueError(f"mode must be 'strategy' or 'witness', not {mode!r}")
@@ -118,6 +119,8 @@ class PrismEngine(Engine):
         self.java_max_mem = java_max_mem
         self.extra_args = tuple(extra_args)
         self.version_timeout = version_timeout
+        # PRISM's own -timeout in s; None: derived from each call's time-out (`_base`).
+        self.own_timeout = own_timeout
 
     # -- availability ------------------------------------------------------------------
     def _missing_message(self) -> str:
@@ -168,6 +171,8 @@ class PrismEngine(Engine):
             # slow run is PRISM's "Error: Timeout" with its log. PRISM's timer starts
             # only once its JVM is up, so at least JVM_START_MARGIN is left for that.
             own = min(int(timeout * 0.9) - 1, int(timeout - JVM_START_MARGIN))
+            if self.own_timeout is not None:
+                own = min(own, int(self.own_timeout))
             cmd += ["-timeout", str(max(1, own))]
         return cmd
 
