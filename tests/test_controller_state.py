@@ -9,8 +9,9 @@ from pathlib import Path
 
 import pytest
 
+from verifly.controller.checker import Checker
 from verifly.controller.client import parse_address
-from verifly.controller.loops import Checker, MissionContext
+from verifly.controller.context import MissionContext
 from verifly.controller.state import STALL_WALL, EventLog, MissionClock, MissionState
 from verifly.controller.timing import StepClock
 from verifly.errors import SimulatorError

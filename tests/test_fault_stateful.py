@@ -1,6 +1,6 @@
 """A hypothesis state machine over world changes, moves and faults, driven step by step.
 
-The real watcher, checker and pilot (`verifly.controller.loops`) run on this thread, one
+The real watcher, checker and pilot (`verifly.controller.watcher`, `checker`, `pilot`) run on this thread, one
 round at a time in the order hypothesis picks (the synchronous twin's rounds, but with
 the interleaving chosen adversarially), against an in-memory vehicle that arrives at once
 and a Storm engine that can be switched to fail. World changes go through the watcher's
@@ -45,11 +45,14 @@ from hypothesis.stateful import (
     run_state_machine_as_test,
 )
 
+from verifly.controller.checker import Checker
 from verifly.controller.client import Telemetry
+from verifly.controller.context import MissionContext
 from verifly.controller.discovery import Change, mission_margin, mission_world
 from verifly.controller.failsafe import Failsafe
-from verifly.controller.loops import Checker, MissionContext, Pilot, Watcher
+from verifly.controller.pilot import Pilot
 from verifly.controller.state import MissionClock, MissionState
+from verifly.controller.watcher import Watcher
 from verifly.engines.faulty import FaultyEngine
 from verifly.engines.storm import StormEngine
 from verifly.errors import ConnectionLost

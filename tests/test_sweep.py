@@ -3,7 +3,7 @@
 The flights are real missions (controller, simulator, cosysairsim client, Storm), so the
 oracles are independent of the sweep code: the certified probability of the corridor
 world is success^4 by hand (tests/data/sweep_corridor.toml), and which seeds reach the
-goal follows from the gust source's protocol (`controller.timing.Gusts`: one
+goal follows from the gust source's protocol (`testing.gusts.Gusts`: one
 `random.Random(seed).random()` per move, drift when it is >= success; in the corridor
 every drift ends in a wall), recomputed here without any verifly code.
 """

@@ -87,7 +87,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
         "--gust-seed",
         type=int,
         metavar="N",
-        help="inject the [wind] model's drifts into the moves, seeded (see controller.timing)",
+        help="inject the [wind] model's drifts into the moves, seeded (see verifly.testing.gusts)",
     )
     p.add_argument(
         "--fault-engine",

@@ -4,8 +4,10 @@
     result = run_mission(scenario, client_factory=client_factory("127.0.0.1", 41451),
                          engine=engine, out_dir=Path("runs/fly"))
 
-See `loops` for the three loops, `state` for how they share state without deadlock,
-`discovery` for where obstacles come from, `report` for what a mission leaves behind.
+See `watcher`, `checker` and `pilot` for the three loops (`loop` for their contract,
+`sync` for their synchronous twin), `strategies` for how each kind of plan is flown,
+`state` for how they share state without deadlock, `discovery` for where obstacles come
+from, `report` for what a mission leaves behind.
 """
 
 from verifly.controller.client import AirSimClient, Telemetry, client_factory, parse_address

@@ -52,14 +52,18 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, cast
 
 from verifly.controller.client import NS, to_ns
+from verifly.controller.strategies.base import FlightStrategy
+from verifly.controller.strategies.path import PathStrategy
 from verifly.errors import ConnectionLost, EngineError, VeriflyError
 from verifly.trust import verify_path
 
 if TYPE_CHECKING:
+    from verifly.controller.checker import Checker
     from verifly.controller.client import ClientFactory, Telemetry
+    from verifly.controller.loop import Loop
     from verifly.controller.state import MissionState
     from verifly.scenario import FailsafeSettings
     from verifly.world import Index3, World
@@ -85,6 +89,8 @@ class Failsafe:
     settings: FailsafeSettings
     factory: ClientFactory
     hold_timeout: float = 60.0  # simulated seconds (the mission's)
+    # What a plan commands, for the trust check: the mission's (`strategies.strategy_for`).
+    strategy: FlightStrategy = field(default_factory=PathStrategy)
     down: set[str] = field(default_factory=set)  # loops reconnecting now
     recheck_pending: bool = False
     outages: list[LinkOutage] = field(default_factory=list)
@@ -103,9 +109,9 @@ class Failsafe:
     _pending_at_act: bool = False
     _replanning: bool = False
 
-    # -- the loops' hooks (see loops.Loop.guarded) ---------------------------------------
+    # -- the loops' hooks (see loop.Loop.guarded) -----------------------------------------
 
-    def before_act(self, loop: Any) -> None:
+    def before_act(self, loop: Loop) -> None:
         """Before a loop's round: note whether the checker's round is a re-check."""
         if loop.name == "checker":
             with self.state.cond:
@@ -113,7 +119,7 @@ class Failsafe:
                 if self.engine_retry_at is not None and self._reached(self.engine_retry_at):
                     self.engine_retry_at = None
 
-    def after_act(self, loop: Any) -> None:
+    def after_act(self, loop: Loop) -> None:
         """After a round that did not fail: a re-check done, an engine that answered."""
         if loop.name != "checker":
             return
@@ -130,15 +136,15 @@ class Failsafe:
             return True
         return self.engine_retry_at is not None and self._reached(self.engine_retry_at)
 
-    def handle(self, loop: Any, exc: VeriflyError) -> bool:
+    def handle(self, loop: Loop, exc: VeriflyError) -> bool:
         """A loop's round raised `exc`: True if a failsafe took it (the loop carries on)."""
         if isinstance(exc, ConnectionLost):
             return self.link_lost(loop, exc)
         if isinstance(exc, EngineError) and loop.name == "checker":
-            return self._engine_in_checker(loop, exc)
+            return self._engine_in_checker(cast("Checker", loop), exc)
         return False
 
-    def _engine_in_checker(self, checker: Any, exc: EngineError) -> bool:
+    def _engine_in_checker(self, checker: Checker, exc: EngineError) -> bool:
         s = self.state
         with s.cond:
             if s.stopped:
@@ -148,14 +154,14 @@ class Failsafe:
             problems = verify_path(s.world, remaining, None, s.world.goal_index)
             keep = not s.blocked and not problems
             if not keep and not s.blocked:
-                checker._block(k, s.world_version, None)
+                checker.block(k, s.world_version, None)
         self.engine_failed("check" if keep else "plan", exc, keep)
         if not keep and not self._replanning:
             # The path cannot be kept: a re-plan may still work (e.g. only the check
             # model fails); if it fails too, hold and retry after `engine_hold`.
             self._replanning = True
             try:
-                checker._replan()
+                checker.replan()
                 with s.cond:
                     replanned = not s.blocked
             except EngineError:
@@ -184,22 +190,13 @@ class Failsafe:
             s.cond.notify_all()
         return True
 
-    def admit(self, plan: Any, start: Any) -> bool:
+    def admit(self, plan: Any, start: Index3) -> bool:
         """Trust-check a plan before the checker publishes it (lock held); True: publish.
 
         A refused plan holds the drone and is planned again after `engine_hold`.
         """
         s = self.state
-        world = s.world
-        policy = getattr(plan, "policy", None)
-        problems: list[str] = []
-        if policy:
-            for p, q in policy.items():
-                here = p[0] if isinstance(p[0], tuple) else p
-                if tuple(q) != tuple(here):
-                    problems += verify_path(world, [here, q], None, None)
-        else:
-            problems = verify_path(world, plan.path, start, world.goal_index)
+        problems = self.strategy.untrusted(s.world, plan, start)
         if problems:
             self.refuse(problems, start=list(start), engine=getattr(plan, "engine", ""))
             self.engine_retry_at = self._sim_after(self.settings.engine_hold)
@@ -211,17 +208,7 @@ class Failsafe:
         """Trust-check the first plan before take-off; raises `EngineError` to refuse it."""
         with self.state.cond:
             start = getattr(plan, "start", None)
-            policy = getattr(plan, "policy", None)
-            if policy:
-                problems = []
-                for p, q in policy.items():
-                    here = p[0] if isinstance(p[0], tuple) else p
-                    if tuple(q) != tuple(here):
-                        problems += verify_path(self.state.world, [here, q], None, None)
-            else:
-                problems = verify_path(
-                    self.state.world, plan.path, start, self.state.world.goal_index
-                )
+            problems = self.strategy.untrusted(self.state.world, plan, start)
             if problems:
                 self.refuse(problems, start=list(start or ()), engine=getattr(plan, "engine", ""))
                 raise EngineError(
@@ -279,7 +266,7 @@ class Failsafe:
 
     # -- link ----------------------------------------------------------------------------
 
-    def link_lost(self, loop: Any, exc: BaseException) -> bool:
+    def link_lost(self, loop: Loop, exc: BaseException) -> bool:
         """Hold and reconnect `loop`'s client. True: carry on; False: the mission ended."""
         s, cfg = self.state, self.settings
         with s.cond:
@@ -332,9 +319,7 @@ class Failsafe:
                 s.cond.wait_for(lambda: s.stopped, timeout=delay)
             delay = min(max_delay, delay * 2.0)
         try:
-            recover = getattr(loop, "name", "") == "pilot"
-            if recover:
-                self._recover_pilot(loop)
+            loop.reconnected()  # the pilot re-reads where the drone is
         except ConnectionLost as again:
             return self.link_lost(loop, again)
         with s.cond:
@@ -350,40 +335,6 @@ class Failsafe:
                 )
             s.cond.notify_all()
         return True
-
-    def _recover_pilot(self, pilot: Any) -> None:
-        """Re-read the vehicle; settle the pilot on the path point it is at (pilot thread)."""
-        from verifly.controller.loops import ARRIVE_TOLERANCE, _dist
-
-        s = self.state
-        tel: Telemetry = pilot.client.telemetry()
-        s.record_telemetry(tel)
-        pilot.position = tel.position
-        with s.cond:
-            if s.pilot_path_id != s.path_id or not s.path:
-                return
-            i = s.pilot_index
-            here = s.path[i]
-            nxt = s.path[i + 1] if i + 1 < len(s.path) else None
-            if (
-                nxt is not None
-                and s.pilot_target == nxt
-                and _dist(tel.position, s.world.grid_to_ned(nxt)) <= ARRIVE_TOLERANCE
-            ):
-                s.pilot_index += 1
-                s.steps_flown += 1
-                s.pilot_arrived = True
-            else:
-                s.pilot_arrived = _dist(tel.position, s.world.grid_to_ned(here)) <= ARRIVE_TOLERANCE
-            s.pilot_target = None
-            s.emit(
-                "failsafe",
-                failsafe="link",
-                action="state_reread",
-                position=[round(v, 3) for v in tel.position],
-                index=s.pilot_index,
-                at_point=s.pilot_arrived,
-            )
 
     def move_unanswered(self, target: Any, message: str) -> bool:
         """A move got no answer but the link pings: True to re-read and rejoin."""

@@ -16,6 +16,13 @@ from collections.abc import Callable, Sequence
 Index3 = tuple[int, int, int]
 Vec3 = tuple[float, float, float]
 
+ARRIVE_TOLERANCE = 0.25  # m: within this of a grid point, the drone is at it
+
+
+def dist(a: Sequence[float], b: Sequence[float]) -> float:
+    """The straight-line distance between two points (m)."""
+    return math.sqrt(sum((p - q) ** 2 for p, q in zip(a, b, strict=True)))
+
 
 def _direction(a: Sequence[float], b: Sequence[float]) -> tuple[float, ...]:
     d = [q - p for p, q in zip(a, b, strict=True)]

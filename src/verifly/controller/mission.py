@@ -1,9 +1,10 @@
 """`run_mission`: discover the world, plan, fly with three loops, report.
 
 The order of a mission (seed 8.4): connect; discover the obstacles (scene objects, voxel
-grid or the scenario's object file); plan the first path with the basic model; start the
-watcher, checker and pilot (`loops`) over one `MissionState`; wait, on the calling
-thread, for the first stop reason (goal, collision, no path for `hold_timeout`,
+grid or the scenario's object file); plan the first path with the basic model; pick the
+flight strategy from that plan (`strategies.strategy_for`, once); start the watcher,
+checker and pilot (`watcher`, `checker`, `pilot`) over one `MissionState`; wait, on the
+calling thread, for the first stop reason (goal, collision, no path for `hold_timeout`,
 `mission_timeout`, a lost connection, an engine failure, Ctrl-C), showing every event to
 `on_event` as it comes; then shut down: preempt any move, join every thread, land at the
 goal (or where the battery failsafe ended the mission) or hover elsewhere, release API
@@ -19,9 +20,9 @@ control, and write the report folder:
     summary.json        the `MissionResult`
 
 Issue-5 scenarios (battery, cost areas, other drones, wind) are planned with
-`mission.plan_mission` and flown on the mission's clock (`timing`): a `MissionPlan`
-"timed", step by step with its waits; a `PolicyPlan` as a "policy", from wherever the
-drone actually is. Other drones are flown by one `traffic.Traffic` loop each
+`mission.plan_mission` and flown on the mission's clock (`timing`): a `MissionPlan` by
+the "timed" strategy, step by step with its waits; a `PolicyPlan` by the "policy" one,
+from wherever the drone actually is (`strategies/`). Other drones are flown by one `traffic.Traffic` loop each
 (`fly_others`, built-in simulator only); `gust_seed` injects the wind model's drifts.
 """
 
@@ -36,7 +37,9 @@ from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from verifly.controller.checker import Checker
 from verifly.controller.client import NS, ClientFactory, to_ns
+from verifly.controller.context import MissionContext
 from verifly.controller.discovery import (
     GROUND_NAME,
     SceneSource,
@@ -49,16 +52,8 @@ from verifly.controller.discovery import (
 )
 from verifly.controller.failsafe import Failsafe
 from verifly.controller.flight import flight_figures
-from verifly.controller.loops import (
-    Checker,
-    Loop,
-    MissionContext,
-    Pilot,
-    Watcher,
-    plan_figures,
-    reason_for,
-    run_sync,
-)
+from verifly.controller.loop import Loop, reason_for
+from verifly.controller.pilot import Pilot
 from verifly.controller.report import (
     draw_figure,
     min_clearance,
@@ -67,12 +62,16 @@ from verifly.controller.report import (
     write_trajectory,
 )
 from verifly.controller.state import Event, EventLog, MissionClock, MissionState
-from verifly.controller.timing import Gusts, default_step_duration, gusty_factory
+from verifly.controller.strategies import strategy_for
+from verifly.controller.sync import run_sync
+from verifly.controller.timing import default_step_duration
 from verifly.controller.traffic import Traffic
+from verifly.controller.watcher import Watcher
 from verifly.errors import ExitCode, VeriflyError
 from verifly.mission import MissionFeatures, plan_mission
 from verifly.objectfile import write_object_file
 from verifly.planner import plan_path
+from verifly.testing.gusts import Gusts, gusty_factory
 
 if TYPE_CHECKING:
     from verifly.engines.base import Engine
@@ -307,7 +306,6 @@ def run_mission(
                 state, scenario.failsafe, client_factory, hold_timeout=opts.hold_timeout
             )
         features = MissionFeatures.from_scenario(scenario)
-        ctx.mode = "path" if features.empty else "policy" if features.stochastic else "timed"
         ctx.features = features
         ctx.battery_capacity = scenario.battery.capacity if scenario.battery else None
         ctx.step_duration = step_duration(scenario, opts, ctx.velocity)
@@ -322,7 +320,7 @@ def run_mission(
                 client.host, client.port, gusts, rpc_timeout=client.rpc_timeout
             )
         t_plan = clock.wall()
-        if ctx.mode == "path":
+        if features.empty:
             plan: Any = plan_path(
                 state.world.copy(),
                 engine=engine,
@@ -340,6 +338,10 @@ def run_mission(
                 timeout=ctx.engine_timeout,
             )
         ctx.plan_wall = clock.wall() - t_plan
+        # The one choice of how to fly: every loop asks the strategy, never the plan's kind.
+        ctx.strategy = strategy_for(plan)
+        if ctx.failsafe is not None:
+            ctx.failsafe.strategy = ctx.strategy
         state.emit(
             "plan",
             reachable=plan.reachable,
@@ -355,7 +357,7 @@ def run_mission(
             mode=ctx.mode,
             features=list(features.names),
             step_duration=ctx.step_duration,
-            **plan_figures(plan),
+            **ctx.strategy.figures(plan),
         )
         show_new()
         if not plan.reachable:
@@ -370,7 +372,7 @@ def run_mission(
                 ctx.failsafe.admit_first(plan)  # raises for an untrusted plan
             watcher, checker, pilot = Watcher(ctx), Checker(ctx), Pilot(ctx)
             loops = [watcher, checker, pilot]
-            if opts.fly_others and ctx.mode != "path":
+            if opts.fly_others and ctx.strategy.clocked:
                 loops += [
                     Traffic(ctx, d, seed=opts.traffic_seed + i)
                     for i, d in enumerate(scenario.other_drones)
@@ -524,9 +526,7 @@ def _report(
         objects=objects,
         threads_left=threads_left,
         files=files,
-        mode=ctx.mode if ctx is not None else "path",
-        step_duration=ctx.step_duration if ctx is not None and ctx.mode != "path" else None,
-        time_steps=state.time_step if ctx is not None and ctx.mode != "path" else state.steps_flown,
+        **(ctx.strategy.summary(state, ctx) if ctx is not None else {}),
         waits=state.waits_flown,
         battery_capacity=cap,
         battery_left=None if cap is None else cap - state.time_step,
@@ -541,7 +541,13 @@ def _report(
             state.world.grid_to_ned, min(ctx.velocity, scenario.sim.max_speed),
             ctx.max_acceleration,
         )  # fmt: skip
-        result = replace(result, **speed)
+        result = replace(
+            result,
+            mission_time_s=speed["mission_time_s"],
+            average_speed=speed["average_speed"],
+            min_time_bound_s=speed["min_time_bound_s"],
+            time_ratio=speed["time_ratio"],
+        )
     if opts.figure:
         try:
             outcome = {"goal": "goal reached", "collision": "COLLISION"}.get(reason, reason)

@@ -4,7 +4,7 @@ One `Traffic` loop per other drone of the scenario, each on its own thread with 
 connection to that vehicle. At the start of every time step (`timing.StepClock`, the
 clock the pilot keeps) it commands the drone's next point: the route's next point for
 a `known` drone (one grid point per step, as the mission model assumes), or a draw of
-the scenario's Markov chain for a `probabilistic` one (seeded, `timing.DroneChain`).
+the scenario's Markov chain for a `probabilistic` one (seeded, `DroneChain`).
 A grid move lasts less than a step, so at every step boundary both drones are at rest
 on their grid points. On real AirSim the other vehicles are flown by someone else, and
 `MissionOptions.fly_others` is off.
@@ -13,12 +13,72 @@ on their grid points. On real AirSim the other vehicles are flown by someone els
 from __future__ import annotations
 
 import math
+import random
+from collections.abc import Callable, Sequence
 from typing import Any
 
 from verifly.controller.client import NS
-from verifly.controller.loops import Loop, MissionContext
-from verifly.controller.timing import DroneChain
+from verifly.controller.context import MissionContext
+from verifly.controller.loop import Loop
+from verifly.model.parts import MOVES
 from verifly.world import Index3, Vec3
+
+
+class DroneChain:
+    """One other drone's moves: its route exactly (`known`), or the scenario's chain.
+
+    Same chain as `model.stochastic.drone_chain`: from progress k it advances with
+    p_advance, hovers with p_hover, or is blown to a uniformly chosen free neighbour of
+    route[k] for one step, keeping k; at the route's end it hovers for good.
+    """
+
+    def __init__(
+        self,
+        route: Sequence[Index3],
+        *,
+        mode: str = "known",
+        p_advance: float = 1.0,
+        p_hover: float = 0.0,
+        free: Callable[[Index3], bool] | None = None,
+        shape: Index3 | None = None,
+        seed: int = 0,
+    ) -> None:
+        self.route = tuple(tuple(int(c) for c in p) for p in route)
+        self.mode = mode
+        self.p_advance, self.p_hover = p_advance, p_hover
+        self.free = free
+        self.shape = shape
+        self.rng = random.Random(seed)
+        self.progress = 0
+        self.at: Index3 = self.route[0]  # type: ignore[assignment]
+
+    def step(self) -> tuple[int, Index3]:
+        """Advance one time step; returns (progress, point)."""
+        n, k = len(self.route), self.progress
+        if k >= n - 1:
+            self.at = self.route[-1]  # type: ignore[assignment]
+        elif self.mode == "known":
+            self.progress, self.at = k + 1, self.route[k + 1]  # type: ignore[assignment]
+        else:
+            r = self.rng.random()
+            if r < self.p_advance:
+                self.progress, self.at = k + 1, self.route[k + 1]  # type: ignore[assignment]
+            elif r < self.p_advance + self.p_hover:
+                self.at = self.route[k]  # type: ignore[assignment]
+            else:
+                self.at = self.rng.choice(self._neighbours(self.route[k]))  # type: ignore[arg-type]
+        return self.progress, self.at
+
+    def _neighbours(self, here: Sequence[int]) -> list[Index3]:
+        out: list[Index3] = []
+        for m in MOVES:
+            q = list(here)
+            q[m.axis] += m.delta
+            p = (q[0], q[1], q[2])
+            inside = self.shape is None or 0 <= q[m.axis] < self.shape[m.axis]
+            if inside and (self.free is None or self.free(p)):
+                out.append(p)
+        return out or [tuple(here)]  # type: ignore[list-item]
 
 
 class Traffic(Loop):

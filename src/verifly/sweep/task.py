@@ -7,7 +7,7 @@ the simulator is un-paced (`Simulator(unpaced=True)`: each command is flown as f
 the CPU allows and answered at its simulated end; between commands time passes at the
 clock speed, so `sim_time` includes the controller's think time, a few ms per move, and
 timed waits still come; `--clock-speed` sets that pace), the per-flight figure is off, and the seed drives the injected gusts
-(`--gusts model`: `controller.timing.Gusts`, the planning model's own drifts), the
+(`--gusts model`: `testing.gusts.Gusts`, the planning model's own drifts), the
 simulator's wind field (`--gusts physics`: `[sim.wind].seed`) and the probabilistic
 drones' moves. The report folder is a temporary one, removed after the row is read from
 it, unless the task asks to keep it.
@@ -163,8 +163,8 @@ def _plan(task: Task, sc: Any, engine: Any, folder: Path, row: dict[str, Any]) -
 def _fly(task: Task, sc: Any, engine: Any, folder: Path, row: dict[str, Any]) -> None:
     from verifly.controller import MissionOptions, client_factory, run_mission
     from verifly.controller.discovery import mission_world
-    from verifly.controller.timing import Gusts, gusty_factory
     from verifly.sim import Scene, Simulator
+    from verifly.testing.gusts import Gusts, gusty_factory
 
     gusts = None
     speed = task.clock_speed or sc.sim.clock_speed

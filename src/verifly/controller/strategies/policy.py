@@ -1,0 +1,154 @@
+"""Flying a policy (issue 5): wind and probabilistic drones, one decision per step.
+
+A policy says what to do at every grid point (and, with a probabilistic drone, at every
+progress of that drone), so the pilot decides once per time step from the grid point it
+actually reached, not from where a path says it should be: a gust (injected by
+`verifly.testing.gusts`) moves it to a neighbour, and it carries on from there. With
+another drone sharing the clock it observes that drone's progress just before the step
+(`observe`) and moves a fraction of a step early (`GUARD`); with wind alone it moves at
+once. Where the policy has no move (off the policy, or its move is now blocked) it asks
+the checker for a new plan; the checker makes a new policy on every world change too,
+since the policy was computed for the world it was given.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any, ClassVar
+
+from verifly.controller.strategies.base import Decision, FlightStrategy
+from verifly.controller.strategies.timed import replan_mission
+from verifly.stochastic import progress_of
+from verifly.trust import verify_path
+
+if TYPE_CHECKING:
+    from verifly.controller.checker import Checker
+    from verifly.controller.client import Telemetry
+    from verifly.controller.pilot import Pilot
+    from verifly.controller.state import MissionState
+    from verifly.world import Index3, World
+
+
+class PolicyStrategy(FlightStrategy):
+    """A policy: from wherever the drone is, the policy's move, once per time step."""
+
+    name: ClassVar[str] = "policy"
+    replans_on_change: ClassVar[bool] = True  # a world the policy was not computed for
+    GUARD: ClassVar[float] = 0.15  # with another drone: observe and command this early
+
+    def due_stamp(self, pilot: Pilot) -> int | None:
+        s, clock = pilot.state, pilot.state.step_clock
+        if clock is None:
+            return -1
+        if not s.plan.route:
+            return None  # nothing else shares the clock (wind only): move at once
+        return int(clock.stamp(s.time_step) - round(self.GUARD * clock.duration))
+
+    def observe(self, pilot: Pilot) -> bool:
+        """The other drone's progress, read just before the step (pilot thread)."""
+        assert pilot.client is not None
+        s = pilot.state
+        plan = s.plan
+        if not plan.route:
+            return True
+        other = _other_spec(pilot)
+        if other is None:
+            return True
+        with s.cond:
+            flown = s.others.get(other.name)
+            # The model steps both drones together: when we fly the other drone too,
+            # decide step k only once it has taken its steps up to k (after a stall both
+            # loops run late, and we would act on a stale point).
+            if flown is not None and flown["step"] < s.time_step:
+                return False
+        theirs = pilot.client.telemetry(vehicle=other.name).position
+        origin = s.world.grid_to_ned(plan.route[0])
+        world_ned = (theirs[0] + origin[0], theirs[1] + origin[1], theirs[2] + origin[2])
+        pilot.other = s.world.ned_to_grid(world_ned)
+        pilot.progress = progress_of(plan.route, pilot.other, pilot.progress)
+        return True
+
+    def decide(self, pilot: Pilot) -> Decision | None:
+        """The policy's move from the grid point the drone is at (lock held)."""
+        s = pilot.state
+        plan = s.plan
+        if s.blocked or s.stopped:
+            return None
+        if s.path_id != s.pilot_path_id:
+            s.pilot_path_id = s.path_id
+            if s.path_id > 0:
+                s.emit("switch", path_id=s.path_id, start=list(s.path[0]), at_start=True)
+        here = s.pilot_point
+        assert here is not None
+        if here == plan.goal:
+            s.emit("arrival", point=list(here), steps=s.steps_flown,
+                   **self.arrival_figures(pilot))  # fmt: skip
+            s.stop("goal", f"reached the goal {here} in {s.steps_flown} moves")
+            return None
+        progress = pilot.progress if plan.route else None
+        other = pilot.other if plan.encoding == "product" and plan.route else None
+        nxt = plan.next_move(here, progress, other)
+        if nxt is None or not s.world.is_free(nxt):
+            s.replan_requests += 1
+            s.emit("off_policy", point=list(here), progress=progress, step=s.time_step,
+                   note="no policy move from here: asking for a new plan")  # fmt: skip
+            s.cond.notify_all()
+            return None
+        pilot.move_step = s.time_step
+        if nxt == here:
+            s.time_step += 1
+            s.waits_flown += 1
+            s.emit("wait", point=list(here), step=s.time_step, progress=progress)
+            return None
+        s.pilot_target = nxt
+        return nxt, "step"
+
+    def landed(self, pilot: Pilot, target: Index3, kind: str, ok: bool, tel: Telemetry) -> None:
+        """Where the drone actually is is its state (it may have drifted)."""
+        s = pilot.state
+        point = s.world.ned_to_grid(tel.position)
+        s.steps_flown += 1
+        s.time_step = pilot.move_step + 1
+        s.pilot_point = point
+        s.pilot_arrived = True
+        s.emit(
+            "step",
+            how="step",
+            index=s.steps_flown,
+            of=len(s.path) - 1,
+            point=list(point),
+            intended=list(target),
+            drifted=point != target,
+            step=s.time_step,
+            path_id=s.pilot_path_id,
+        )
+
+    # -- the checker ----------------------------------------------------------------------
+
+    def commit_point(self, state: MissionState) -> tuple[int, Index3 | None]:
+        s = state
+        here = s.pilot_point or (s.path[0] if s.path else None)
+        k = s.path.index(here) if here in s.path else 0
+        return k, None
+
+    def new_plan(self, checker: Checker, snap: World, start: Index3) -> tuple[Any, dict[str, Any]]:
+        with checker.state.cond:
+            step = checker.state.time_step
+        return replan_mission(checker.ctx, snap, start, step=step, battery_level=None, start_step=0)
+
+    def untrusted(self, world: World, plan: Any, start: Index3 | None) -> list[str]:
+        """Every move the policy commands, wherever the drone is (and the other drone)."""
+        if not plan.policy:
+            return super().untrusted(world, plan, start)
+        problems: list[str] = []
+        for p, q in plan.policy.items():
+            here = p[0] if isinstance(p[0], tuple) else p
+            if tuple(q) != tuple(here):
+                problems += verify_path(world, [here, q], None, None)
+        return problems
+
+
+def _other_spec(pilot: Pilot) -> Any:
+    """The probabilistic drone the policy shares the clock with, or None."""
+    scenario = getattr(pilot.ctx.features, "scenario", None)
+    drones = [d for d in getattr(scenario, "other_drones", ()) if d.mode == "probabilistic"]
+    return drones[0] if drones else None
