@@ -11,7 +11,8 @@ from, `report` for what a mission leaves behind.
 """
 
 from verifly.controller.client import AirSimClient, Telemetry, client_factory, parse_address
-from verifly.controller.mission import MissionOptions, MissionResult, run_mission
+from verifly.controller.mission import MissionOptions, run_mission
+from verifly.controller.result import MissionResult
 from verifly.controller.state import Event, MissionState
 
 __all__ = [

@@ -29,16 +29,15 @@ from wherever the drone actually is (`strategies/`). Other drones are flown by o
 from __future__ import annotations
 
 import contextlib
-import json
 import logging
 import threading
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from verifly.controller.checker import Checker
-from verifly.controller.client import NS, ClientFactory, to_ns
+from verifly.controller.client import ClientFactory, to_ns
 from verifly.controller.context import MissionContext
 from verifly.controller.discovery import (
     GROUND_NAME,
@@ -51,23 +50,16 @@ from verifly.controller.discovery import (
     populate,
 )
 from verifly.controller.failsafe import Failsafe
-from verifly.controller.flight import flight_figures
 from verifly.controller.loop import Loop, reason_for
 from verifly.controller.pilot import Pilot
-from verifly.controller.report import (
-    draw_figure,
-    min_clearance,
-    picture_from_events,
-    story_from_events,
-    write_trajectory,
-)
+from verifly.controller.result import MissionResult, write_result
 from verifly.controller.state import Event, EventLog, MissionClock, MissionState
 from verifly.controller.strategies import strategy_for
 from verifly.controller.sync import run_sync
 from verifly.controller.timing import default_step_duration
 from verifly.controller.traffic import Traffic
 from verifly.controller.watcher import Watcher
-from verifly.errors import ExitCode, VeriflyError
+from verifly.errors import VeriflyError
 from verifly.mission import MissionFeatures, plan_mission
 from verifly.objectfile import write_object_file
 from verifly.planner import plan_path
@@ -80,17 +72,6 @@ if TYPE_CHECKING:
 log = logging.getLogger("verifly.controller")
 
 REACTION_WALL = 0.01  # wall s a re-check's calls take (braking horizon, issue 16)
-
-EXIT_CODES = {
-    "goal": ExitCode.OK,
-    "collision": ExitCode.COLLISION,
-    "unreachable": ExitCode.UNREACHABLE,
-    "timeout": ExitCode.FAILURE,
-    "connection": ExitCode.SIMULATOR,
-    "engine": ExitCode.ENGINE,
-    "interrupted": ExitCode.INTERRUPTED,
-    "error": ExitCode.FAILURE,
-}
 
 
 @dataclass(frozen=True)
@@ -119,53 +100,6 @@ class MissionOptions:
     traffic_seed: int = 0  # the probabilistic drones' random moves
     gust_seed: int | None = None  # inject the [wind] model's drifts into the pilot's moves
     segments: bool = True  # plain paths as straight segments (False: one grid move at a time)
-
-
-@dataclass
-class MissionResult:
-    """How a mission ended and where its report is."""
-
-    outcome: str
-    message: str
-    exit_code: int
-    out_dir: str
-    replans: int = 0
-    steps: int = 0
-    checks: int = 0
-    plans: int = 0
-    holds: int = 0
-    events: int = 0
-    world_changes: int = 0
-    sim_time: float | None = None  # simulated seconds from take-off to the end
-    wall_time: float = 0.0
-    min_clearance_m: float | None = None
-    world_version: int = 0  # how many changes the world saw (discovery included)
-    objects: list[str] = field(default_factory=list)  # obstacle names at the end
-    threads_left: list[str] = field(default_factory=list)
-    files: dict[str, str] = field(default_factory=dict)
-    # Issue 5: how the plan was flown and what it promised.
-    mode: str = "path"  # path | timed | policy
-    step_duration: float | None = None  # simulated seconds per time step
-    time_steps: int = 0  # steps flown, moves and waits alike
-    waits: int = 0  # steps hovered (the plan's waits, holds)
-    battery_capacity: int | None = None
-    battery_left: int | None = None  # on arrival (or at the end): capacity - time steps
-    probability: float | None = None  # the first plan's guaranteed probability
-    expected_moves: float | None = None
-    drifts: int = 0  # injected gusts that moved the drone to a neighbour
-    off_policy: int = 0  # times the drone was where the policy had no move
-    # Issue 16: how fast it flew, against the fastest its flown path allows.
-    mission_time_s: float | None = None  # simulated s from take-off to arrival
-    average_speed: float | None = None  # m/s along the flown trajectory
-    min_time_bound_s: float | None = None  # rest-to-rest straight segments at the limits
-    time_ratio: float | None = None  # mission time / bound
-
-    @property
-    def ok(self) -> bool:
-        return self.outcome == "goal"
-
-    def to_dict(self) -> dict[str, Any]:
-        return asdict(self)
 
 
 def _discover(
@@ -429,7 +363,17 @@ def run_mission(
             state.stop("error", "the mission ended without a reason")
         threads_left = _shutdown(state, client, loops, threads, opts)
         show_new()
-    result = _report(scenario, state, loops, out, opts, threads_left, error_code)
+    result = write_result(
+        scenario,
+        state,
+        next((lp for lp in loops if isinstance(lp, Checker)), None),
+        next((lp for lp in loops if isinstance(lp, Pilot)), None),
+        out,
+        threads_left,
+        error_code,
+        trajectory_from_sim=opts.trajectory_from_sim,
+        figure=opts.figure,
+    )
     state.close()
     return result
 
@@ -471,125 +415,3 @@ def _shutdown(
     if client is not None:
         client.close()
     return left
-
-
-def _report(
-    scenario: Scenario,
-    state: MissionState,
-    loops: list[Loop],
-    out: Path,
-    opts: MissionOptions,
-    threads_left: list[str],
-    error_code: int | None,
-) -> MissionResult:
-    reason = state.stop_reason or "error"
-    code = error_code if error_code is not None else int(EXIT_CODES[reason])
-    events = [e.to_dict() for e in state.events]
-    files: dict[str, str] = {"events": str(out / "events.jsonl")}
-    tel_name = "telemetry.jsonl" if opts.trajectory_from_sim else "trajectory.jsonl"
-    with state.cond:
-        samples = list(state.samples)
-        objects = sorted(state.world.names.values())
-        world_version = state.world.version
-    files["telemetry" if opts.trajectory_from_sim else "trajectory"] = str(
-        write_trajectory(out / tel_name, samples)
-    )
-    if opts.trajectory_from_sim:
-        files["trajectory"] = str(out / "trajectory.jsonl")
-    files["models"] = str(out / "models")
-    pic = picture_from_events(events)
-    clearance = min_clearance(samples, pic.obstacles, scenario.start)
-    checker = next((lp for lp in loops if isinstance(lp, Checker)), None)
-    pilot = next((lp for lp in loops if isinstance(lp, Pilot)), None)
-    ctx = pilot.ctx if pilot is not None else None
-    first = next((e for e in events if e["kind"] == "plan"), {})
-    cap = ctx.battery_capacity if ctx is not None else None
-    gusts = getattr(ctx.pilot_factory, "gusts", None) if ctx is not None else None
-    zero_ns = state.clock.zero_ns
-    sim_time = samples[-1][0] - zero_ns / NS if samples and zero_ns is not None else None
-    result = MissionResult(
-        outcome=reason,
-        message=state.stop_message,
-        exit_code=code,
-        out_dir=str(out),
-        replans=state.replans,
-        steps=state.steps_flown,
-        checks=checker.checks if checker else 0,
-        plans=1 + (checker.plans if checker else 0),
-        holds=sum(1 for e in events if e["kind"] == "hold"),
-        events=len(events),
-        world_changes=sum(1 for e in events if e["kind"] == "world"),
-        sim_time=sim_time,
-        wall_time=state.clock.wall(),
-        min_clearance_m=clearance,
-        world_version=world_version,
-        objects=objects,
-        threads_left=threads_left,
-        files=files,
-        **(ctx.strategy.summary(state, ctx) if ctx is not None else {}),
-        waits=state.waits_flown,
-        battery_capacity=cap,
-        battery_left=None if cap is None else cap - state.time_step,
-        probability=first.get("probability"),
-        expected_moves=first.get("expected_moves"),
-        drifts=len(gusts.drifts) if gusts is not None else 0,
-        off_policy=sum(1 for e in events if e["kind"] == "off_policy"),
-    )
-    if ctx is not None:
-        speed = flight_figures(
-            events, samples, None if zero_ns is None else zero_ns / NS,
-            state.world.grid_to_ned, min(ctx.velocity, scenario.sim.max_speed),
-            ctx.max_acceleration,
-        )  # fmt: skip
-        result = replace(
-            result,
-            mission_time_s=speed["mission_time_s"],
-            average_speed=speed["average_speed"],
-            min_time_bound_s=speed["min_time_bound_s"],
-            time_ratio=speed["time_ratio"],
-        )
-    if opts.figure:
-        try:
-            outcome = {"goal": "goal reached", "collision": "COLLISION"}.get(reason, reason)
-            title = (
-                f"verifly fly {scenario.name}: {outcome}, {state.replans} "
-                f"replan{'s' if state.replans != 1 else ''}, {state.steps_flown} moves"
-            )
-            sub = (
-                f"{scenario.description or ''}  |  flight {sim_time:.1f} s simulated"
-                if sim_time is not None
-                else scenario.description or ""
-            )
-            if clearance is not None:
-                sub += f", closest approach to an obstacle {clearance:.2f} m"
-            if result.time_ratio is not None:
-                sub += (
-                    f"\nmission {result.mission_time_s:.1f} s, average {result.average_speed:.2f}"
-                    f" m/s, minimum-time bound {result.min_time_bound_s:.1f} s"
-                    f" ({result.time_ratio:.2f}x)"
-                )
-            files["figure"] = str(
-                draw_figure(
-                    out / "figure.png",
-                    title=title,
-                    subtitle=sub,
-                    origin_cm=scenario.origin,
-                    upper_cm=scenario.upper,
-                    start_cm=scenario.start,
-                    goal_cm=scenario.goal,
-                    alpha_cm=scenario.discretization_factor,
-                    picture=pic,
-                    samples=samples,
-                    story=story_from_events(events),
-                    zero_s=None if zero_ns is None else zero_ns / NS,
-                    velocity=ctx.velocity if ctx is not None else None,
-                )
-            )
-        except Exception as exc:  # a failed figure must not hide the mission's outcome
-            log.exception("figure failed")
-            files["figure_error"] = f"{type(exc).__name__}: {exc}"
-    (out / "summary.json").write_text(
-        json.dumps(result.to_dict(), indent=2) + "\n", encoding="utf-8"
-    )
-    files["summary"] = str(out / "summary.json")
-    return result
