@@ -46,6 +46,18 @@ slow or paused simulator stretches them as it stretches the flight. The link tim
 reading, so they count wall time at the nominal clock speed, as a network time-out must.
 
 Collisions are not here: the watcher stops the mission with `collision` at once.
+
+The loops meet the failsafe only through its hooks (`Loop.guarded` calls `before_act`,
+`after_act`, `handle`), and it meets them only through theirs: a reconnected loop's
+`reconnected()` (the pilot re-reads the vehicle there), the checker's `commit_point`,
+`block` and `replan`; what a plan commands comes from the flight strategy
+(`FlightStrategy.untrusted`). It imports none of the loops.
+
+One module of ~520 lines, not one per failsafe: the kinds share one state under the
+mission's lock and hand over to each other (a box or move hold asks for the re-check the
+link uses, an engine failure consults the trust check and the checker's re-plan, the
+battery return holds the pilot like a link hold), so split by kind each would reach into
+the others' fields.
 """
 
 from __future__ import annotations
