@@ -163,7 +163,8 @@ class Pilot(Loop):
         return below, "return"
 
     def act(self) -> None:
-        if not self._on_time():
+        # Off the step clock a move is always due: no reading, no extra turn of the lock.
+        if self.ctx.strategy.clocked and not self._on_time():
             return
         with self.state.cond:
             decision = self.decide()
