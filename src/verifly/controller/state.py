@@ -223,8 +223,8 @@ class MissionState:
         self.pilot_segment: tuple[int, int] | None = None  # (from, to) path indices in flight
         self.pilot_arrived = False
         self.steps_flown = 0
-        # timed plans and policies (issue 5): see verifly.controller.timing
-        self.plan: Any = None  # MissionPlan (waits, times), PolicyPlan, or a plain Plan
+        # timed plans and policies (issue 5): see verifly.controller.strategies
+        self.plan: Any = None  # the plan flown; only its strategy reads its kind's fields
         self.requests_served = 0
         self.step_clock: Any = None  # StepClock once the pilot started the steps
         self.time_step = 0  # mission time steps begun (moves and waits alike)
