@@ -63,7 +63,6 @@ from verifly.errors import VeriflyError
 from verifly.mission import MissionFeatures, plan_mission
 from verifly.objectfile import write_object_file
 from verifly.planner import plan_path
-from verifly.testing.gusts import Gusts, gusty_factory
 
 if TYPE_CHECKING:
     from verifly.engines.base import Engine
@@ -249,6 +248,9 @@ def run_mission(
         # calls, which a fast clock stretches into more flight.
         ctx.reaction = 0.1 + REACTION_WALL * opts.clock_speed
         if opts.gust_seed is not None and scenario.wind is not None:
+            # A gust drill (verifly fly --gust-seed): only then is the test machinery loaded.
+            from verifly.testing.gusts import Gusts, gusty_factory
+
             gusts = Gusts(state.world, scenario.wind, opts.gust_seed)
             ctx.pilot_factory = gusty_factory(
                 client.host, client.port, gusts, rpc_timeout=client.rpc_timeout
