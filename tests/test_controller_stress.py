@@ -3,7 +3,8 @@
 The test changes the simulator's scene directly (spawn, move, destroy of up to ten
 cubes, never within a few metres of the drone, its start or its goal) as fast as it can,
 a fixed number of changes (not for a wall time: a loaded machine makes fewer in it),
-then clears them. The mission must still end at the goal, leave no
+then clears them. First it puts one cube across the path ahead, so some change cuts the
+path however the random ones fall (on a quiet machine they all missed it). The mission must still end at the goal, leave no
 thread behind, and log every change it saw: replaying the logged world events gives
 exactly the world it ended with.
 """
@@ -30,6 +31,7 @@ CLOCK = 8.0
 CHANGES = 300  # scene changes the stressor makes while the drone flies
 START = (500.0, 1000.0, 200.0)
 GOAL = (2500.0, 1000.0, 200.0)
+CUT = "Cube_cut"  # 14 m along the 20 m path: the random changes alone may all miss it
 
 
 def small_scenario():  # type: ignore[no-untyped-def]
@@ -59,6 +61,8 @@ def test_many_changes_per_second_while_flying(tmp_path: Path) -> None:
         # Start once the drone has a command, i.e. flies.
         while not stop.is_set() and not sim.state().moving_command:
             time.sleep(0.001)
+        with sim.world.lock:  # one cube across the path ahead: a cut whatever the timing
+            sim.world.spawn(CUT, SceneBox(CUT, (14.0, 0.0, 0.0), (1.0, 1.0, 1.0)))
         while not stop.is_set() and made["changes"] < CHANGES:
             drone = sim.state().position
             name = rng.choice(names)
@@ -76,7 +80,7 @@ def test_many_changes_per_second_while_flying(tmp_path: Path) -> None:
             made["changes"] += 1
             time.sleep(0.002)
         with sim.world.lock:  # clear the way so the mission can end at the goal
-            for n in names:
+            for n in (*names, CUT):
                 sim.world.destroy(n)
             made["cleared_ns"] = sim.world.clock.now_ns
 
