@@ -53,11 +53,11 @@ from verifly.controller.failsafe import Failsafe
 from verifly.controller.pilot import Pilot
 from verifly.controller.state import MissionClock, MissionState
 from verifly.controller.watcher import Watcher
-from verifly.engines.faulty import FaultyEngine
 from verifly.engines.storm import StormEngine
 from verifly.errors import ConnectionLost
 from verifly.planner import plan_path
 from verifly.scenario import FailsafeSettings, scenario_from_dict
+from verifly.testing.faulty import FaultyEngine
 from verifly.world import Box, Index3
 
 pytestmark = pytest.mark.timeout(120)

@@ -18,14 +18,17 @@ import time
 from pathlib import Path
 from typing import Any
 
+from verifly.cli import options
 from verifly.cli.options import writable_folder
-from verifly.engines.resolve import ENGINE_NAMES, resolve_engine
+from verifly.controller.client import client_factory
+from verifly.controller.discovery import SOURCES
+from verifly.controller.world_build import world_for, world_summary
+from verifly.engines.resolve import mission_needs, resolve_engine
 from verifly.errors import ExitCode, InputError
 from verifly.mission import MissionFeatures, plan_mission, plan_summary
 from verifly.model import ENCODINGS
 from verifly.scenario import load_scenario
 from verifly.scenarios import resolve
-from verifly.world import World
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -37,17 +40,28 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
         "the scenario's battery, cost areas and other drones. Exit 0 when a path exists, "
         "3 when the goal is unreachable (or out of reach on the battery), 2 on bad input.",
     )
-    p.add_argument("scenario", metavar="SCENARIO", help="scenario file or bundled name (demo)")
-    p.add_argument("--engine", choices=ENGINE_NAMES, help="model checker (default: see docs)")
-    p.add_argument("--prism", metavar="PATH", help="PRISM executable (for --engine prism)")
+    options.add_scenario(p, "demo")
+    options.add_engine(p)
     p.add_argument(
         "--encoding",
         choices=("auto", *ENCODINGS, "explicit"),
         help="model encoding (default: the scenario's planning.encoding, auto: explicit "
         "for Storm on plain worlds, lean otherwise)",
     )
-    p.add_argument("--out", type=Path, metavar="DIR", help="run folder (default runs/plan-TIME)")
-    p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    options.add_out(p, "run folder (default runs/plan-TIME)")
+    p.add_argument(
+        "--airsim",
+        type=options.address,
+        metavar="HOST:PORT",
+        help="read the obstacles from a running AirSim or `verifly sim`, as `verifly fly "
+        "--airsim` does (default: the built-in simulator's scene of the scenario)",
+    )
+    p.add_argument(
+        "--discovery",
+        choices=SOURCES,
+        help="where obstacles come from (default: the scenario's fly.discovery)",
+    )
+    options.add_json(p, "the plan")
     p.set_defaults(run=run)
     return p
 
@@ -122,12 +136,21 @@ def run(args: argparse.Namespace) -> int:
     """Plan, write the run folder, print; exit 0 (path), 3 (unreachable, reason on stderr)."""
     scenario = load_scenario(resolve(args.scenario))
     settings = scenario.planning
-    engine, reason = resolve_engine(
-        args.engine, settings.engine, prism_path=args.prism or settings.prism_path
-    )
     encoding = args.encoding or settings.encoding
-    world = World.from_scenario(scenario)
+    engine, reason = resolve_engine(
+        args.engine,
+        settings.engine,
+        prism_path=args.prism or settings.prism_path,
+        needs=mission_needs(MissionFeatures.from_scenario(scenario), encoding),
+    )
     folder = run_folder(args.out)
+    # The world `verifly fly` plans its first path in (controller.world_build).
+    if args.airsim is None:
+        world = world_for(scenario, args.discovery, out_dir=folder)
+    else:
+        with client_factory(*args.airsim, rpc_timeout=scenario.fly.rpc_timeout)() as client:
+            client.ping()
+            world = world_for(scenario, args.discovery, client=client, out_dir=folder)
     plan = plan_mission(
         world,
         MissionFeatures.from_scenario(scenario),
@@ -139,6 +162,7 @@ def run(args: argparse.Namespace) -> int:
     d = plan.to_dict()
     d.update(plan_summary(plan))
     d.update(scenario=scenario.name, out=str(folder), engine_reason=reason)
+    d.update(world=world_summary(world))
     (folder / "plan.json").write_text(json.dumps(d, indent=2) + "\n", encoding="utf-8")
     if args.json:
         sys.stdout.write(json.dumps(d) + "\n")

@@ -23,7 +23,8 @@ Inflation is the World's job (`box_safety_scaling`, then a constant margin), and
 controller's world adds whatever margin the grid's own clearance lacks to cover the drone's
 radius (`mission_margin`). Boxes
 written out with `--write-objects` are the raw ones, so reading that file back with the
-same scenario gives the same world.
+same scenario gives the same world. `world_build.discover_world` puts these pieces
+together (source, world, ground) for `plan`, `check`, sweeps and `fly` alike.
 """
 
 from __future__ import annotations
@@ -278,11 +279,15 @@ class SceneSource:
         self.cube_size_cm = cube_size_cm
         self.skipped: list[str] = []  # names whose pose stayed NaN on the last read
 
+    def matches(self, name: str) -> bool:
+        """Whether an object of this name is an obstacle (`fly.object_pattern`)."""
+        return self._regex.fullmatch(name) is not None
+
     def raw(self, client: AirSimClient) -> dict[str, Box]:
         out: dict[str, Box] = {}
         self.skipped = []
         for name in client.list_objects(self.pattern):
-            if not self._regex.fullmatch(name):
+            if not self.matches(name):
                 continue  # real AirSim's regex semantics differ a little; be strict here
             got = client.object_box(name)
             if got is None:

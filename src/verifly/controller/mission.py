@@ -39,16 +39,7 @@ from typing import TYPE_CHECKING, Any
 from verifly.controller.checker import Checker
 from verifly.controller.client import ClientFactory, to_ns
 from verifly.controller.context import MissionContext
-from verifly.controller.discovery import (
-    GROUND_NAME,
-    SceneSource,
-    VoxelSource,
-    file_boxes,
-    ground_box,
-    mission_margin,
-    mission_world,
-    populate,
-)
+from verifly.controller.discovery import mission_margin, mission_world
 from verifly.controller.failsafe import Failsafe
 from verifly.controller.loop import Loop, reason_for
 from verifly.controller.pilot import Pilot
@@ -59,6 +50,7 @@ from verifly.controller.sync import run_sync
 from verifly.controller.timing import default_step_duration
 from verifly.controller.traffic import Traffic
 from verifly.controller.watcher import Watcher
+from verifly.controller.world_build import discover_world, world_summary
 from verifly.errors import VeriflyError
 from verifly.mission import MissionFeatures, plan_mission
 from verifly.objectfile import write_object_file
@@ -99,26 +91,6 @@ class MissionOptions:
     traffic_seed: int = 0  # the probabilistic drones' random moves
     gust_seed: int | None = None  # inject the [wind] model's drifts into the pilot's moves
     segments: bool = True  # plain paths as straight segments (False: one grid move at a time)
-
-
-def _discover(
-    scenario: Scenario, source_name: str, client: Any, out_dir: Path, voxel_res: float | None
-) -> tuple[Any, dict[str, Any], dict[str, Any]]:
-    """(watcher source, initial boxes for the world, the source's first reading)."""
-    if source_name == "scene":
-        src: Any = SceneSource(scenario)
-        boxes = src.read(client)
-        return src, boxes, boxes
-    if source_name == "voxel":
-        src = VoxelSource(scenario, out_dir / "voxels.binvox", voxel_res)
-        boxes = src.read(client)
-        return src, boxes, boxes
-    if source_name == "file":
-        # The file describes the static world; the scene is still watched for changes,
-        # counted from its first reading (those objects are what the file stands for).
-        src = SceneSource(scenario)
-        return src, file_boxes(scenario), src.read(client)
-    raise VeriflyError(f"unknown discovery source {source_name!r} (scene, voxel or file)")
 
 
 def step_duration(scenario: Scenario, opts: MissionOptions, velocity: float) -> float:
@@ -192,14 +164,15 @@ def run_mission(
             margin_cm=mission_margin(scenario),
             discovery=source_name,
         )
-        source, boxes, first_reading = _discover(scenario, source_name, client, out, opts.voxel_res)
+        found = discover_world(  # the one world construction `verifly plan` uses too
+            scenario, source_name, client=client, out_dir=out, voxel_res=opts.voxel_res,
+            ground=opts.ground,
+        )  # fmt: skip
         with state.cond:
-            ids = populate(state.world, boxes)
-            ground = ground_box(scenario) if opts.ground else None
-            if ground is not None:
-                state.world.add_object(ground, name=GROUND_NAME)
+            state.world = found.world
             state.world_version = state.checked_version = state.world.version
-        if ground is not None:
+        source, boxes, ids = found.watcher, found.boxes, found.ids
+        if found.ground is not None:
             state.emit(
                 "ground",
                 below_z=state.world.grid.nearest_index(scenario.start)[2],
@@ -210,7 +183,8 @@ def run_mission(
             source=source_name,
             count=len(boxes),
             objects=[{"name": n, "min": list(b.min), "max": list(b.max)} for n, b in boxes.items()],
-            skipped=list(getattr(source, "skipped", [])),
+            skipped=found.skipped,
+            world=world_summary(state.world),
         )
         if opts.write_objects is not None:
             written = write_object_file(opts.write_objects, boxes.values())
@@ -230,7 +204,7 @@ def run_mission(
             encoding=scenario.planning.encoding,
             collision_stamp=tel.collision_stamp,
             source=source,
-            known=dict(first_reading),
+            known=found.first_reading,
             ids=ids,
             takeoff=opts.takeoff,
         )

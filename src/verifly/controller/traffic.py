@@ -20,7 +20,7 @@ from typing import Any
 from verifly.controller.client import NS
 from verifly.controller.context import MissionContext
 from verifly.controller.loop import Loop
-from verifly.model.parts import MOVES
+from verifly.moves import MOVES
 from verifly.world import Index3, Vec3
 
 

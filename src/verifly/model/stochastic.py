@@ -56,16 +56,16 @@ from typing import Literal
 
 from verifly.engines.base import PrismModel
 from verifly.model.encodings import PositionOf, blocked_boxes
-from verifly.model.parts import LEAN_NAMES, MOVES, BlockedTargets, GridMovement, Move
+from verifly.model.parts import LEAN_NAMES, BlockedTargets, GridMovement
 from verifly.model.probabilities import distribution, exact, prob_text
 from verifly.model.program import Command, Fragment, Module, Part, RewardItem, Variable, assemble
 from verifly.model.regions import IndexBox, box_condition
+from verifly.moves import ACTION_DELTAS, MOVES, WAIT, Move, move_of, step
 from verifly.world import Index3, World
 
 GOAL_PROPERTY = 'Pmax=? [ F "goal" ]'
 CRASH_LABEL = "crash"
 HALT = "halt"
-WAIT = "wait"
 CRASH_VAR = "c"
 ProbEncoding = Literal["progress", "product"]
 PROB_ENCODINGS: tuple[str, ...] = ("progress", "product")
@@ -80,6 +80,11 @@ def _at(point: Index3, names: Sequence[str] = LEAN_NAMES) -> str:
     return " & ".join(f"{n}={c}" for n, c in zip(names, point, strict=True))
 
 
+def _point(p: Sequence[int]) -> Index3:
+    """A grid point as a tuple of three Python ints (from a list or numpy values)."""
+    return (int(p[0]), int(p[1]), int(p[2]))
+
+
 def _full_domains(shape: Index3) -> list[tuple[int, int]]:
     return [(0, s - 1) for s in shape]
 
@@ -88,8 +93,7 @@ def off_formula(move: Move, shape: Index3, boxes: Sequence[IndexBox]) -> str:
     """True where one step of `move` leaves the grid or enters a blocked point."""
     v = LEAN_NAMES[move.axis]
     edge = f"{v}={shape[move.axis] - 1}" if move.delta > 0 else f"{v}=0"
-    shift = [move.delta if k == move.axis else 0 for k in range(3)]
-    terms = [box_condition(LEAN_NAMES, b, _full_domains(shape), shift) for b in boxes]
+    terms = [box_condition(LEAN_NAMES, b, _full_domains(shape), move.vector) for b in boxes]
     terms = [t for t in terms if t != "false"]
     if "true" in terms:
         return "true"
@@ -100,8 +104,7 @@ def drift_moves(intended: Move, shape: Index3, drift: str, direction: Index3 | N
     """Where a failed move goes instead (see the module doc)."""
     if drift == "downwind":
         assert direction is not None
-        axis = next(k for k in range(3) if direction[k] != 0)
-        return [next(m for m in MOVES if m.axis == axis and m.delta == direction[axis])]
+        return [move_of(direction)]
     return [m for m in MOVES if m.axis != intended.axis and shape[m.axis] > 1]
 
 
@@ -206,17 +209,16 @@ def drone_chain(
         ]
         nbrs = []
         for m in MOVES:
-            q = list(here)
-            q[m.axis] += m.delta
+            q = step(here, m.vector)
             if 0 <= q[m.axis] < shape[m.axis] and (free is None or free[q[0]][q[1]][q[2]]):
                 nbrs.append(q)
         raw += [(drifting / len(nbrs), k, q) for q in nbrs] if nbrs else [(drifting, k, here)]
         branches: dict[tuple[int, Index3], Fraction] = {}
         for p, kk, at in raw:
             if p > 0:
-                key = (kk, tuple(at))
-                branches[key] = branches.get(key, Fraction(0)) + p  # type: ignore[index]
-        out.append([Outcome(p, kk, at) for (kk, at), p in branches.items()])  # type: ignore[arg-type]
+                key = (kk, _point(at))
+                branches[key] = branches.get(key, Fraction(0)) + p
+        out.append([Outcome(p, kk, at) for (kk, at), p in branches.items()])
     return out
 
 
@@ -227,10 +229,7 @@ def _hit(target_shift: Sequence[int], at: Index3, sd: int, shape: Index3) -> str
     return box_condition(LEAN_NAMES, IndexBox(lo, hi), _full_domains(shape), target_shift)  # type: ignore[arg-type]
 
 
-OUR_ACTIONS: tuple[tuple[str, tuple[int, int, int]], ...] = (
-    *((m.action, tuple(m.delta if k == m.axis else 0 for k in range(3))) for m in MOVES),
-    (WAIT, (0, 0, 0)),
-)  # type: ignore[assignment]
+OUR_ACTIONS: tuple[tuple[str, Index3], ...] = tuple(ACTION_DELTAS.items())
 
 
 @dataclass(frozen=True)
@@ -371,7 +370,7 @@ def build_wind_model(
     name: str = "wind_model",
 ) -> PrismModel:
     """The wind model of `world` from `start` (default: the world's start)."""
-    start = tuple(int(c) for c in (start if start is not None else world.start_index))  # type: ignore[assignment]
+    start = _point(start if start is not None else world.start_index)
     goal = world.goal_index
     boxes = tuple(blocked_boxes(world))
     moving = WindMovement(world.shape, start, goal, boxes, success, drift, direction)
@@ -401,9 +400,9 @@ def build_prob_drone_model(
     """The model of our drone and one other drone moving at random (see the module doc)."""
     if encoding not in PROB_ENCODINGS:
         raise ValueError(f"unknown encoding {encoding!r} (choose from {', '.join(PROB_ENCODINGS)})")
-    start = tuple(int(c) for c in (start if start is not None else world.start_index))  # type: ignore[assignment]
+    start = _point(start if start is not None else world.start_index)
     goal = world.goal_index
-    route = tuple(tuple(int(c) for c in p) for p in route)  # type: ignore[assignment]
+    route = tuple(_point(p) for p in route)
     free = (~world.blocked).tolist()
     chain = drone_chain(route, free, world.shape, p_advance, p_hover, p_drift)
     actions = tuple(a for a, _ in OUR_ACTIONS)

@@ -21,7 +21,7 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 from verifly.controller.client import AirSimClient, ClientFactory
-from verifly.model.parts import MOVES
+from verifly.moves import MOVES
 from verifly.world import Index3, Vec3, World
 
 
