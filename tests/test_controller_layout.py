@@ -1,8 +1,8 @@
 """The controller picks its flight strategy once (issue 12): no other mode branches.
 
 Read from the source with `ast`: outside `controller/strategies/__init__.py` (the one
-`strategy_for`), no controller module names a plan type (`Plan`, `MissionPlan`,
-`PolicyPlan`) or compares anything with a flight mode's name ("path", "timed",
+`strategy_for`), no controller module names a plan type (`Plan`, `SchedulePlan`,
+`PolicyPlan`, the old `MissionPlan`) or compares anything with a flight mode's name ("path", "timed",
 "policy"); the loops ask the strategy instead.
 """
 
@@ -13,7 +13,7 @@ from pathlib import Path
 
 import verifly.controller
 
-PLAN_TYPES = {"Plan", "MissionPlan", "PolicyPlan"}
+PLAN_TYPES = {"Plan", "MissionPlan", "PolicyPlan", "SchedulePlan"}
 MODES = {"path", "timed", "policy"}
 CONTROLLER = Path(verifly.controller.__file__).parent
 PICKER = CONTROLLER / "strategies" / "__init__.py"

@@ -45,6 +45,7 @@ from hypothesis.stateful import (
     run_state_machine_as_test,
 )
 
+from verifly import planning
 from verifly.controller.checker import Checker
 from verifly.controller.client import Telemetry
 from verifly.controller.context import MissionContext
@@ -55,7 +56,6 @@ from verifly.controller.state import MissionClock, MissionState
 from verifly.controller.watcher import Watcher
 from verifly.engines.storm import StormEngine
 from verifly.errors import ConnectionLost
-from verifly.planner import plan_path
 from verifly.scenario import FailsafeSettings, scenario_from_dict
 from verifly.testing.faulty import FaultyEngine
 from verifly.world import Box, Index3
@@ -184,7 +184,9 @@ class ControllerMachine(RuleBasedStateMachine):
         self.v = FakeVehicle()
         self.engine = FaultyEngine(STORM)
         clock = MissionClock(CLOCK)
-        plan = plan_path(world.copy(), engine=STORM, workdir=Path(self.tmp.name) / "plan")
+        plan = planning.plan(
+            world.copy(), None, engine=STORM, workdir=Path(self.tmp.name) / "plan", encoding="lean"
+        )
         assert plan.reachable
         state = MissionState(world, tuple(plan.path), clock=clock)
         state.plan = plan

@@ -20,9 +20,9 @@ control, and write the report folder:
     summary.json        the `MissionResult`
 
 Issue-5 scenarios (battery, cost areas, other drones, wind) are planned with
-`mission.plan_mission` and flown on the mission's clock (`timing`): a `MissionPlan` by
-the "timed" strategy, step by step with its waits; a `PolicyPlan` by the "policy" one,
-from wherever the drone actually is (`strategies/`). Other drones are flown by one `traffic.Traffic` loop each
+`planning.plan` and flown on the mission's clock (`timing`): a `SchedulePlan` by the
+"timed" strategy, step by step with its waits; a `PolicyPlan` by the "policy" one, from
+wherever the drone actually is (`strategies/`). Other drones are flown by one `traffic.Traffic` loop each
 (`fly_others`, built-in simulator only); `gust_seed` injects the wind model's drifts.
 """
 
@@ -36,6 +36,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from verifly import planning
 from verifly.controller.checker import Checker
 from verifly.controller.client import ClientFactory, to_ns
 from verifly.controller.context import MissionContext
@@ -52,9 +53,7 @@ from verifly.controller.traffic import Traffic
 from verifly.controller.watcher import Watcher
 from verifly.controller.world_build import discover_world, world_summary
 from verifly.errors import VeriflyError
-from verifly.mission import MissionFeatures, plan_mission
 from verifly.objectfile import write_object_file
-from verifly.planner import plan_path
 
 if TYPE_CHECKING:
     from verifly.engines.base import Engine
@@ -212,7 +211,7 @@ def run_mission(
             ctx.failsafe = Failsafe(
                 state, scenario.failsafe, client_factory, hold_timeout=opts.hold_timeout
             )
-        features = MissionFeatures.from_scenario(scenario)
+        features = planning.Mission.from_scenario(scenario)
         ctx.features = features
         ctx.battery_capacity = scenario.battery.capacity if scenario.battery else None
         ctx.step_duration = step_duration(scenario, opts, ctx.velocity)
@@ -230,23 +229,14 @@ def run_mission(
                 client.host, client.port, gusts, rpc_timeout=client.rpc_timeout
             )
         t_plan = clock.wall()
-        if features.empty:
-            plan: Any = plan_path(
-                state.world.copy(),
-                engine=engine,
-                encoding=ctx.encoding,
-                workdir=ctx.model_dir("plan"),
-                timeout=ctx.engine_timeout,
-            )
-        else:
-            plan = plan_mission(
-                state.world.copy(),
-                features,
-                engine=engine,
-                encoding=ctx.encoding,
-                workdir=ctx.model_dir("plan"),
-                timeout=ctx.engine_timeout,
-            )
+        plan = planning.plan(
+            state.world.copy(),
+            features,
+            engine,
+            encoding=ctx.encoding,
+            workdir=ctx.model_dir("plan"),
+            timeout=ctx.engine_timeout,
+        )
         ctx.plan_wall = clock.wall() - t_plan
         # The one choice of how to fly: every loop asks the strategy, never the plan's kind.
         ctx.strategy = strategy_for(plan)
@@ -267,6 +257,7 @@ def run_mission(
             mode=ctx.mode,
             features=list(features.names),
             step_duration=ctx.step_duration,
+            plan=plan.to_dict(policy=False),
             **ctx.strategy.figures(plan),
         )
         show_new()

@@ -75,6 +75,8 @@ class MissionResult:
     battery_left: int | None = None  # on arrival (or at the end): capacity - time steps
     probability: float | None = None  # the first plan's guaranteed probability
     expected_moves: float | None = None
+    # The first plan, as `verifly plan --json` prints it (its policy rows left out).
+    plan: dict[str, Any] | None = None
     drifts: int = 0  # injected gusts that moved the drone to a neighbour
     off_policy: int = 0  # times the drone was where the policy had no move
     # Issue 16: how fast it flew, against the fastest its flown path allows.
@@ -152,6 +154,7 @@ def write_result(
         battery_left=None if cap is None else cap - state.time_step,
         probability=first.get("probability"),
         expected_moves=first.get("expected_moves"),
+        plan=first.get("plan"),
         drifts=len(gusts.drifts) if gusts is not None else 0,
         off_policy=sum(1 for e in events if e["kind"] == "off_policy"),
     )

@@ -224,7 +224,7 @@ class MissionState:
         self.pilot_arrived = False
         self.steps_flown = 0
         # timed plans and policies (issue 5): see verifly.controller.strategies
-        self.plan: Any = None  # the plan flown; only its strategy reads its kind's fields
+        self.plan: Any = None  # a planning.Plan; only its strategy reads its kind's fields
         self.requests_served = 0
         self.step_clock: Any = None  # StepClock once the pilot started the steps
         self.time_step = 0  # mission time steps begun (moves and waits alike)

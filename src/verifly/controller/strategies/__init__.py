@@ -18,15 +18,14 @@ from verifly.controller.strategies.base import FlightStrategy
 from verifly.controller.strategies.path import PathStrategy
 from verifly.controller.strategies.policy import PolicyStrategy
 from verifly.controller.strategies.timed import TimedStrategy
-from verifly.mission import MissionPlan
-from verifly.stochastic import PolicyPlan
+from verifly.planning import PolicyPlan, SchedulePlan
 
 
 def strategy_for(plan: Any) -> FlightStrategy:
-    """The strategy that flies `plan`: a policy, a timed mission plan, or a plain path."""
+    """The strategy that flies `plan`: a policy, a timed schedule, or a plain path."""
     if isinstance(plan, PolicyPlan):
         return PolicyStrategy()
-    if isinstance(plan, MissionPlan):
+    if isinstance(plan, SchedulePlan):
         return TimedStrategy()
     return PathStrategy()
 

@@ -30,7 +30,7 @@ from abc import ABC, abstractmethod
 from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any, ClassVar
 
-from verifly.planner import check_path
+from verifly.planning import check
 from verifly.trust import verify_path
 
 if TYPE_CHECKING:
@@ -95,10 +95,11 @@ class FlightStrategy(ABC):
         """The engine's check of the rest of the path from path index `k` (no lock): the
         path check model (seed 5.6)."""
         ctx = checker.ctx
-        return check_path(
+        return check(
             snap,
+            None,
+            ctx.engine,
             remaining,
-            engine=ctx.engine,
             workdir=ctx.model_dir("check"),
             timeout=ctx.engine_timeout,
         )

@@ -22,7 +22,7 @@ from typing import TYPE_CHECKING, Any, ClassVar
 
 from verifly.controller.flight import ARRIVE_TOLERANCE, dist, segment_end
 from verifly.controller.strategies.base import Decision, FlightStrategy
-from verifly.planner import plan_path
+from verifly.planning import plan
 
 if TYPE_CHECKING:
     from verifly.controller.checker import Checker
@@ -177,16 +177,16 @@ class PathStrategy(FlightStrategy):
 
     def new_plan(self, checker: Checker, snap: World, start: Index3) -> tuple[Any, dict[str, Any]]:
         ctx = checker.ctx
-        plan = plan_path(
+        new = plan(
             snap,
+            None,
+            ctx.engine,
             start=start,
-            kind="new_path",
-            engine=ctx.engine,
             encoding=ctx.encoding,
             workdir=ctx.model_dir("new_path"),
             timeout=ctx.engine_timeout,
         )
-        return plan, {}
+        return new, {}
 
     def summary(self, state: MissionState, ctx: MissionContext) -> dict[str, Any]:
         return {"mode": self.name, "step_duration": None, "time_steps": state.steps_flown}

@@ -17,7 +17,7 @@ from typing import TYPE_CHECKING, Any, ClassVar
 
 from verifly.controller.strategies.base import Decision, FlightStrategy
 from verifly.controller.strategies.timed import replan_mission
-from verifly.stochastic import progress_of
+from verifly.planning import progress_of
 from verifly.trust import verify_path
 
 if TYPE_CHECKING:
@@ -149,6 +149,5 @@ class PolicyStrategy(FlightStrategy):
 
 def _other_spec(pilot: Pilot) -> Any:
     """The probabilistic drone the policy shares the clock with, or None."""
-    scenario = getattr(pilot.ctx.features, "scenario", None)
-    drones = [d for d in getattr(scenario, "other_drones", ()) if d.mode == "probabilistic"]
+    drones = getattr(pilot.ctx.features, "probabilistic_drones", ())
     return drones[0] if drones else None

@@ -6,8 +6,8 @@ follows the path with the path strategy's code, one grid move at a time, startin
 move at the start of its planned step (`timing.StepClock`, on the simulator's stamps)
 and hovering through the waits; every step spent (moves and waits alike) drains the
 battery, which the battery failsafe watches. The checker re-checks the rest with
-`mission.check_mission` (waits, battery left and time step from the committed point on)
-and re-plans with `mission.plan_mission` from the committed point, the battery left and
+`planning.check` (waits, battery left and time step from the committed point on)
+and re-plans with `planning.plan` from the committed point, the battery left and
 the time step the drone will be at when the engine has answered. A hold breaks the
 schedule, so after one the plan is made again rather than resumed.
 """
@@ -20,7 +20,7 @@ from typing import TYPE_CHECKING, Any, ClassVar
 
 from verifly.controller.strategies.base import FlightStrategy
 from verifly.controller.strategies.path import PathStrategy
-from verifly.mission import check_mission, plan_mission
+from verifly.planning import check, plan
 
 if TYPE_CHECKING:
     from verifly.controller.checker import Checker
@@ -39,22 +39,22 @@ def replan_mission(
     battery_level: int | None,
     start_step: int,
 ) -> tuple[Any, dict[str, Any]]:
-    """`plan_mission` from `start`, timed (`ctx.plan_wall`: the next re-plan's lead)."""
+    """`planning.plan` from `start`, timed (`ctx.plan_wall`: the next re-plan's lead)."""
     clock = ctx.state.clock
     t = clock.wall()
-    plan = plan_mission(
+    new = plan(
         snap,
         ctx.features,
+        ctx.engine,
         start=start,
         battery_level=battery_level,
-        start_step=start_step,
-        engine=ctx.engine,
+        step=start_step,
         encoding=ctx.encoding,
         workdir=ctx.model_dir("new_path"),
         timeout=ctx.engine_timeout,
     )
     ctx.plan_wall = clock.wall() - t
-    return plan, {"start_step": step, "battery_level": battery_level}
+    return new, {"start_step": step, "battery_level": battery_level}
 
 
 class TimedStrategy(PathStrategy):
@@ -130,14 +130,14 @@ class TimedStrategy(PathStrategy):
         plan = s.plan
         step = plan.times[k] if k < len(plan.times) else s.time_step
         cap = ctx.battery_capacity
-        return check_mission(
+        return check(
             snap,
             ctx.features,
+            ctx.engine,
             remaining,
-            plan.waits[k:],
+            waits=plan.waits[k:],
             battery_level=None if cap is None else max(0, cap - step),
-            start_step=step,
-            engine=ctx.engine,
+            step=step,
             workdir=ctx.model_dir("check"),
             timeout=ctx.engine_timeout,
         )
