@@ -28,7 +28,7 @@ from types import SimpleNamespace
 from typing import Any
 
 from verifly import planning
-from verifly.engines.storm_policy import StormPolicyEngine
+from verifly.engines.storm import StormPolicyEngine
 from verifly.errors import EngineError
 from verifly.planning import Mission
 from verifly.scenario import OtherDroneSpec

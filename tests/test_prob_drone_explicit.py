@@ -21,8 +21,8 @@ import pytest
 from fly_helpers import fly_to_goal, small_scenario
 from test_wind_explicit import world_of
 from verifly import planning
-from verifly.engines.storm import StormEngine
-from verifly.engines.storm_policy import TIE_TOLERANCE, StormPolicyEngine
+from verifly.engines.storm import StormEngine, StormPolicyEngine
+from verifly.engines.storm_policy import TIE_TOLERANCE
 from verifly.planning import Mission
 from verifly.scenario import OtherDroneSpec
 

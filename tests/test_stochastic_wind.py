@@ -30,7 +30,8 @@ from stochastic_oracles import (
     wind_transitions,
 )
 from verifly import planning
-from verifly.engines.storm_policy import TIE_TOLERANCE, StormPolicyEngine
+from verifly.engines.storm import StormPolicyEngine
+from verifly.engines.storm_policy import TIE_TOLERANCE
 from verifly.planning import Mission, next_move
 from verifly.scenario import WindModelSettings, load_scenario
 from verifly.scenarios import resolve

@@ -90,9 +90,9 @@ import numpy as np
 
 from verifly.engines.base import Capabilities, Engine, EngineResult, ExplicitRoute, PrismModel, R
 from verifly.engines.policy_ties import PMAX_PRECISION
-from verifly.engines.storm import StormEngine, storm_capabilities
 from verifly.engines.storm_explicit_checks import _check, _environment, _Phases, potential_ok, tube
-from verifly.engines.storm_policy import POLICY_PRECISION, TIE_TOLERANCE, StormPolicyEngine
+from verifly.engines.storm_policy import POLICY_PRECISION, TIE_TOLERANCE, solve_policy_text
+from verifly.engines.storm_text import solve_text, storm_available, storm_capabilities
 from verifly.errors import EngineError, EngineUnavailable
 from verifly.model.explicit import (
     EXIT_LABEL,
@@ -197,14 +197,11 @@ class ExplicitStormEngine(Engine):
         return work(self)
 
     def solve_policy(self, model: PrismModel, *, workdir: Path, timeout: float) -> dict[str, Any]:
-        """The text route's policy, by Storm in this process (`StormPolicyEngine`)."""
-        policy = StormPolicyEngine(
-            isolate=False,
-            precision=POLICY_PRECISION,
-            tie=self.tie,
-            pmax_precision=self.pmax_precision,
-        )
-        return policy.solve_policy(model, workdir=workdir, timeout=timeout)
+        """The text route's policy, by Storm in this process (as `StormPolicyEngine`)."""
+        return solve_policy_text(
+            model, workdir=workdir, timeout=timeout, precision=POLICY_PRECISION,
+            tie=self.tie, promise=self.pmax_precision, isolate=False,
+        )  # fmt: skip
 
     def available(self) -> tuple[bool, str]:
         try:
@@ -225,8 +222,11 @@ class ExplicitStormEngine(Engine):
         if isinstance(world, World):
             start = model.meta.get("start")
             return self.solve_world(world, start, timeout=timeout)  # type: ignore[arg-type]
-        return StormEngine(isolate=False, precision=self.precision).solve(
-            model, workdir=workdir, timeout=timeout
+        ok, why = storm_available()
+        if not ok:
+            raise EngineUnavailable(why)
+        return solve_text(
+            model, workdir=workdir, timeout=timeout, precision=self.precision, isolate=False
         )
 
     def solve_world(

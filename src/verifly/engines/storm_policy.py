@@ -55,15 +55,14 @@ import numpy as np
 
 from verifly.engines.base import PrismModel
 from verifly.engines.policy_ties import OBJECTIVE, PMAX_PRECISION, attain, tie_schedule
-from verifly.engines.storm import (
+from verifly.engines.storm_child import run_storm
+from verifly.engines.storm_text import (
     DEFAULT_PRECISION,
-    StormEngine,
     _environment,
     _storm_message,
     parse_and_build,
 )
-from verifly.engines.storm_child import run_storm
-from verifly.errors import EngineError, EngineUnavailable
+from verifly.errors import EngineError
 
 GOAL, CRASH, STOP = "goal", "crash", "stop"
 REWARD = "moves"
@@ -316,38 +315,22 @@ def _lexicographic(
                 rmin=float(rvals[sinit]), probability=float(p_pol[sinit]))  # fmt: skip
 
 
-class StormPolicyEngine(StormEngine):
-    """`StormEngine` that can also return the whole lexicographic policy.
-
-    Default precision 1e-10: the policy's probability can fall below Pmax by about the
-    tolerance times the expected moves, so a finer precision keeps it within 1e-6.
-    `tie`: one-step probabilities this close (relative) count as equal (module doc), or
-    closer (absolute) until the policy is within `pmax_precision` of Pmax (`policy_ties`).
-    """
-
-    def __init__(
-        self,
-        *,
-        isolate: bool = True,
-        precision: float = POLICY_PRECISION,
-        tie: float = TIE_TOLERANCE,
-        pmax_precision: float = PMAX_PRECISION,
-    ) -> None:
-        super().__init__(isolate=isolate, precision=precision)
-        self.tie = float(tie)
-        self.pmax_precision = float(pmax_precision)
-
-    def solve_policy(self, model: PrismModel, *, workdir: Path, timeout: float) -> dict[str, Any]:
-        """Write the model and compute its policy (see the module doc); plain data out."""
-        ok, why = self.available()
-        if not ok:
-            raise EngineUnavailable(why)
-        model_path, _ = model.write(Path(workdir))
-        t0 = time.perf_counter()
-        out = run_storm(
-            solve_policy_file, str(model_path), precision=self.precision, tie=self.tie,
-            promise=self.pmax_precision,
-            isolate=self.isolate, on=str(model_path), timeout=timeout,
-        )  # fmt: skip
-        out["timings"]["total"] = time.perf_counter() - t0
-        return out
+def solve_policy_text(
+    model: PrismModel,
+    *,
+    workdir: Path,
+    timeout: float,
+    precision: float = POLICY_PRECISION,
+    tie: float = TIE_TOLERANCE,
+    promise: float = PMAX_PRECISION,
+    isolate: bool = True,
+) -> dict[str, Any]:
+    """Write the model and compute its policy (see the module doc); plain data out."""
+    model_path, _ = model.write(Path(workdir))
+    t0 = time.perf_counter()
+    out = run_storm(
+        solve_policy_file, str(model_path), precision=precision, tie=tie, promise=promise,
+        isolate=isolate, on=str(model_path), timeout=timeout,
+    )  # fmt: skip
+    out["timings"]["total"] = time.perf_counter() - t0
+    return out

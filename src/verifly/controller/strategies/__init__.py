@@ -18,12 +18,20 @@ from verifly.controller.strategies.base import FlightStrategy
 from verifly.controller.strategies.path import PathStrategy
 from verifly.controller.strategies.policy import PolicyStrategy
 from verifly.controller.strategies.timed import TimedStrategy
+from verifly.errors import InputError
 from verifly.planning import PolicyPlan, SchedulePlan
 
 
 def strategy_for(plan: Any) -> FlightStrategy:
     """The strategy that flies `plan`: a policy, a timed schedule, or a plain path."""
     if isinstance(plan, PolicyPlan):
+        if plan.kind == "composed":
+            # Its policy is over the whole composed state (charge, clocks, every other
+            # drone): no strategy follows that yet, so refuse before take-off.
+            raise InputError(
+                f"flying a mission that combines {', '.join(plan.features)} is not built "
+                "yet; `verifly plan` shows its policy and guarantee"
+            )
         return PolicyStrategy()
     if isinstance(plan, SchedulePlan):
         return TimedStrategy()
