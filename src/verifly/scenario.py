@@ -11,6 +11,9 @@ when its section is absent.
 Validation collects every problem it can find before giving up, each with its key path
 and, where the key can be found in the text, its line, and raises one `ScenarioError`.
 Nothing downstream re-reads files: a `Scenario` is frozen and fully resolved.
+
+One module though over 400 lines: every section's pydantic model and the one error path
+that names the file, key and line live together, so no input is read anywhere else.
 """
 
 from __future__ import annotations

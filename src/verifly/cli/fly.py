@@ -8,6 +8,10 @@ per event otherwise); the report folder (events, trajectory, models, figure) is 
 at the end. Exit 0 at the goal; otherwise the `ExitCode` of what ended the mission, with
 a one-line reason on stderr. `--fault-engine SPEC` wraps the resolved engine in
 `verifly.testing.faulty.from_spec`, to watch the engine failsafes by hand.
+
+One module though over 400 lines: the command's flags, its live progress lines and
+the run that ties them together change together (a new event gets its flag, its line
+and its summary figure at once).
 """
 
 from __future__ import annotations

@@ -45,6 +45,11 @@ Two encodings of the same chain:
 Neither is open-loop: the policy reads `k`, so the controller has to observe the other
 drone (see `verifly.planning.progress_of`). What stays a product is inherent to
 reacting: the value of a point depends on how far along they are.
+
+One module though over 400 lines: the wind and the other-drone models share their
+parts (drifts, the crash flag, `WaitAndHalt`, `SafeGoal`) and must stay the same
+semantics, which the explicit twins (`explicit_wind`, `explicit_drone`) are tested
+against.
 """
 
 from __future__ import annotations

@@ -13,6 +13,10 @@ step calls their completion, while it keeps serving other requests.
 Frames: vehicle kinematics, poses and move targets are NED metres relative to that
 vehicle's start; scene objects, collision positions and voxel-grid centres are in the
 world NED frame (origin at the main vehicle's start), as in AirSim.
+
+One module though over 400 lines: it is the one table of the AirSim RPC surface
+(names, argument order, msgpack shapes), kept whole so it can be read against AirSim's
+own `client.py` line by line.
 """
 
 from __future__ import annotations

@@ -16,6 +16,10 @@ Hardening. Requests are dispatched through an explicit table of AirSim names (ne
 errors in rpclib's words, and bytes that are not msgpack-rpc close only that connection.
 The listening socket is bound by us (the library would bind every interface) to
 127.0.0.1 unless `allow_remote` is set: the AirSim API has no authentication.
+
+One module though over 400 lines: the msgpack-rpc transport (its size cap, loopback
+binding, connection handling) and the `Simulator` that owns the clock, the physics
+thread and the faults are started, served and ended together, in one lifecycle.
 """
 
 from __future__ import annotations
