@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from pathlib import Path
 
@@ -220,12 +221,18 @@ def test_stochastic_features_choose_the_policy_route(tmp_path: Path) -> None:
     scenario = scenario_from_dict(data)
     features = planning.Mission.from_scenario(scenario)
     assert features.stochastic == ("wind",) and features.battery is not None
+    # Wind with a battery: the composed model (issue 15), with the battery honoured.
     route = planning.choose(features, ENGINE)
-    assert (route.kind, route.encoding, route.objective) == ("policy", "explicit", MAX_PROBABILITY)
-    assert planning.choose(features, ENGINE, encoding="lean").encoding == "progress"
-    with pytest.raises(InputError, match="battery level"):
-        planning.choose(features, ENGINE, battery_level=5)
+    assert (route.kind, route.encoding, route.objective) == ("policy", "composed", MAX_PROBABILITY)
     world = World.from_scenario(scenario)
-    # Wind with a battery is not modelled yet: refused, not planned with the battery ignored.
-    with pytest.raises(InputError, match="does not support a battery"):
-        planning.plan(world, features, ENGINE, workdir=tmp_path)
+    both = planning.plan(world, features, ENGINE, workdir=tmp_path / "both")
+    wind = planning.plan(world, features.without_battery(), ENGINE, workdir=tmp_path / "wind")
+    assert wind.kind == "wind" and both.kind == "composed" and both.reachable
+    # A battery only takes runs away: never more likely than wind alone; 6 moves of the 9
+    # the battery holds are the shortest way, so some runs with drifts still arrive.
+    assert 0.0 < both.value <= wind.value + 1e-9
+    # Without wind the battery goes the schedule route, with its own objective.
+    plain = planning.choose(dataclasses.replace(features, wind=None), ENGINE)
+    assert plain.kind == "schedule"
+    with pytest.raises(InputError, match="battery level"):
+        planning.choose(features.without_battery(), ENGINE, battery_level=5)

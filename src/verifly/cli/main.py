@@ -65,6 +65,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         return code
     except KeyboardInterrupt:
         return _interrupted(command, stops)
+    except BrokenPipeError:
+        # Python flushes stdout again at exit and would complain: point it at nothing.
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return int(ExitCode.BROKEN_PIPE)
     except Exception:
         # A stop signal can surface as another error: a C extension whose start-up it
         # interrupts fails its import ("ImportError: initialization failed").
@@ -72,11 +77,6 @@ def main(argv: Sequence[str] | None = None) -> int:
             log.debug("error after a stop signal", exc_info=True)
             return _interrupted(command, stops)
         raise
-    except BrokenPipeError:
-        # Python flushes stdout again at exit and would complain: point it at nothing.
-        devnull = os.open(os.devnull, os.O_WRONLY)
-        os.dup2(devnull, sys.stdout.fileno())
-        return int(ExitCode.BROKEN_PIPE)
     finally:
         stops.restore()
 
