@@ -359,8 +359,10 @@ class Scenario:
 
 # -- error reporting -------------------------------------------------------------------
 
+Loc = tuple[int | str, ...]  # a key's place in the file, as pydantic reports it
 
-def _loc_text(loc: tuple[Any, ...]) -> str:
+
+def _loc_text(loc: Loc) -> str:
     out = ""
     for part in loc:
         if isinstance(part, int):
@@ -370,7 +372,7 @@ def _loc_text(loc: tuple[Any, ...]) -> str:
     return out or "(top level)"
 
 
-def _line_of(text: str, loc: tuple[Any, ...]) -> int | None:
+def _line_of(text: str, loc: Loc) -> int | None:
     """Best-effort line of the key a location names (tomllib keeps no positions)."""
     lines = text.splitlines()
     start = 0
@@ -430,7 +432,7 @@ def _problems(exc: ValidationError, text: str) -> list[str]:
     return out
 
 
-def _did_you_mean(key: str, parent: tuple[Any, ...]) -> str | None:
+def _did_you_mean(key: str, parent: Loc) -> str | None:
     import difflib
 
     model: type[BaseModel] = ScenarioFile
@@ -475,7 +477,7 @@ def load_scenario(path: str | Path, *, max_states: int | None = None) -> Scenari
 
 
 def scenario_from_dict(
-    data: dict[str, Any],
+    data: dict[str, Any],  # parsed TOML: checked by the pydantic model below
     *,
     source: str = "<scenario>",
     base_dir: str | Path = ".",
@@ -488,7 +490,7 @@ def scenario_from_dict(
     except ValidationError as exc:
         raise ScenarioError(source, _problems(exc, text)) from None
 
-    def line(*loc: Any) -> str:
+    def line(*loc: int | str) -> str:
         n = _line_of(text, loc)
         return f"line {n}: " if n else ""
 
@@ -581,7 +583,7 @@ def scenario_from_dict(
 
     grid = Grid.from_bounds(alpha, origin, upper)
     others = tuple(
-        VehicleSpec(name=d.name, start=grid.point(tuple(d.grid_path[0]))) for d in raw.other_drones
+        VehicleSpec(name=d.name, start=grid.point(d.grid_path[0])) for d in raw.other_drones
     )
     vehicles = (VehicleSpec(name=MAIN_VEHICLE, start=start), *raw.vehicles, *others)
     return Scenario(

@@ -44,8 +44,9 @@ import numpy as np
 if TYPE_CHECKING:
     from verifly.scenario import Scenario
 
-Vec3 = tuple[float, float, float]
-Index3 = tuple[int, int, int]
+from verifly.triples import Index3, Vec3, index3, vec3
+
+__all__ = ["Index3", "Vec3"]  # re-exported: the frames' types are named here too
 
 
 @dataclass(frozen=True)
@@ -56,31 +57,31 @@ class Box:
     max: Vec3
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "min", tuple(float(v) for v in self.min))
-        object.__setattr__(self, "max", tuple(float(v) for v in self.max))
+        object.__setattr__(self, "min", vec3(self.min))
+        object.__setattr__(self, "max", vec3(self.max))
 
     @property
     def center(self) -> Vec3:
-        return tuple((a + b) / 2.0 for a, b in zip(self.min, self.max, strict=True))  # type: ignore[return-value]
+        return vec3((a + b) / 2.0 for a, b in zip(self.min, self.max, strict=True))
 
     @property
     def size(self) -> Vec3:
-        return tuple(b - a for a, b in zip(self.min, self.max, strict=True))  # type: ignore[return-value]
+        return vec3(b - a for a, b in zip(self.min, self.max, strict=True))
 
     def inflated(self, scaling: float = 1.0, margin: float = 0.0) -> Box:
         """Scale the box about its centre, then add `margin` on every side."""
         c, s = self.center, self.size
         half = [x * scaling / 2.0 + margin for x in s]
         return Box(
-            tuple(ci - h for ci, h in zip(c, half, strict=True)),  # type: ignore[arg-type]
-            tuple(ci + h for ci, h in zip(c, half, strict=True)),  # type: ignore[arg-type]
+            vec3(ci - h for ci, h in zip(c, half, strict=True)),
+            vec3(ci + h for ci, h in zip(c, half, strict=True)),
         )
 
     def merged(self, other: Box) -> Box:
         """The smallest box holding both (the seed's merge_objects)."""
         return Box(
-            tuple(min(a, b) for a, b in zip(self.min, other.min, strict=True)),  # type: ignore[arg-type]
-            tuple(max(a, b) for a, b in zip(self.max, other.max, strict=True)),  # type: ignore[arg-type]
+            vec3(min(a, b) for a, b in zip(self.min, other.min, strict=True)),
+            vec3(max(a, b) for a, b in zip(self.max, other.max, strict=True)),
         )
 
     def intersects(self, other: Box) -> bool:
@@ -100,8 +101,8 @@ class Grid:
 
     @classmethod
     def from_bounds(cls, alpha: float, origin: Vec3, upper: Vec3) -> Grid:
-        shape = tuple(int(math.floor((u - o) / alpha)) for o, u in zip(origin, upper, strict=True))
-        return cls(float(alpha), tuple(float(v) for v in origin), shape)  # type: ignore[arg-type]
+        shape = index3(math.floor((u - o) / alpha) for o, u in zip(origin, upper, strict=True))
+        return cls(float(alpha), vec3(origin), shape)
 
     @property
     def size(self) -> int:
@@ -112,14 +113,13 @@ class Grid:
 
     def nearest_index(self, point: Vec3) -> Index3:
         """Nearest grid index of an Unreal point (may lie outside the grid)."""
-        return tuple(
-            int(math.floor((p - o) / self.alpha + 0.5))
-            for p, o in zip(point, self.origin, strict=True)
-        )  # type: ignore[return-value]
+        return index3(
+            math.floor((p - o) / self.alpha + 0.5) for p, o in zip(point, self.origin, strict=True)
+        )
 
     def point(self, index: Index3) -> Vec3:
         """Unreal centimetres of a grid point."""
-        return tuple(o + i * self.alpha for i, o in zip(index, self.origin, strict=True))  # type: ignore[return-value]
+        return vec3(o + i * self.alpha for i, o in zip(index, self.origin, strict=True))
 
     def box_range(self, box: Box) -> tuple[Index3, Index3] | None:
         """Inclusive index range a box blocks, clipped to the grid; None if none (see module doc)."""
@@ -129,7 +129,7 @@ class Grid:
         hi_c = [min(n - 1, v) for v, n in zip(hi, self.shape, strict=True)]
         if any(a > b for a, b in zip(lo_c, hi_c, strict=True)):
             return None
-        return tuple(lo_c), tuple(hi_c)  # type: ignore[return-value]
+        return index3(lo_c), index3(hi_c)
 
 
 def unreal_to_ned(point_cm: Vec3, start_cm: Vec3) -> Vec3:
@@ -315,7 +315,7 @@ class World:
         Whether it has left the box is a question for its position, not its grid point.
         """
         index = self.grid.nearest_index(ned_to_unreal(ned_m, self.start))
-        return tuple(min(max(i, 0), n - 1) for i, n in zip(index, self.grid.shape, strict=True))  # type: ignore[return-value]
+        return index3(min(max(i, 0), n - 1) for i, n in zip(index, self.grid.shape, strict=True))
 
     def ned_to_unreal(self, ned_m: Vec3) -> Vec3:
         return ned_to_unreal(ned_m, self.start)

@@ -301,14 +301,13 @@ class StormEngine(Engine):
         timeout: float,
     ) -> R:
         """`work` on a default `ExplicitStormEngine` (numpy-built models, in this process)."""
+        from verifly.engines.policy_ties import PMAX_PRECISION
         from verifly.engines.storm_explicit import ExplicitStormEngine
+        from verifly.engines.storm_policy import TIE_TOLERANCE
 
-        kwargs: dict[str, float] = {}
-        if self.tie is not None:
-            kwargs["tie"] = self.tie
-        if self.pmax_precision is not None:
-            kwargs["pmax_precision"] = self.pmax_precision
-        return work(ExplicitStormEngine(**kwargs))
+        tie = TIE_TOLERANCE if self.tie is None else self.tie
+        pmax = PMAX_PRECISION if self.pmax_precision is None else self.pmax_precision
+        return work(ExplicitStormEngine(tie=tie, pmax_precision=pmax))
 
     def available(self) -> tuple[bool, str]:
         try:

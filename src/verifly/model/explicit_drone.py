@@ -134,17 +134,23 @@ def build_drone_mdp(
         on[goal_i, :, HALT_CODE] = True
         tgt[goal_i, :, HALT_CODE, 0] = goal_i * kk + ks
         prob[goal_i, :, HALT_CODE, 0] = 1.0
-    on = on.reshape(total, codes)
-    tgt = tgt.reshape(total, codes, 4)[on]
-    prob = prob.reshape(total, codes, 4)[on]
-    code = np.broadcast_to(np.arange(codes, dtype=np.int8), on.shape)[on]
-    # crash and out: one self-loop each, last.
-    tgt = np.concatenate([tgt, [[crash, 0, 0, 0], [out, 0, 0, 0]]])
-    prob = np.concatenate([prob, [[1.0, 0, 0, 0], [1.0, 0, 0, 0]]])
-    code = np.concatenate([code, np.array([HALT_CODE, HALT_CODE], dtype=np.int8)])
-    valid = prob > 0
+    # One row per enabled choice, then crash and out: one self-loop each, last.
+    enabled = on.reshape(total, codes)
+    tgt_rows = np.concatenate(
+        [tgt.reshape(total, codes, 4)[enabled], [[crash, 0, 0, 0], [out, 0, 0, 0]]]
+    )
+    prob_rows = np.concatenate(
+        [prob.reshape(total, codes, 4)[enabled], [[1.0, 0, 0, 0], [1.0, 0, 0, 0]]]
+    )
+    choice_codes = np.concatenate(
+        [
+            np.broadcast_to(np.arange(codes, dtype=np.int8), enabled.shape)[enabled],
+            np.array([HALT_CODE, HALT_CODE], dtype=np.int8),
+        ]
+    )
+    valid = prob_rows > 0
     branch_start = csr.starts(valid.sum(axis=1))
-    choice_start = csr.starts(np.concatenate([on.sum(axis=1), [1, 1]]))
+    choice_start = csr.starts(np.concatenate([enabled.sum(axis=1), [1, 1]]))
     labels = {
         "init": np.array([int(index[start]) * kk], dtype=np.int64),
         CRASH: np.array([crash], dtype=np.int64),
@@ -152,6 +158,6 @@ def build_drone_mdp(
     }
     if goal_i >= 0:
         labels[GOAL] = goal_i * kk + ks
-    mdp = SparseMdp(choice_start, branch_start, tgt[valid], prob[valid],
-                    (code != HALT_CODE).astype(np.float64), code, labels)  # fmt: skip
+    mdp = SparseMdp(choice_start, branch_start, tgt_rows[valid], prob_rows[valid],
+                    (choice_codes != HALT_CODE).astype(np.float64), choice_codes, labels)  # fmt: skip
     return mdp, cells

@@ -32,6 +32,7 @@ from verifly.sim.engine import SimWorld
 from verifly.sim.errors import SimulatorError
 from verifly.sim.scene import SceneBox, Vec3
 from verifly.sim.vehicle import Vehicle
+from verifly.triples import index3, vec3
 
 log = logging.getLogger("verifly.sim")
 
@@ -99,10 +100,10 @@ def _vec(value: Any, what: str) -> Vec3:
         raw = tuple(value)
     else:
         raise SimulatorError(f"{what} must be a Vector3r, got {value!r}")
-    out = tuple(_num(v, what) for v in raw)
+    out = vec3(_num(v, what) for v in raw)
     if not all(math.isfinite(v) for v in out):
         raise SimulatorError(f"{what} must be finite, got {out}")
-    return out  # type: ignore[return-value]
+    return out
 
 
 def _follow(method: str, drivetrain: Any, lookahead: Any, adaptive_lookahead: Any) -> None:
@@ -454,16 +455,16 @@ class AirSimApi:
         self, position: Any, x: Any, y: Any, z: Any, res: Any, of: Any, *_: Any
     ) -> bool:
         center = _vec(position, "simCreateVoxelGrid position")
-        sizes = tuple(_num(v, "simCreateVoxelGrid size") for v in (x, y, z))
+        sizes = vec3(_num(v, "simCreateVoxelGrid size") for v in (x, y, z))
         r = _num(res, "res")
         if not r > 0 or min(sizes) <= 0:
             raise SimulatorError("simCreateVoxelGrid: sizes and res must be positive")
-        counts = tuple(int(s / r) for s in sizes)
+        counts = index3(int(s / r) for s in sizes)
         if counts[0] * counts[1] * counts[2] > 50_000_000:
             raise SimulatorError(f"simCreateVoxelGrid: {counts} cells is too many")
         path = self._voxel_path(_name(of, "of"))
-        occ = self._world.objects.occupancy(center, counts, r)  # type: ignore[arg-type]
-        data = binvox_bytes(occ, sizes)  # type: ignore[arg-type]
+        occ = self._world.objects.occupancy(center, counts, r)
+        data = binvox_bytes(occ, sizes)
         try:
             if self._voxel_anywhere:
                 path.parent.mkdir(parents=True, exist_ok=True)

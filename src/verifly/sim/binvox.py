@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from verifly.sim.errors import SimulatorError
+from verifly.triples import index3, vec3
 
 
 def _flatten(occupancy: np.ndarray) -> np.ndarray:
@@ -98,15 +99,15 @@ def read_binvox(
             key, _, rest = line.partition(" ")
             parts = rest.split()
             if key == "dim":
-                d = tuple(int(v) for v in parts)
+                d = [int(v) for v in parts]
                 if len(d) != 3 or min(d) < 0:
                     raise ValueError(f"bad dim line {line!r}")
-                dims = d  # type: ignore[assignment]
+                dims = index3(d)
             elif key == "translate":
-                t = tuple(float(v) for v in parts)
+                t = [float(v) for v in parts]
                 if len(t) != 3:
                     raise ValueError(f"bad translate line {line!r}")
-                translate = t  # type: ignore[assignment]
+                translate = vec3(t)
             elif key == "scale":
                 scale = float(parts[0])
         if dims is None:

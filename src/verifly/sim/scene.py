@@ -15,14 +15,14 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Literal
+from typing import TYPE_CHECKING, Literal, TypedDict, Unpack
 
 import numpy as np
 
 if TYPE_CHECKING:
     from verifly.scenario import Scenario
 
-Vec3 = tuple[float, float, float]
+from verifly.triples import Vec3, vec3
 
 
 @dataclass(frozen=True)
@@ -42,19 +42,19 @@ class SceneBox:
     @classmethod
     def from_corners(cls, name: str, a: Vec3, b: Vec3) -> SceneBox:
         """A box spanning two opposite corners given in any order."""
-        lo = tuple(min(p, q) for p, q in zip(a, b, strict=True))
-        hi = tuple(max(p, q) for p, q in zip(a, b, strict=True))
-        center = tuple((p + q) / 2 for p, q in zip(lo, hi, strict=True))
-        size = tuple(q - p for p, q in zip(lo, hi, strict=True))
-        return cls(name, center, size)  # type: ignore[arg-type]
+        lo = [min(p, q) for p, q in zip(a, b, strict=True)]
+        hi = [max(p, q) for p, q in zip(a, b, strict=True)]
+        center = vec3((p + q) / 2 for p, q in zip(lo, hi, strict=True))
+        size = vec3(q - p for p, q in zip(lo, hi, strict=True))
+        return cls(name, center, size)
 
     @property
     def min(self) -> Vec3:
-        return tuple(c - s / 2 for c, s in zip(self.center, self.size, strict=True))  # type: ignore[return-value]
+        return vec3(c - s / 2 for c, s in zip(self.center, self.size, strict=True))
 
     @property
     def max(self) -> Vec3:
-        return tuple(c + s / 2 for c, s in zip(self.center, self.size, strict=True))  # type: ignore[return-value]
+        return vec3(c + s / 2 for c, s in zip(self.center, self.size, strict=True))
 
 
 @dataclass(frozen=True)
@@ -122,6 +122,16 @@ class SimConfig:
             raise ValueError("physics_step must be positive")
 
 
+class SimConfigFields(TypedDict, total=False):
+    """`SimConfig`'s fields as keywords: what `Scene.from_scenario` lets a caller override."""
+
+    clock_speed: float
+    physics_step: float
+    vehicle: VehicleParams
+    wind: WindConfig | None
+    record_interval: float
+
+
 @dataclass(frozen=True)
 class VehicleStart:
     """A vehicle's name and start position in world NED metres."""
@@ -155,7 +165,7 @@ class Scene:
             raise ValueError("box names must be unique")
 
     @classmethod
-    def from_scenario(cls, scenario: Scenario, **overrides: object) -> Scene:
+    def from_scenario(cls, scenario: Scenario, **overrides: Unpack[SimConfigFields]) -> Scene:
         """The scenario's scene: Unreal cm boxes become world NED metre boxes.
 
         The simulator uses the boxes as they are, without the planner's safety scaling or
@@ -163,18 +173,18 @@ class Scene:
         """
         from verifly.world import unreal_to_ned
 
-        origin = tuple(float(v) for v in scenario.start)
+        origin = vec3(scenario.start)
 
         def box(name: str, lo: Iterable[float], hi: Iterable[float]) -> SceneBox:
             return SceneBox.from_corners(
-                name, unreal_to_ned(tuple(lo), origin), unreal_to_ned(tuple(hi), origin)
+                name, unreal_to_ned(vec3(lo), origin), unreal_to_ned(vec3(hi), origin)
             )
 
         s = scenario.sim
         wind = None
         if s.wind is not None:
             wind = WindConfig(
-                steady=tuple(float(v) for v in s.wind.steady),  # type: ignore[arg-type]
+                steady=vec3(s.wind.steady),
                 gust=float(s.wind.gust),
                 gust_period=float(s.wind.gust_period),
                 seed=int(s.wind.seed),
@@ -185,7 +195,7 @@ class Scene:
             radius=float(s.drone_radius) / 100.0,
             command_timeout=None if s.command_timeout is None else float(s.command_timeout),
         )
-        config_args: dict[str, object] = {
+        config_args: SimConfigFields = {
             "clock_speed": float(s.clock_speed),
             "physics_step": float(s.physics_step),
             "vehicle": params,
@@ -199,12 +209,12 @@ class Scene:
         return cls(
             boxes=tuple(box(o.name, o.min, o.max) for o in scenario.objects),
             vehicles=tuple(
-                VehicleStart(v.name, unreal_to_ned(tuple(v.start), origin))
+                VehicleStart(v.name, unreal_to_ned(vec3(v.start), origin))
                 for v in scenario.vehicles
             ),
             events=tuple(events),
-            config=SimConfig(**config_args),  # type: ignore[arg-type]
-            unreal_origin_cm=origin,  # type: ignore[arg-type]
+            config=SimConfig(**config_args),
+            unreal_origin_cm=origin,
         )
 
 
@@ -297,21 +307,21 @@ class ObjectStore:
     def contact(self, name: str, p: Vec3, radius: float) -> Contact:
         """Where a sphere at `p` meets box `name`: closest point, normal, depth."""
         b = self._boxes[name]
-        closest = tuple(min(max(c, lo), hi) for c, lo, hi in zip(p, b.min, b.max, strict=True))
+        closest = vec3(min(max(c, lo), hi) for c, lo, hi in zip(p, b.min, b.max, strict=True))
         d = [pc - cc for pc, cc in zip(p, closest, strict=True)]
         dist = math.sqrt(sum(v * v for v in d))
         if dist > 1e-12:
-            normal = tuple(v / dist for v in d)
+            normal = vec3(v / dist for v in d)
         else:  # centre inside the box: push out along the nearest face
             faces = [(p[i] - b.min[i], i, -1.0) for i in range(3)]
             faces += [(b.max[i] - p[i], i, 1.0) for i in range(3)]
             _, axis, sign = min(faces)
-            normal = tuple(sign if i == axis else 0.0 for i in range(3))
+            normal = vec3(sign if i == axis else 0.0 for i in range(3))
         return Contact(
             name=name,
             object_id=self._ids[name],
-            impact_point=closest,  # type: ignore[arg-type]
-            normal=normal,  # type: ignore[arg-type]
+            impact_point=closest,
+            normal=normal,
             penetration_depth=max(0.0, radius - dist),
         )
 

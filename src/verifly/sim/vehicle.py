@@ -93,8 +93,9 @@ class Vehicle:
 
     def reset(self) -> None:
         """Back to the start, landed, no API control (AirSim's reset)."""
-        if getattr(self, "command", None) is not None:
-            self.command.finish(False)  # type: ignore[union-attr]
+        command: Command | None = getattr(self, "command", None)  # None on the first reset
+        if command is not None:
+            command.finish(False)
         self.pos: Vec3 = self.start
         self.vel: Vec3 = (0.0, 0.0, 0.0)
         self.accel: Vec3 = (0.0, 0.0, 0.0)
