@@ -29,6 +29,7 @@ from collections.abc import Callable, Mapping, Sequence
 import numpy as np
 
 from verifly.moves import MOVE_DELTAS, step
+from verifly.triples import index3
 from verifly.world import Index3, World
 
 MAX_LISTED = 10  # problems listed before "and N more"
@@ -60,16 +61,17 @@ def verify_path(
     pts: list[Index3] = []
     for i, p in enumerate(path):
         try:
-            q = tuple(int(c) for c in p)
+            values = tuple(int(c) for c in p)
         except (TypeError, ValueError):
             problems.append(f"point {i} is not a grid point: {p!r}")
             continue
-        if len(q) != 3 or not _inside(q, shape):
-            problems.append(f"point {i} {q} is outside the grid {tuple(shape)}")
+        if len(values) != 3 or not _inside(values, shape):
+            problems.append(f"point {i} {values} is outside the grid {tuple(shape)}")
             continue
+        q = index3(values)
         if blocked[q]:
             problems.append(f"point {i} {q} is inside an obstacle")
-        pts.append(q)  # type: ignore[arg-type]
+        pts.append(q)
     if start is not None and pts and pts[0] != tuple(start):
         problems.append(f"the plan starts at {pts[0]}, not at {tuple(start)}")
     if goal is not None and pts and pts[-1] != tuple(goal):
@@ -154,17 +156,17 @@ def policy_bounds(
     probs: list[float] = []
     goal_b: dict[int, float] = {}
     crash_b: dict[int, float] = {}
-    sid(tuple(start))  # type: ignore[arg-type]
+    sid(index3(start))
     k = 0
     while k < len(order):
         p = order[k]
         k += 1
         if p == tuple(goal):
             continue
-        q = policy.get(p)
-        if q is None:
+        move_to = policy.get(p)
+        if move_to is None:
             continue  # stuck: neither goal nor crash
-        q = tuple(int(c) for c in q)  # type: ignore[assignment]
+        q = index3(move_to)  # a caller's policy may hold lists or numpy ints
         if q == p:
             continue  # a hover forever never reaches the goal
         if sum(abs(a - b) for a, b in zip(p, q, strict=True)) != 1:

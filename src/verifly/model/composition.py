@@ -31,6 +31,7 @@ from verifly.scenario import (
     Scenario,
     WindModelSettings,
 )
+from verifly.triples import index3
 from verifly.world import Index3, World
 
 DETERMINISTIC_OBJECTIVE = "min_time_steps"
@@ -192,7 +193,7 @@ def build_composed_model(
     A re-plan gives where it stands: `battery_level`, `start_step` (the known drones'
     clock) and `progress` (each probabilistic drone's route index, default 0).
     """
-    s: Index3 = tuple(int(c) for c in (world.start_index if start is None else start))  # type: ignore[assignment]
+    s = index3(world.start_index if start is None else start)
     if not world.grid.contains(s):
         raise ValueError(f"start {s} is outside the grid {world.shape}")
     level = _level(composition, battery_level)
@@ -204,8 +205,8 @@ def build_composed_model(
     w = composition.wind
     wind = None
     if w is not None:
-        direction = tuple(int(c) for c in w.direction) if w.direction is not None else None
-        wind = Wind(w.success, w.drift, direction)  # type: ignore[arg-type]
+        direction = index3(w.direction) if w.direction is not None else None
+        wind = Wind(w.success, w.drift, direction)
     battery = (
         (composition.battery.capacity, level) if composition.battery and level is not None else None
     )

@@ -61,6 +61,7 @@ from verifly.model.probabilities import distribution, exact, prob_text
 from verifly.model.program import Command, Fragment, Module, Part, RewardItem, Variable, assemble
 from verifly.model.regions import IndexBox, box_condition
 from verifly.moves import ACTION_DELTAS, MOVES, WAIT, Move, move_of, step
+from verifly.triples import index3
 from verifly.world import Index3, World
 
 GOAL_PROPERTY = 'Pmax=? [ F "goal" ]'
@@ -201,7 +202,7 @@ def drone_chain(
     out: list[list[Outcome]] = []
     for k, here in enumerate(route):
         if k == n - 1:
-            out.append([Outcome(Fraction(1), k, tuple(here))])  # type: ignore[arg-type]
+            out.append([Outcome(Fraction(1), k, _point(here))])
             continue
         raw: list[tuple[Fraction, int, Sequence[int]]] = [
             (advance, k + 1, route[k + 1]),
@@ -224,9 +225,8 @@ def drone_chain(
 
 def _hit(target_shift: Sequence[int], at: Index3, sd: int, shape: Index3) -> str:
     """Condition on x, y, z that our point after a step of `target_shift` is within `sd` of `at`."""
-    lo = tuple(a - sd for a in at)
-    hi = tuple(a + sd for a in at)
-    return box_condition(LEAN_NAMES, IndexBox(lo, hi), _full_domains(shape), target_shift)  # type: ignore[arg-type]
+    box = IndexBox(index3(a - sd for a in at), index3(a + sd for a in at))
+    return box_condition(LEAN_NAMES, box, _full_domains(shape), target_shift)
 
 
 OUR_ACTIONS: tuple[tuple[str, Index3], ...] = tuple(ACTION_DELTAS.items())
@@ -402,17 +402,17 @@ def build_prob_drone_model(
         raise ValueError(f"unknown encoding {encoding!r} (choose from {', '.join(PROB_ENCODINGS)})")
     start = _point(start if start is not None else world.start_index)
     goal = world.goal_index
-    route = tuple(_point(p) for p in route)
+    points = tuple(_point(p) for p in route)
     free = (~world.blocked).tolist()
-    chain = drone_chain(route, free, world.shape, p_advance, p_hover, p_drift)
+    chain = drone_chain(points, free, world.shape, p_advance, p_hover, p_drift)
     actions = tuple(a for a, _ in OUR_ACTIONS)
-    crashed = max(abs(a - b) for a, b in zip(start, route[0], strict=True)) <= safety_distance
+    crashed = max(abs(a - b) for a, b in zip(start, points[0], strict=True)) <= safety_distance
     parts: list[Part] = [
         GridMovement(world.shape, start),
         BlockedTargets(tuple(blocked_boxes(world)), world.shape),
         WaitAndHalt(),
         OtherDroneChain(
-            route,  # type: ignore[arg-type]
+            points,
             tuple(tuple(o) for o in chain),
             world.shape,
             safety_distance,

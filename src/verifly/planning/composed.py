@@ -25,7 +25,7 @@ import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, SupportsFloat, SupportsIndex
 
 from verifly.engines.base import Engine, PrismModel
 from verifly.errors import EngineUnavailable, UnreachableGoal
@@ -36,6 +36,7 @@ from verifly.planning.common import ned_path
 from verifly.planning.features import Mission
 from verifly.planning.result import MAX_PROBABILITY, PolicyPlan
 from verifly.scenario import Scenario
+from verifly.triples import index3
 from verifly.world import Index3, World
 
 PolicyRow = tuple[Mapping[str, int], str]  # (state valuation, action to take there)
@@ -186,7 +187,7 @@ def plan_composed(
     """
     t0 = time.perf_counter()
     c = mission if isinstance(mission, Composition) else Composition.from_scenario(mission)
-    s: Index3 = tuple(int(v) for v in (world.start_index if start is None else start))  # type: ignore[assignment]
+    s = index3(world.start_index if start is None else start)
     level = battery_level
     if c.battery is not None and level is None:
         level = c.battery.capacity
@@ -390,4 +391,9 @@ def plan_policy(
 
 
 def _float(v: object) -> float | None:
-    return None if v is None else float(v)  # type: ignore[arg-type]
+    """A number the engine put in `extra` (None if it did not), as a float."""
+    if v is None:
+        return None
+    if not isinstance(v, str | SupportsFloat | SupportsIndex):  # what float() takes
+        raise TypeError(f"expected a number, got {v!r}")
+    return float(v)
