@@ -14,6 +14,7 @@ from pathlib import Path
 
 from verifly.errors import ObjectFileError
 from verifly.textfile import OBJECT_FILE_LIMIT, UnreadableFile, read_text
+from verifly.triples import vec3
 from verifly.world import Box
 
 FIELDS = ("x_min", "y_min", "z_min", "x_max", "y_max", "z_max")
@@ -37,13 +38,13 @@ def parse_object_line(text: str, path: str, line_no: int) -> Box:
         if not math.isfinite(value):
             raise ObjectFileError(path, line_no, f"{name} must be finite, got {part!r}")
         values.append(value)
-    lo, hi = tuple(values[:3]), tuple(values[3:])
+    lo, hi = vec3(values[:3]), vec3(values[3:])
     for axis, a, b in zip("xyz", lo, hi, strict=True):
         if not a < b:
             raise ObjectFileError(
                 path, line_no, f"{axis}_min ({a:g}) must be less than {axis}_max ({b:g})"
             )
-    return Box(lo, hi)  # type: ignore[arg-type]
+    return Box(lo, hi)
 
 
 def read_object_file(path: str | Path) -> list[Box]:

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from verifly.moves import MOVE_DELTAS
+from verifly.triples import index3
 from verifly.world import Index3
 
 UNREACHED = -1
@@ -167,4 +168,4 @@ def wavefront_path(
     to_goal = bfs(space, g, stop=s)
     if to_goal[s] == UNREACHED:
         return None
-    return [tuple(int(c) for c in p) for p in space.indices(np.array(descend(space, to_goal, s)))]  # type: ignore[misc]
+    return [index3(p) for p in space.indices(np.array(descend(space, to_goal, s)))]

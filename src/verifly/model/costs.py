@@ -24,6 +24,7 @@ from verifly.model.parts import LEAN_NAMES
 from verifly.model.program import Command, Fragment, Module, Variable
 from verifly.model.regions import IndexBox, box_condition
 from verifly.moves import MOVES
+from verifly.triples import index3
 from verifly.world import Box, Grid, Index3
 
 WAIT_VAR = "w"
@@ -42,7 +43,7 @@ def area_points(grid: Grid, box: Box) -> IndexBox | None:
     ]
     if any(a > b for a, b in zip(lo, hi, strict=True)):
         return None
-    return IndexBox(tuple(lo), tuple(hi))  # type: ignore[arg-type]
+    return IndexBox(index3(lo), index3(hi))
 
 
 @dataclass(frozen=True)

@@ -38,6 +38,7 @@ from verifly.model.parts import (
 from verifly.model.program import Part, Program, assemble
 from verifly.model.regions import IndexBox, coalesce
 from verifly.moves import MOVE_ACTIONS, move_between
+from verifly.triples import index3
 from verifly.world import Index3, World
 
 Encoding = Literal["lean", "seed"]
@@ -79,7 +80,7 @@ def _header(world: World, kind: str, encoding: str, start: Index3, goal: Index3)
 
 
 def _check_point(world: World, point: Index3, what: str) -> Index3:
-    point = tuple(int(c) for c in point)  # type: ignore[assignment]
+    point = index3(point)  # a caller may pass a list or numpy ints
     if not world.grid.contains(point):
         raise ValueError(f"{what} {point} is outside the grid {world.shape}")
     return point

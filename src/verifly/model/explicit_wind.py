@@ -27,6 +27,7 @@ from verifly.model import csr
 from verifly.model.explicit_sparse import SparseMdp
 from verifly.moves import MOVE_DELTAS
 from verifly.moves import WAIT_CODE as STAY
+from verifly.triples import index3
 from verifly.wavefront import FreeSpace
 from verifly.world import Index3
 
@@ -37,7 +38,7 @@ def drift_codes(k: int, shape: Index3, drift: str, direction: Index3 | None) -> 
     """Move codes a failed move `k` drifts along (see the module doc)."""
     if drift == "downwind":
         assert direction is not None
-        return [MOVE_DELTAS.index(tuple(int(c) for c in direction))]  # type: ignore[arg-type]
+        return [MOVE_DELTAS.index(index3(direction))]
     return [j for j in range(6) if j // 2 != k // 2 and shape[j // 2] > 1]
 
 

@@ -13,6 +13,7 @@ from __future__ import annotations
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
+from verifly.triples import index3
 from verifly.world import Index3
 
 
@@ -43,7 +44,7 @@ class IndexBox:
         hi = list(self.hi)
         lo[k] = min(self.lo[k], other.lo[k])
         hi[k] = max(self.hi[k], other.hi[k])
-        return IndexBox(tuple(lo), tuple(hi))  # type: ignore[arg-type]
+        return IndexBox(index3(lo), index3(hi))
 
     def points(self) -> Iterable[Index3]:
         for x in range(self.lo[0], self.hi[0] + 1):
