@@ -18,7 +18,9 @@ import json
 import math
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
+from types import TracebackType
 from typing import Any, TextIO
 
 from verifly.cli import options
@@ -26,6 +28,7 @@ from verifly.cli.signals import StopSignals
 from verifly.controller import MissionOptions, MissionResult, client_factory, run_mission
 from verifly.controller.discovery import SOURCES
 from verifly.controller.state import Event, MissionState
+from verifly.engines.base import Engine
 from verifly.engines.resolve import mission_needs, resolve_engine
 from verifly.errors import ExitCode, InputError
 from verifly.planning import Mission
@@ -188,6 +191,9 @@ def describe(e: Event) -> str | None:
     return None
 
 
+Progress = Callable[[Event, MissionState], None]  # what `fly` calls with every event
+
+
 class PlainProgress:
     """One line per event (and every fifth step) for logs and pipes."""
 
@@ -209,14 +215,14 @@ class PlainProgress:
 class LiveProgress:
     """A rich live panel: step, replans, distance to goal, and the latest events."""
 
-    def __init__(self, scenario: Scenario) -> None:
+    def __init__(self, scenario_name: str) -> None:
         from rich.console import Console
         from rich.live import Live
 
         self.console = Console(stderr=True)
         self.live = Live(console=self.console, refresh_per_second=10, transient=False)
         self.lines: list[str] = []
-        self.scenario = scenario
+        self.scenario_name = scenario_name
         self.status = "starting"
         self.step = "-"
 
@@ -224,8 +230,13 @@ class LiveProgress:
         self.live.__enter__()
         return self
 
-    def __exit__(self, *exc: object) -> None:
-        self.live.__exit__(*exc)  # type: ignore[arg-type]
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.live.__exit__(exc_type, exc, tb)
 
     def __call__(self, e: Event, state: MissionState) -> None:
         from rich.panel import Panel
@@ -257,13 +268,13 @@ class LiveProgress:
         table.add_row("", "")
         for line in self.lines:
             table.add_row("", line)
-        self.live.update(Panel(table, title=f"verifly fly {self.scenario.name}"))
+        self.live.update(Panel(table, title=f"verifly fly {self.scenario_name}"))
 
 
 # -- the command ------------------------------------------------------------------------
 
 
-def fly(args: argparse.Namespace, progress: Any = None) -> MissionResult:
+def fly(args: argparse.Namespace, progress: Progress | None = None) -> MissionResult:
     """Run the mission `args` describe; returns its result (the report is written).
 
     Every input is checked before anything starts: the scenario, `--write-objects`
@@ -313,7 +324,11 @@ def _startup_summary(folder: Path, scenario: Scenario) -> None:
 
 
 def _fly(
-    args: argparse.Namespace, scenario: Scenario, engine: Any, folder: Path, progress: Any
+    args: argparse.Namespace,
+    scenario: Scenario,
+    engine: Engine,
+    folder: Path,
+    progress: Progress | None,
 ) -> MissionResult:
     common: dict[str, Any] = dict(
         discovery=args.discovery,
@@ -371,7 +386,7 @@ def run(args: argparse.Namespace) -> int:
     with contextlib.ExitStack() as stack:
         if interactive:
             scenario_name = Path(args.scenario).stem
-            shown: Any = stack.enter_context(LiveProgress(_Named(scenario_name)))  # type: ignore[arg-type]
+            shown: Progress | None = stack.enter_context(LiveProgress(scenario_name))
         else:
             shown = None if args.json else PlainProgress(sys.stderr)
 
@@ -413,8 +428,3 @@ def run(args: argparse.Namespace) -> int:
     if result.exit_code != 0:
         print(f"verifly fly: error: {result.message or result.outcome}", file=sys.stderr)
     return result.exit_code
-
-
-class _Named:
-    def __init__(self, name: str) -> None:
-        self.name = name

@@ -30,6 +30,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal, TypeVar
 
 from verifly.errors import EngineUnavailable
+from verifly.triples import Index3, index3
 
 if TYPE_CHECKING:
     from verifly.engines.storm_explicit import ExplicitStormEngine
@@ -136,6 +137,15 @@ class PrismModel:
     variables: tuple[str, ...] = ()
     meta: Mapping[str, object] = field(default_factory=dict)
 
+    def meta_point(self, key: str) -> Index3 | None:
+        """`meta[key]` as a grid point, None when absent (builders put tuples or lists there)."""
+        value = self.meta.get(key)
+        if value is None:
+            return None
+        if not isinstance(value, tuple | list) or len(value) != 3:
+            raise ValueError(f"model {self.name}: meta {key!r} is not a grid point: {value!r}")
+        return index3(value)
+
     @property
     def properties_text(self) -> str:
         return "".join(p + "\n" for p in (self.objective, *self.extra_properties))
@@ -173,7 +183,11 @@ class Engine(ABC):
     """A model checker verifly can drive."""
 
     name: str = "engine"
-    capabilities: Capabilities = Capabilities()
+
+    @property
+    def capabilities(self) -> Capabilities:
+        """What the engine solves; an engine overrides it (a class attribute or a property)."""
+        return Capabilities()
 
     @abstractmethod
     def solve(self, model: PrismModel, *, workdir: Path, timeout: float) -> EngineResult:

@@ -274,7 +274,7 @@ class StormEngine(Engine):
         self.precision = precision
 
     @property
-    def capabilities(self) -> Capabilities:  # type: ignore[override]
+    def capabilities(self) -> Capabilities:
         return storm_capabilities(isolate=self.isolate)
 
     def solve_policy(self, model: PrismModel, *, workdir: Path, timeout: float) -> dict[str, Any]:

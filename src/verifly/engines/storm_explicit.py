@@ -182,7 +182,7 @@ class ExplicitStormEngine(Engine):
         self.pmax_precision = float(pmax_precision)  # their promise, pmax - probability
 
     @property
-    def capabilities(self) -> Capabilities:  # type: ignore[override]
+    def capabilities(self) -> Capabilities:
         return storm_capabilities(isolate=False)
 
     def solve_explicit(
@@ -223,8 +223,7 @@ class ExplicitStormEngine(Engine):
         """
         world = model.meta.get("world") if model.meta else None
         if isinstance(world, World):
-            start = model.meta.get("start")
-            return self.solve_world(world, start, timeout=timeout)  # type: ignore[arg-type]
+            return self.solve_world(world, model.meta_point("start"), timeout=timeout)
         return StormEngine(isolate=False, precision=self.precision).solve(
             model, workdir=workdir, timeout=timeout
         )

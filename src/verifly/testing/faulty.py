@@ -102,7 +102,7 @@ class FaultyEngine(Engine):
         return not self.fail_kinds or any(model.name.startswith(k) for k in self.fail_kinds)
 
     @property
-    def capabilities(self) -> Capabilities:  # type: ignore[override]
+    def capabilities(self) -> Capabilities:
         return self.inner.capabilities
 
     def _inject(self, model: PrismModel, route: str, timeout: float) -> bool:
@@ -181,19 +181,19 @@ class FaultyEngine(Engine):
 
 def from_spec(inner: Engine, spec: str) -> FaultyEngine:
     """`"fail_after=3,recover_after=6,slow=0.5,fail_rate=0.1,seed=2,kinds=new_path"`."""
-    kw: dict[str, object] = {}
-    ints = {"fail_after", "recover_after", "seed"}
-    floats = {"fail_rate", "slow", "no_scheduler_rate"}
+    ints: dict[str, int | None] = {"fail_after": None, "recover_after": None, "seed": 0}
+    floats = {"fail_rate": 0.0, "slow": 0.0, "no_scheduler_rate": 0.0}
+    kinds: tuple[str, ...] = ()
     for part in filter(None, (p.strip() for p in spec.split(","))):
         key, sep, value = part.partition("=")
         key = key.strip()
         try:
             if key in ints and sep:
-                kw[key] = int(value)
+                ints[key] = int(value)
             elif key in floats and sep:
-                kw[key] = float(value)
+                floats[key] = float(value)
             elif key == "kinds" and sep:
-                kw["fail_kinds"] = tuple(v for v in value.split("+") if v)
+                kinds = tuple(v for v in value.split("+") if v)
             else:
                 raise ValueError(f"unknown item {part!r}")
         except ValueError as exc:
@@ -202,6 +202,15 @@ def from_spec(inner: Engine, spec: str) -> FaultyEngine:
                 " slow, no_scheduler_rate, seed, kinds)"
             ) from None
     try:
-        return FaultyEngine(inner, **kw)  # type: ignore[arg-type]
+        return FaultyEngine(
+            inner,
+            fail_after=ints["fail_after"],
+            recover_after=ints["recover_after"],
+            fail_rate=floats["fail_rate"],
+            slow=floats["slow"],
+            no_scheduler_rate=floats["no_scheduler_rate"],
+            fail_kinds=kinds,
+            seed=ints["seed"] or 0,
+        )
     except ValueError as exc:
         raise InputError(f"--fault-engine {spec!r}: {exc}") from None
