@@ -2,7 +2,7 @@
 
 `tuple(f(c) for c in xs)` is typed `tuple[float, ...]`, not a triple; building triples with
 `vec3` / `index3` unpacks exactly three components (a `ValueError` otherwise), so the
-length is checked where the tuple is made instead of being asserted with `# type: ignore`.
+length is checked where the tuple is made instead of being waved through by an ignore comment.
 """
 
 from __future__ import annotations

@@ -23,7 +23,6 @@ import os
 import re
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
 
 from msgpackrpc.server import AsyncResult
 
@@ -82,14 +81,18 @@ API_METHODS: tuple[str, ...] = (
 
 NO_TIMEOUT = 3e38
 
+# A value as msgpack decoded it off the wire: untrusted, so typed `object`; every method
+# checks its arguments (`_num`, `_vec`, `_name`, ...) before it uses them.
+Wire = object
 
-def _num(value: Any, what: str) -> float:
+
+def _num(value: Wire, what: str) -> float:
     if isinstance(value, bool) or not isinstance(value, int | float):
         raise SimulatorError(f"{what} must be a number, got {value!r}")
     return float(value)
 
 
-def _vec(value: Any, what: str) -> Vec3:
+def _vec(value: Wire, what: str) -> Vec3:
     """A Vector3r from the wire ({"x_val", "y_val", "z_val"}) as a finite tuple."""
     if isinstance(value, dict):
         try:
@@ -106,7 +109,7 @@ def _vec(value: Any, what: str) -> Vec3:
     return out
 
 
-def _follow(method: str, drivetrain: Any, lookahead: Any, adaptive_lookahead: Any) -> None:
+def _follow(method: str, drivetrain: Wire, lookahead: Wire, adaptive_lookahead: Wire) -> None:
     """AirSim's path-following arguments, checked as AirSim's types take them.
 
     `drivetrain` is DrivetrainType (0 MaxDegreeOfFreedom, 1 ForwardOnly: the vehicle
@@ -126,7 +129,7 @@ def _follow(method: str, drivetrain: Any, lookahead: Any, adaptive_lookahead: An
         raise SimulatorError(f"{method}: adaptive_lookahead must be finite")
 
 
-def _name(value: Any, what: str = "vehicle_name") -> str:
+def _name(value: Wire, what: str = "vehicle_name") -> str:
     if not isinstance(value, str):
         raise SimulatorError(f"{what} must be a string, got {value!r}")
     return value
@@ -144,7 +147,7 @@ _NAN_POSE = {
 }
 
 
-def _pose(p: Vec3) -> dict[str, Any]:
+def _pose(p: Vec3) -> dict[str, object]:
     return {"position": _v(p), "orientation": dict(_IDENTITY)}
 
 
@@ -175,67 +178,67 @@ class AirSimApi:
 
     # -- connection ---------------------------------------------------------------------
 
-    def ping(self, *_: Any) -> bool:
+    def ping(self, *_: Wire) -> bool:
         return True
 
-    def getServerVersion(self, *_: Any) -> int:
+    def getServerVersion(self, *_: Wire) -> int:
         return SERVER_VERSION
 
-    def getMinRequiredClientVersion(self, *_: Any) -> int:
+    def getMinRequiredClientVersion(self, *_: Wire) -> int:
         return MIN_CLIENT_VERSION
 
-    def reset(self, *_: Any) -> None:
+    def reset(self, *_: Wire) -> None:
         self._world.reset()
 
-    def getSettingsString(self, *_: Any) -> str:
+    def getSettingsString(self, *_: Wire) -> str:
         return '{"SettingsVersion": 1.2, "SimMode": "Multirotor"}'
 
-    def listVehicles(self, *_: Any) -> list[str]:
+    def listVehicles(self, *_: Wire) -> list[str]:
         return list(self._world.vehicles)
 
     # -- control ------------------------------------------------------------------------
 
-    def enableApiControl(self, is_enabled: Any, vehicle_name: Any = "", *_: Any) -> None:
+    def enableApiControl(self, is_enabled: Wire, vehicle_name: Wire = "", *_: Wire) -> None:
         self._world.set_api_control(_name(vehicle_name), bool(is_enabled))
 
-    def isApiControlEnabled(self, vehicle_name: Any = "", *_: Any) -> bool:
+    def isApiControlEnabled(self, vehicle_name: Wire = "", *_: Wire) -> bool:
         return self._world.vehicle(_name(vehicle_name)).api_enabled
 
-    def armDisarm(self, arm: Any, vehicle_name: Any = "", *_: Any) -> bool:
+    def armDisarm(self, arm: Wire, vehicle_name: Wire = "", *_: Wire) -> bool:
         self._world.vehicle(_name(vehicle_name)).armed = bool(arm)
         return True
 
-    def takeoff(self, timeout_sec: Any = 20, vehicle_name: Any = "", *_: Any) -> AsyncResult:
+    def takeoff(self, timeout_sec: Wire = 20, vehicle_name: Wire = "", *_: Wire) -> AsyncResult:
         result, done = self._later("takeoff")
         self._world.takeoff(_name(vehicle_name), _num(timeout_sec, "timeout_sec"), done)
         return result
 
-    def land(self, timeout_sec: Any = 60, vehicle_name: Any = "", *_: Any) -> AsyncResult:
+    def land(self, timeout_sec: Wire = 60, vehicle_name: Wire = "", *_: Wire) -> AsyncResult:
         result, done = self._later("land")
         self._world.land(_name(vehicle_name), _num(timeout_sec, "timeout_sec"), done)
         return result
 
-    def hover(self, vehicle_name: Any = "", *_: Any) -> AsyncResult:
+    def hover(self, vehicle_name: Wire = "", *_: Wire) -> AsyncResult:
         result, done = self._later("hover")
         self._world.hover(_name(vehicle_name), done)
         return result
 
-    def cancelLastTask(self, vehicle_name: Any = "", *_: Any) -> None:
+    def cancelLastTask(self, vehicle_name: Wire = "", *_: Wire) -> None:
         self._world.hover(_name(vehicle_name))
 
     def moveToPosition(
         self,
-        x: Any,
-        y: Any,
-        z: Any,
-        velocity: Any,
-        timeout_sec: Any = NO_TIMEOUT,
-        drivetrain: Any = 0,
-        yaw_mode: Any = None,
-        lookahead: Any = -1,
-        adaptive_lookahead: Any = 1,
-        vehicle_name: Any = "",
-        *_: Any,
+        x: Wire,
+        y: Wire,
+        z: Wire,
+        velocity: Wire,
+        timeout_sec: Wire = NO_TIMEOUT,
+        drivetrain: Wire = 0,
+        yaw_mode: Wire = None,
+        lookahead: Wire = -1,
+        adaptive_lookahead: Wire = 1,
+        vehicle_name: Wire = "",
+        *_: Wire,
     ) -> AsyncResult:
         target = _vec((x, y, z), "moveToPosition target")
         _follow("moveToPosition", drivetrain, lookahead, adaptive_lookahead)
@@ -252,14 +255,14 @@ class AirSimApi:
 
     def moveToZ(
         self,
-        z: Any,
-        velocity: Any,
-        timeout_sec: Any = NO_TIMEOUT,
-        yaw_mode: Any = None,
-        lookahead: Any = -1,
-        adaptive_lookahead: Any = 1,
-        vehicle_name: Any = "",
-        *_: Any,
+        z: Wire,
+        velocity: Wire,
+        timeout_sec: Wire = NO_TIMEOUT,
+        yaw_mode: Wire = None,
+        lookahead: Wire = -1,
+        adaptive_lookahead: Wire = 1,
+        vehicle_name: Wire = "",
+        *_: Wire,
     ) -> AsyncResult:
         v = self._world.vehicle(_name(vehicle_name))
         x, y, _z = v.local(v.pos)
@@ -267,15 +270,15 @@ class AirSimApi:
 
     def moveOnPath(
         self,
-        path: Any,
-        velocity: Any,
-        timeout_sec: Any = NO_TIMEOUT,
-        drivetrain: Any = 0,
-        yaw_mode: Any = None,
-        lookahead: Any = -1,
-        adaptive_lookahead: Any = 1,
-        vehicle_name: Any = "",
-        *_: Any,
+        path: Wire,
+        velocity: Wire,
+        timeout_sec: Wire = NO_TIMEOUT,
+        drivetrain: Wire = 0,
+        yaw_mode: Wire = None,
+        lookahead: Wire = -1,
+        adaptive_lookahead: Wire = 1,
+        vehicle_name: Wire = "",
+        *_: Wire,
     ) -> AsyncResult:
         if not isinstance(path, list | tuple):
             raise SimulatorError(f"moveOnPath: path must be a list of Vector3r, got {path!r}")
@@ -294,14 +297,14 @@ class AirSimApi:
 
     def moveByVelocity(
         self,
-        vx: Any,
-        vy: Any,
-        vz: Any,
-        duration: Any,
-        drivetrain: Any = 0,
-        yaw_mode: Any = None,
-        vehicle_name: Any = "",
-        *_: Any,
+        vx: Wire,
+        vy: Wire,
+        vz: Wire,
+        duration: Wire,
+        drivetrain: Wire = 0,
+        yaw_mode: Wire = None,
+        vehicle_name: Wire = "",
+        *_: Wire,
     ) -> AsyncResult:
         vel = _vec((vx, vy, vz), "moveByVelocity velocity")
         result, done = self._later("moveByVelocity")
@@ -310,14 +313,14 @@ class AirSimApi:
 
     def moveByVelocityZ(
         self,
-        vx: Any,
-        vy: Any,
-        z: Any,
-        duration: Any,
-        drivetrain: Any = 0,
-        yaw_mode: Any = None,
-        vehicle_name: Any = "",
-        *_: Any,
+        vx: Wire,
+        vy: Wire,
+        z: Wire,
+        duration: Wire,
+        drivetrain: Wire = 0,
+        yaw_mode: Wire = None,
+        vehicle_name: Wire = "",
+        *_: Wire,
     ) -> AsyncResult:
         # Approximation: hold z with a proportional vertical speed (1/s gain).
         v = self._world.vehicle(_name(vehicle_name))
@@ -326,7 +329,7 @@ class AirSimApi:
 
     # -- state --------------------------------------------------------------------------
 
-    def _kinematics(self, v: Vehicle) -> dict[str, Any]:
+    def _kinematics(self, v: Vehicle) -> dict[str, object]:
         return {
             "position": _v(v.local(v.pos)),
             "orientation": dict(_IDENTITY),
@@ -336,7 +339,7 @@ class AirSimApi:
             "angular_acceleration": _v((0.0, 0.0, 0.0)),
         }
 
-    def _collision(self, v: Vehicle) -> dict[str, Any]:
+    def _collision(self, v: Vehicle) -> dict[str, object]:
         c = v.collision
         if c is None:
             return {
@@ -366,7 +369,7 @@ class AirSimApi:
         lon = lon0 + math.degrees(local[1] / (EARTH_RADIUS * math.cos(math.radians(lat0))))
         return {"latitude": lat, "longitude": lon, "altitude": alt0 - local[2]}
 
-    def getMultirotorState(self, vehicle_name: Any = "", *_: Any) -> dict[str, Any]:
+    def getMultirotorState(self, vehicle_name: Wire = "", *_: Wire) -> dict[str, object]:
         v = self._world.vehicle(_name(vehicle_name))
         return {
             "collision": self._collision(v),
@@ -380,47 +383,49 @@ class AirSimApi:
             "can_arm": True,
         }
 
-    def simGetGroundTruthKinematics(self, vehicle_name: Any = "", *_: Any) -> dict[str, Any]:
+    def simGetGroundTruthKinematics(self, vehicle_name: Wire = "", *_: Wire) -> dict[str, object]:
         return self._kinematics(self._world.vehicle(_name(vehicle_name)))
 
-    def getHomeGeoPoint(self, vehicle_name: Any = "", *_: Any) -> dict[str, float]:
+    def getHomeGeoPoint(self, vehicle_name: Wire = "", *_: Wire) -> dict[str, float]:
         self._world.vehicle(_name(vehicle_name))
         return self._geo((0.0, 0.0, 0.0))
 
-    def simGetVehiclePose(self, vehicle_name: Any = "", *_: Any) -> dict[str, Any]:
+    def simGetVehiclePose(self, vehicle_name: Wire = "", *_: Wire) -> dict[str, object]:
         v = self._world.vehicle(_name(vehicle_name))
         return _pose(v.local(v.pos))
 
-    def simGetCollisionInfo(self, vehicle_name: Any = "", *_: Any) -> dict[str, Any]:
+    def simGetCollisionInfo(self, vehicle_name: Wire = "", *_: Wire) -> dict[str, object]:
         return self._collision(self._world.vehicle(_name(vehicle_name)))
 
     # -- scene --------------------------------------------------------------------------
 
-    def simListSceneObjects(self, name_regex: Any = ".*", *_: Any) -> list[str]:
+    def simListSceneObjects(self, name_regex: Wire = ".*", *_: Wire) -> list[str]:
         try:
             pattern = re.compile(_name(name_regex, "name_regex"))
         except re.error as exc:
             raise SimulatorError(f"simListSceneObjects: bad regex {name_regex!r}: {exc}") from None
         return [n for n in self._world.objects.names() if pattern.fullmatch(n)]
 
-    def simGetObjectPose(self, object_name: Any, ned: Any = True, *_: Any) -> dict[str, Any]:
+    def simGetObjectPose(self, object_name: Wire, ned: Wire = True, *_: Wire) -> dict[str, object]:
         box = self._world.objects.get(_name(object_name, "object_name"))
         if box is None:
             return {k: dict(v) for k, v in _NAN_POSE.items()}
         c = box.center
         return _pose(c if ned else (c[0], c[1], -c[2]))
 
-    def simGetObjectScale(self, object_name: Any, *_: Any) -> dict[str, float]:
+    def simGetObjectScale(self, object_name: Wire, *_: Wire) -> dict[str, float]:
         box = self._world.objects.get(_name(object_name, "object_name"))
         return _v(box.size if box is not None else (_NAN, _NAN, _NAN))
 
-    def simSetObjectPose(self, object_name: Any, pose: Any, teleport: Any = True, *_: Any) -> bool:
+    def simSetObjectPose(
+        self, object_name: Wire, pose: Wire, teleport: Wire = True, *_: Wire
+    ) -> bool:
         if not isinstance(pose, dict):
             raise SimulatorError(f"simSetObjectPose: pose must be a Pose, got {pose!r}")
         center = _vec(pose.get("position"), "simSetObjectPose pose.position")
         return self._world.move_object(_name(object_name, "object_name"), center)
 
-    def simSetObjectScale(self, object_name: Any, scale_vector: Any, *_: Any) -> bool:
+    def simSetObjectScale(self, object_name: Wire, scale_vector: Wire, *_: Wire) -> bool:
         size = _vec(scale_vector, "simSetObjectScale scale")
         if min(size) < 0:
             raise SimulatorError("simSetObjectScale: scale must not be negative")
@@ -428,13 +433,13 @@ class AirSimApi:
 
     def simSpawnObject(
         self,
-        object_name: Any,
-        asset_name: Any,
-        pose: Any,
-        scale: Any,
-        physics_enabled: Any = False,
-        is_blueprint: Any = False,
-        *_: Any,
+        object_name: Wire,
+        asset_name: Wire,
+        pose: Wire,
+        scale: Wire,
+        physics_enabled: Wire = False,
+        is_blueprint: Wire = False,
+        *_: Wire,
     ) -> str:
         name = _name(object_name, "object_name")
         if not name:
@@ -448,11 +453,11 @@ class AirSimApi:
             raise SimulatorError("simSpawnObject: scale must not be negative")
         return self._world.spawn(name, SceneBox(name, center, size))
 
-    def simDestroyObject(self, object_name: Any, *_: Any) -> bool:
+    def simDestroyObject(self, object_name: Wire, *_: Wire) -> bool:
         return self._world.destroy(_name(object_name, "object_name"))
 
     def simCreateVoxelGrid(
-        self, position: Any, x: Any, y: Any, z: Any, res: Any, of: Any, *_: Any
+        self, position: Wire, x: Wire, y: Wire, z: Wire, res: Wire, of: Wire, *_: Wire
     ) -> bool:
         center = _vec(position, "simCreateVoxelGrid position")
         sizes = vec3(_num(v, "simCreateVoxelGrid size") for v in (x, y, z))
@@ -523,19 +528,19 @@ class AirSimApi:
 
     # -- time ---------------------------------------------------------------------------
 
-    def simPause(self, is_paused: Any, *_: Any) -> None:
+    def simPause(self, is_paused: Wire, *_: Wire) -> None:
         self._world.clock.pause(bool(is_paused))
 
-    def simIsPaused(self, *_: Any) -> bool:
+    def simIsPaused(self, *_: Wire) -> bool:
         return self._world.clock.paused
 
-    def simIsPause(self, *_: Any) -> bool:
+    def simIsPause(self, *_: Wire) -> bool:
         return self._world.clock.paused
 
-    def simContinueForTime(self, seconds: Any, *_: Any) -> None:
+    def simContinueForTime(self, seconds: Wire, *_: Wire) -> None:
         self._world.clock.continue_for(max(0.0, _num(seconds, "seconds")))
 
-    def simContinueForFrames(self, frames: Any, *_: Any) -> None:
+    def simContinueForFrames(self, frames: Wire, *_: Wire) -> None:
         # No renderer here: a frame is one physics step.
         n = int(_num(frames, "frames"))
         self._world.clock.continue_for(max(0, n) * self._world.clock.step)
