@@ -268,7 +268,7 @@ def _battery_shortfall(
     c: Composition,
     where: dict[str, Any],
     level: int | None,
-    solver: Any,
+    solver: Engine,
     workdir: Path,
     timeout: float,
     t0: float,

@@ -34,7 +34,10 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from verifly.sim.engine import SimWorld
 
 Verdict = tuple[bool, float]  # (drop the reply, delay in wall seconds)
 
@@ -190,7 +193,7 @@ class Faults:
                 self.stats.delayed += 1
             return False, delay
 
-    def watchdog(self, world: Any) -> None:
+    def watchdog(self, world: SimWorld) -> None:
         """Hover, then land, vehicles whose link went quiet (called with world.lock held)."""
         hover_after, land_after = self.link_hover_after, self.link_land_after
         if (hover_after is None and land_after is None) or self._last_request is None:

@@ -29,15 +29,19 @@ import tempfile
 import time
 import traceback
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from verifly.sweep.spec import Task
+
+if TYPE_CHECKING:  # for the hints only: the code imports engines where it uses them
+    from verifly.engines.base import Engine
+    from verifly.scenario import Scenario
 
 log = logging.getLogger("verifly.sweep")
 
 
 @functools.lru_cache(maxsize=4)
-def _engine(name: str | None, prism_path: str | None) -> Any:
+def _engine(name: str | None, prism_path: str | None) -> Engine:
     """One engine per worker process and choice (Storm's libraries load once)."""
     from verifly.engines.resolve import make_engine, resolve_engine
 
@@ -64,7 +68,7 @@ def _worker_name() -> str:
         return "local"
 
 
-def seeded(task: Task) -> Any:
+def seeded(task: Task) -> Scenario:
     """The task's scenario with the seed in its simulator wind (physics gusts)."""
     sc = task.scenario
     if task.gusts == "physics" and sc.sim.wind is not None:
@@ -131,7 +135,7 @@ def run_task(task: Task) -> dict[str, Any]:
     return row
 
 
-def _plan(task: Task, sc: Any, engine: Any, folder: Path, row: dict[str, Any]) -> None:
+def _plan(task: Task, sc: Scenario, engine: Engine, folder: Path, row: dict[str, Any]) -> None:
     from verifly import planning
     from verifly.controller.world_build import world_for
 
@@ -159,7 +163,7 @@ def _plan(task: Task, sc: Any, engine: Any, folder: Path, row: dict[str, Any]) -
     )
 
 
-def _fly(task: Task, sc: Any, engine: Any, folder: Path, row: dict[str, Any]) -> None:
+def _fly(task: Task, sc: Scenario, engine: Engine, folder: Path, row: dict[str, Any]) -> None:
     from verifly.controller import MissionOptions, client_factory, run_mission
     from verifly.controller.discovery import mission_world
     from verifly.controller.timing import Gusts, gusty_factory
