@@ -104,8 +104,11 @@ from verifly.model.explicit import (
     reachable_mask,
     to_storm,
 )
+from verifly.triples import index3
 from verifly.wavefront import UNREACHED, FreeSpace, bfs, descend
-from verifly.world import Index3, World
+from verifly.world import Grid, Index3, World
+
+WorldKey = tuple[Grid, float, float]  # what a kept FreeSpace was built from
 
 Method = Literal["corridor", "full"]
 Lower = Literal["auto", "storm", "potential"]
@@ -121,14 +124,10 @@ class ExplicitResult(EngineResult):
     certificate: dict[str, Any] = field(default_factory=dict)
     space: FreeSpace | None = None
     ranges: dict[int, tuple[Index3, Index3]] = field(default_factory=dict)
-    world_key: tuple[Any, ...] = ()
+    world_key: WorldKey | None = None
 
 
-def _index(p: Any) -> Index3:
-    return (int(p[0]), int(p[1]), int(p[2]))
-
-
-def _world_key(world: World) -> tuple[Any, ...]:
+def _world_key(world: World) -> WorldKey:
     return (world.grid, world.box_safety_scaling, world.safety_margin)
 
 
@@ -246,8 +245,8 @@ class ExplicitStormEngine(Engine):
         if not ok:
             raise EngineUnavailable(why)
         ph = _Phases(timeout)
-        s = _index(world.start_index if start is None else start)
-        g = _index(world.goal_index if goal is None else goal)
+        s = index3(world.start_index if start is None else start)
+        g = index3(world.goal_index if goal is None else goal)
         for what, p in (("start", s), ("goal", g)):
             if not world.grid.contains(p):
                 raise ValueError(f"{what} {p} is outside the grid {world.shape}")
