@@ -23,7 +23,7 @@ from verifly.errors import ExitCode
 from verifly.scenario import load_scenario
 
 
-def add_parser(sub: Any) -> None:
+def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("check", help="validate a scenario file")
     options.add_scenario(p, "demo")
     p.add_argument(

@@ -15,6 +15,7 @@ import argparse
 import json
 import sys
 import time
+from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
@@ -88,7 +89,7 @@ def run_folder(out: Path | None) -> Path:
     return _fresh(out, name)
 
 
-def _point(p: Any) -> str:
+def _point(p: Iterable[object]) -> str:  # a point as the JSON holds it
     return "(" + ", ".join(f"{c:g}" if isinstance(c, float) else str(c) for c in p) + ")"
 
 

@@ -48,11 +48,10 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from fractions import Fraction
-from typing import Any
 
 from verifly.engines.base import PrismModel
 from verifly.model.battery import BATTERY_VAR, Battery
-from verifly.model.costs import NOOP, CostAreas
+from verifly.model.costs import NOOP, CostArea, CostAreas
 from verifly.model.encodings import PositionOf, blocked_boxes
 from verifly.model.known_drone import WAIT, KnownDrone, KnownDrones
 from verifly.model.parts import LEAN_NAMES, MOVE_ACTIONS, MOVES, Move
@@ -105,7 +104,7 @@ class ComposedDrone:
     shape: Index3
     start: Index3
     goal: Index3
-    boxes: tuple[Any, ...]
+    boxes: tuple[IndexBox, ...]
     wind: Wind | None
     wait_formulas: frozenset[str]  # the `wait_<move>` formulas that exist (cost areas)
     max_wait: int  # 0: no cost areas
@@ -301,7 +300,7 @@ def stochastic_program_parts(
     *,
     start: Index3,
     wind: Wind | None,
-    areas: Sequence[Any],
+    areas: Sequence[CostArea],
     known: Sequence[KnownDrone],
     prob: Sequence[ProbDrone],
     battery: tuple[int, int] | None,  # (capacity, level)
@@ -356,7 +355,7 @@ def build_stochastic_composition(
     *,
     start: Index3,
     wind: Wind | None,
-    areas: Sequence[Any],
+    areas: Sequence[CostArea],
     known: Sequence[KnownDrone],
     prob: Sequence[ProbDrone],
     battery: tuple[int, int] | None,
