@@ -1,9 +1,10 @@
 """`run_mission`: discover the world, plan, fly with three loops, report.
 
 The order of a mission (seed 8.4): connect; discover the obstacles (scene objects, voxel
-grid or the scenario's object file); plan the first path with the basic model; start the
-watcher, checker and pilot (`loops`) over one `MissionState`; wait, on the calling
-thread, for the first stop reason (goal, collision, no path for `hold_timeout`,
+grid or the scenario's object file); plan the first path with the basic model; pick the
+flight strategy from that plan (`strategies.strategy_for`, once); start the watcher,
+checker and pilot (`watcher`, `checker`, `pilot`) over one `MissionState`; wait, on the
+calling thread, for the first stop reason (goal, collision, no path for `hold_timeout`,
 `mission_timeout`, a lost connection, an engine failure, Ctrl-C), showing every event to
 `on_event` as it comes; then shut down: preempt any move, join every thread, land at the
 goal (or where the battery failsafe ended the mission) or hover elsewhere, release API
@@ -19,50 +20,39 @@ control, and write the report folder:
     summary.json        the `MissionResult`
 
 Issue-5 scenarios (battery, cost areas, other drones, wind) are planned with
-`planning.plan` and flown on the mission's clock (`timing`): a `SchedulePlan`
-"timed", step by step with its waits; a `PolicyPlan` as a "policy", from wherever the
-drone actually is. Other drones are flown by one `traffic.Traffic` loop each
+`planning.plan` and flown on the mission's clock (`timing`): a `SchedulePlan` by the
+"timed" strategy, step by step with its waits; a `PolicyPlan` by the "policy" one, from
+wherever the drone actually is (`strategies/`). Other drones are flown by one `traffic.Traffic` loop each
 (`fly_others`, built-in simulator only); `gust_seed` injects the wind model's drifts.
 """
 
 from __future__ import annotations
 
 import contextlib
-import json
 import logging
 import threading
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from verifly import planning
-from verifly.controller.client import NS, ClientFactory, to_ns
+from verifly.controller.checker import Checker
+from verifly.controller.client import ClientFactory, to_ns
+from verifly.controller.context import MissionContext
 from verifly.controller.discovery import mission_margin, mission_world
 from verifly.controller.failsafe import Failsafe
-from verifly.controller.flight import flight_figures
-from verifly.controller.loops import (
-    Checker,
-    Loop,
-    MissionContext,
-    Pilot,
-    Watcher,
-    plan_figures,
-    reason_for,
-    run_sync,
-)
-from verifly.controller.report import (
-    draw_figure,
-    min_clearance,
-    picture_from_events,
-    story_from_events,
-    write_trajectory,
-)
+from verifly.controller.loop import Loop, reason_for
+from verifly.controller.pilot import Pilot
+from verifly.controller.result import MissionResult, write_result
 from verifly.controller.state import Event, EventLog, MissionClock, MissionState
-from verifly.controller.timing import Gusts, default_step_duration, gusty_factory
+from verifly.controller.strategies import strategy_for
+from verifly.controller.sync import run_sync
+from verifly.controller.timing import default_step_duration
 from verifly.controller.traffic import Traffic
+from verifly.controller.watcher import Watcher
 from verifly.controller.world_build import discover_world, world_summary
-from verifly.errors import ExitCode, VeriflyError
+from verifly.errors import VeriflyError
 from verifly.objectfile import write_object_file
 
 if TYPE_CHECKING:
@@ -72,17 +62,6 @@ if TYPE_CHECKING:
 log = logging.getLogger("verifly.controller")
 
 REACTION_WALL = 0.01  # wall s a re-check's calls take (braking horizon, issue 16)
-
-EXIT_CODES = {
-    "goal": ExitCode.OK,
-    "collision": ExitCode.COLLISION,
-    "unreachable": ExitCode.UNREACHABLE,
-    "timeout": ExitCode.FAILURE,
-    "connection": ExitCode.SIMULATOR,
-    "engine": ExitCode.ENGINE,
-    "interrupted": ExitCode.INTERRUPTED,
-    "error": ExitCode.FAILURE,
-}
 
 
 @dataclass(frozen=True)
@@ -111,55 +90,6 @@ class MissionOptions:
     traffic_seed: int = 0  # the probabilistic drones' random moves
     gust_seed: int | None = None  # inject the [wind] model's drifts into the pilot's moves
     segments: bool = True  # plain paths as straight segments (False: one grid move at a time)
-
-
-@dataclass
-class MissionResult:
-    """How a mission ended and where its report is."""
-
-    outcome: str
-    message: str
-    exit_code: int
-    out_dir: str
-    replans: int = 0
-    steps: int = 0
-    checks: int = 0
-    plans: int = 0
-    holds: int = 0
-    events: int = 0
-    world_changes: int = 0
-    sim_time: float | None = None  # simulated seconds from take-off to the end
-    wall_time: float = 0.0
-    min_clearance_m: float | None = None
-    world_version: int = 0  # how many changes the world saw (discovery included)
-    objects: list[str] = field(default_factory=list)  # obstacle names at the end
-    threads_left: list[str] = field(default_factory=list)
-    files: dict[str, str] = field(default_factory=dict)
-    # Issue 5: how the plan was flown and what it promised.
-    mode: str = "path"  # path | timed | policy
-    step_duration: float | None = None  # simulated seconds per time step
-    time_steps: int = 0  # steps flown, moves and waits alike
-    waits: int = 0  # steps hovered (the plan's waits, holds)
-    battery_capacity: int | None = None
-    battery_left: int | None = None  # on arrival (or at the end): capacity - time steps
-    probability: float | None = None  # the first plan's guaranteed probability
-    expected_moves: float | None = None
-    # The first plan, as `verifly plan --json` prints it (its policy rows left out).
-    plan: dict[str, Any] | None = None
-    drifts: int = 0  # injected gusts that moved the drone to a neighbour
-    off_policy: int = 0  # times the drone was where the policy had no move
-    # Issue 16: how fast it flew, against the fastest its flown path allows.
-    mission_time_s: float | None = None  # simulated s from take-off to arrival
-    average_speed: float | None = None  # m/s along the flown trajectory
-    min_time_bound_s: float | None = None  # rest-to-rest straight segments at the limits
-    time_ratio: float | None = None  # mission time / bound
-
-    @property
-    def ok(self) -> bool:
-        return self.outcome == "goal"
-
-    def to_dict(self) -> dict[str, Any]:
-        return asdict(self)
 
 
 def step_duration(scenario: Scenario, opts: MissionOptions, velocity: float) -> float:
@@ -282,7 +212,6 @@ def run_mission(
                 state, scenario.failsafe, client_factory, hold_timeout=opts.hold_timeout
             )
         features = planning.Mission.from_scenario(scenario)
-        ctx.mode = "path" if features.empty else "policy" if features.stochastic else "timed"
         ctx.features = features
         ctx.battery_capacity = scenario.battery.capacity if scenario.battery else None
         ctx.step_duration = step_duration(scenario, opts, ctx.velocity)
@@ -292,6 +221,9 @@ def run_mission(
         # calls, which a fast clock stretches into more flight.
         ctx.reaction = 0.1 + REACTION_WALL * opts.clock_speed
         if opts.gust_seed is not None and scenario.wind is not None:
+            # A gust drill (verifly fly --gust-seed): only then is the test machinery loaded.
+            from verifly.testing.gusts import Gusts, gusty_factory
+
             gusts = Gusts(state.world, scenario.wind, opts.gust_seed)
             ctx.pilot_factory = gusty_factory(
                 client.host, client.port, gusts, rpc_timeout=client.rpc_timeout
@@ -306,6 +238,10 @@ def run_mission(
             timeout=ctx.engine_timeout,
         )
         ctx.plan_wall = clock.wall() - t_plan
+        # The one choice of how to fly: every loop asks the strategy, never the plan's kind.
+        ctx.strategy = strategy_for(plan)
+        if ctx.failsafe is not None:
+            ctx.failsafe.strategy = ctx.strategy
         state.emit(
             "plan",
             reachable=plan.reachable,
@@ -322,7 +258,7 @@ def run_mission(
             features=list(features.names),
             step_duration=ctx.step_duration,
             plan=plan.to_dict(policy=False),
-            **plan_figures(plan),
+            **ctx.strategy.figures(plan),
         )
         show_new()
         if not plan.reachable:
@@ -337,7 +273,7 @@ def run_mission(
                 ctx.failsafe.admit_first(plan)  # raises for an untrusted plan
             watcher, checker, pilot = Watcher(ctx), Checker(ctx), Pilot(ctx)
             loops = [watcher, checker, pilot]
-            if opts.fly_others and ctx.mode != "path":
+            if opts.fly_others and ctx.strategy.clocked:
                 loops += [
                     Traffic(ctx, d, seed=opts.traffic_seed + i)
                     for i, d in enumerate(scenario.other_drones)
@@ -394,7 +330,17 @@ def run_mission(
             state.stop("error", "the mission ended without a reason")
         threads_left = _shutdown(state, client, loops, threads, opts)
         show_new()
-    result = _report(scenario, state, loops, out, opts, threads_left, error_code)
+    result = write_result(
+        scenario,
+        state,
+        next((lp for lp in loops if isinstance(lp, Checker)), None),
+        next((lp for lp in loops if isinstance(lp, Pilot)), None),
+        out,
+        threads_left,
+        error_code,
+        trajectory_from_sim=opts.trajectory_from_sim,
+        figure=opts.figure,
+    )
     state.close()
     return result
 
@@ -436,128 +382,3 @@ def _shutdown(
     if client is not None:
         client.close()
     return left
-
-
-def _report(
-    scenario: Scenario,
-    state: MissionState,
-    loops: list[Loop],
-    out: Path,
-    opts: MissionOptions,
-    threads_left: list[str],
-    error_code: int | None,
-) -> MissionResult:
-    reason = state.stop_reason or "error"
-    code = error_code if error_code is not None else int(EXIT_CODES[reason])
-    events = [e.to_dict() for e in state.events]
-    files: dict[str, str] = {"events": str(out / "events.jsonl")}
-    tel_name = "telemetry.jsonl" if opts.trajectory_from_sim else "trajectory.jsonl"
-    with state.cond:
-        samples = list(state.samples)
-        objects = sorted(state.world.names.values())
-        world_version = state.world.version
-    files["telemetry" if opts.trajectory_from_sim else "trajectory"] = str(
-        write_trajectory(out / tel_name, samples)
-    )
-    if opts.trajectory_from_sim:
-        files["trajectory"] = str(out / "trajectory.jsonl")
-    files["models"] = str(out / "models")
-    pic = picture_from_events(events)
-    clearance = min_clearance(samples, pic.obstacles, scenario.start)
-    checker = next((lp for lp in loops if isinstance(lp, Checker)), None)
-    pilot = next((lp for lp in loops if isinstance(lp, Pilot)), None)
-    ctx = pilot.ctx if pilot is not None else None
-    first = next((e for e in events if e["kind"] == "plan"), {})
-    cap = ctx.battery_capacity if ctx is not None else None
-    gusts = getattr(ctx.pilot_factory, "gusts", None) if ctx is not None else None
-    zero_ns = state.clock.zero_ns
-    sim_time = samples[-1][0] - zero_ns / NS if samples and zero_ns is not None else None
-    result = MissionResult(
-        outcome=reason,
-        message=state.stop_message,
-        exit_code=code,
-        out_dir=str(out),
-        replans=state.replans,
-        steps=state.steps_flown,
-        checks=checker.checks if checker else 0,
-        plans=1 + (checker.plans if checker else 0),
-        holds=sum(1 for e in events if e["kind"] == "hold"),
-        events=len(events),
-        world_changes=sum(1 for e in events if e["kind"] == "world"),
-        sim_time=sim_time,
-        wall_time=state.clock.wall(),
-        min_clearance_m=clearance,
-        world_version=world_version,
-        objects=objects,
-        threads_left=threads_left,
-        files=files,
-        mode=ctx.mode if ctx is not None else "path",
-        step_duration=ctx.step_duration if ctx is not None and ctx.mode != "path" else None,
-        time_steps=state.time_step if ctx is not None and ctx.mode != "path" else state.steps_flown,
-        waits=state.waits_flown,
-        battery_capacity=cap,
-        battery_left=None if cap is None else cap - state.time_step,
-        probability=first.get("probability"),
-        expected_moves=first.get("expected_moves"),
-        plan=first.get("plan"),
-        drifts=len(gusts.drifts) if gusts is not None else 0,
-        off_policy=sum(1 for e in events if e["kind"] == "off_policy"),
-    )
-    if ctx is not None:
-        speed = flight_figures(
-            events, samples, None if zero_ns is None else zero_ns / NS,
-            state.world.grid_to_ned, min(ctx.velocity, scenario.sim.max_speed),
-            ctx.max_acceleration,
-        )  # fmt: skip
-        result = replace(
-            result,
-            mission_time_s=speed["mission_time_s"],
-            average_speed=speed["average_speed"],
-            min_time_bound_s=speed["min_time_bound_s"],
-            time_ratio=speed["time_ratio"],
-        )
-    if opts.figure:
-        try:
-            outcome = {"goal": "goal reached", "collision": "COLLISION"}.get(reason, reason)
-            title = (
-                f"verifly fly {scenario.name}: {outcome}, {state.replans} "
-                f"replan{'s' if state.replans != 1 else ''}, {state.steps_flown} moves"
-            )
-            sub = (
-                f"{scenario.description or ''}  |  flight {sim_time:.1f} s simulated"
-                if sim_time is not None
-                else scenario.description or ""
-            )
-            if clearance is not None:
-                sub += f", closest approach to an obstacle {clearance:.2f} m"
-            if result.time_ratio is not None:
-                sub += (
-                    f"\nmission {result.mission_time_s:.1f} s, average {result.average_speed:.2f}"
-                    f" m/s, minimum-time bound {result.min_time_bound_s:.1f} s"
-                    f" ({result.time_ratio:.2f}x)"
-                )
-            files["figure"] = str(
-                draw_figure(
-                    out / "figure.png",
-                    title=title,
-                    subtitle=sub,
-                    origin_cm=scenario.origin,
-                    upper_cm=scenario.upper,
-                    start_cm=scenario.start,
-                    goal_cm=scenario.goal,
-                    alpha_cm=scenario.discretization_factor,
-                    picture=pic,
-                    samples=samples,
-                    story=story_from_events(events),
-                    zero_s=None if zero_ns is None else zero_ns / NS,
-                    velocity=ctx.velocity if ctx is not None else None,
-                )
-            )
-        except Exception as exc:  # a failed figure must not hide the mission's outcome
-            log.exception("figure failed")
-            files["figure_error"] = f"{type(exc).__name__}: {exc}"
-    (out / "summary.json").write_text(
-        json.dumps(result.to_dict(), indent=2) + "\n", encoding="utf-8"
-    )
-    files["summary"] = str(out / "summary.json")
-    return result
