@@ -165,6 +165,7 @@ def _plan(task: Task, sc: Scenario, engine: Engine, folder: Path, row: dict[str,
 
 def _fly(task: Task, sc: Scenario, engine: Engine, folder: Path, row: dict[str, Any]) -> None:
     from verifly.controller import MissionOptions, client_factory, run_mission
+    from verifly.controller.client import ClientFactory
     from verifly.controller.discovery import mission_world
     from verifly.sim import Scene, Simulator
     from verifly.testing.gusts import Gusts, gusty_factory
@@ -191,7 +192,7 @@ def _fly(task: Task, sc: Scenario, engine: Engine, folder: Path, row: dict[str, 
             if task.drift_success is not None:  # the fault: flights drift more than planned
                 wind = wind.model_copy(update={"success": task.drift_success})
             gusts = Gusts(mission_world(sc), wind, task.seed)
-            factory = gusty_factory("127.0.0.1", sim.port, gusts, rpc_timeout=rpc)
+            factory: ClientFactory = gusty_factory("127.0.0.1", sim.port, gusts, rpc_timeout=rpc)
         else:
             factory = client_factory("127.0.0.1", sim.port, rpc_timeout=rpc)
         opts = MissionOptions(

@@ -18,11 +18,15 @@ from __future__ import annotations
 
 import random
 from collections.abc import Callable, Sequence
-from typing import Any
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
-from verifly.controller.client import AirSimClient, ClientFactory
+from verifly.controller.client import AirSimClient
 from verifly.moves import MOVES
 from verifly.world import Index3, Vec3, World
+
+if TYPE_CHECKING:
+    from verifly.scenario import WindModelSettings
 
 
 def drift_target(
@@ -49,7 +53,7 @@ def drift_target(
 class Gusts:
     """The seeded gust source of one mission: which moves drift, and where to."""
 
-    def __init__(self, world: World, wind: Any, seed: int) -> None:
+    def __init__(self, world: World, wind: WindModelSettings, seed: int) -> None:
         self.world = world
         self.success = float(wind.success)
         self.drift = str(wind.drift)
@@ -91,15 +95,22 @@ class GustClient(AirSimClient):
         return super().move_to(ned, velocity, timeout, expired)
 
 
-def gusty_factory(
-    host: str, port: int, gusts: Gusts, *, rpc_timeout: float = 10.0
-) -> ClientFactory:
-    """A factory for the pilot's connection, with gusts injected into its moves."""
+@dataclass
+class GustyFactory:
+    """The pilot's connection factory with gusts injected into its moves (a `ClientFactory`);
+    the run summary reads `gusts` back from it (`controller.result`)."""
 
-    def make() -> AirSimClient:
-        c = GustClient(host, port, rpc_timeout=rpc_timeout)
-        c.gusts = gusts
+    host: str
+    port: int
+    gusts: Gusts
+    rpc_timeout: float = 10.0
+
+    def __call__(self) -> AirSimClient:
+        c = GustClient(self.host, self.port, rpc_timeout=self.rpc_timeout)
+        c.gusts = self.gusts
         return c
 
-    make.gusts = gusts  # type: ignore[attr-defined]
-    return make
+
+def gusty_factory(host: str, port: int, gusts: Gusts, *, rpc_timeout: float = 10.0) -> GustyFactory:
+    """A factory for the pilot's connection, with gusts injected into its moves."""
+    return GustyFactory(host, port, gusts, rpc_timeout)
