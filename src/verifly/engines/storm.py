@@ -58,7 +58,7 @@ class StormEngine(Engine):
         self.precision = precision
 
     @property
-    def capabilities(self) -> Capabilities:  # type: ignore[override]
+    def capabilities(self) -> Capabilities:
         return storm_capabilities(isolate=self.isolate)
 
     def solve_policy(self, model: PrismModel, *, workdir: Path, timeout: float) -> dict[str, Any]:
@@ -79,14 +79,13 @@ class StormEngine(Engine):
         timeout: float,
     ) -> R:
         """`work` on a default `ExplicitStormEngine` (numpy-built models, in this process)."""
+        from verifly.engines.policy_ties import PMAX_PRECISION
         from verifly.engines.storm_explicit import ExplicitStormEngine
+        from verifly.engines.storm_policy import TIE_TOLERANCE
 
-        kwargs: dict[str, float] = {}
-        if self.tie is not None:
-            kwargs["tie"] = self.tie
-        if self.pmax_precision is not None:
-            kwargs["pmax_precision"] = self.pmax_precision
-        return work(ExplicitStormEngine(**kwargs))
+        tie = TIE_TOLERANCE if self.tie is None else self.tie
+        pmax = PMAX_PRECISION if self.pmax_precision is None else self.pmax_precision
+        return work(ExplicitStormEngine(tie=tie, pmax_precision=pmax))
 
     def available(self) -> tuple[bool, str]:
         return storm_available()
@@ -110,6 +109,9 @@ class StormPolicyEngine(StormEngine):
     `tie`: one-step probabilities this close (relative) count as equal (module doc), or
     closer (absolute) until the policy is within `pmax_precision` of Pmax (`policy_ties`).
     """
+
+    tie: float  # set in __init__: never the base's None ("the defaults")
+    pmax_precision: float
 
     def __init__(
         self,
