@@ -39,6 +39,7 @@ from typing import TYPE_CHECKING, Literal
 import numpy as np
 
 from verifly.errors import InputError, SimulatorError
+from verifly.triples import index3, vec3
 from verifly.world import Box, Vec3, World, ned_to_unreal
 
 if TYPE_CHECKING:
@@ -207,7 +208,7 @@ class VoxelFrame:
 
     @property
     def counts(self) -> tuple[int, int, int]:
-        return tuple(int(s / self.res) for s in self.size)  # type: ignore[return-value]
+        return index3(int(s / self.res) for s in self.size)
 
     @classmethod
     def covering(cls, scenario: Scenario, res: float | None = None) -> VoxelFrame:
@@ -231,7 +232,7 @@ class VoxelFrame:
             centre_up.append(lo - r / 2.0 + (count // 2) * r)
         s = [v / 100.0 for v in scenario.start]
         rel = [c - q for c, q in zip(centre_up, s, strict=True)]
-        return cls((rel[0], rel[1], -rel[2]), tuple(sizes), r)  # type: ignore[arg-type]
+        return cls((rel[0], rel[1], -rel[2]), index3(sizes), r)
 
 
 def voxel_boxes(occupancy: np.ndarray, frame: VoxelFrame, start_cm: Vec3) -> dict[str, Box]:
@@ -255,8 +256,8 @@ def voxel_boxes(occupancy: np.ndarray, frame: VoxelFrame, start_cm: Vec3) -> dic
         a, b = ned_to_unreal(lo_ned, start_cm), ned_to_unreal(hi_ned, start_cm)
         # Named by its cells, so the same obstacle keeps its name from one reading to the next.
         out[f"voxel_{i0}_{j0}_{k0}-{i1}_{j1}_{k1}"] = Box(
-            tuple(min(p, q) for p, q in zip(a, b, strict=True)),  # type: ignore[arg-type]
-            tuple(max(p, q) for p, q in zip(a, b, strict=True)),  # type: ignore[arg-type]
+            vec3(min(p, q) for p, q in zip(a, b, strict=True)),
+            vec3(max(p, q) for p, q in zip(a, b, strict=True)),
         )
     return out
 

@@ -70,6 +70,7 @@ from verifly.controller.client import NS, to_ns
 from verifly.controller.strategies.base import FlightStrategy
 from verifly.controller.strategies.path import PathStrategy
 from verifly.errors import ConnectionLost, EngineError, VeriflyError
+from verifly.triples import index3
 from verifly.trust import verify_path
 
 if TYPE_CHECKING:
@@ -421,7 +422,7 @@ class Failsafe:
         with s.cond:
             world = s.world
             lo = world.grid_to_ned((0, 0, 0))
-            hi = world.grid_to_ned(tuple(n - 1 for n in world.shape))  # type: ignore[arg-type]
+            hi = world.grid_to_ned(index3(n - 1 for n in world.shape))
             slack = 0.5 * float(world.grid.alpha) / 100.0 if hasattr(world.grid, "alpha") else 0.5
             inside = all(
                 min(a, b) - slack <= p <= max(a, b) + slack
@@ -464,9 +465,9 @@ class Failsafe:
             stage = "warn"
         order = {None: 0, "warn": 1, "return": 2, "land": 3}
         with self.state.cond:
-            if order[stage] > order[self.battery_stage]:
+            if stage is not None and order[stage] > order[self.battery_stage]:
                 self.battery_stage = stage
-                self.emit("battery", stage, level=level)  # type: ignore[arg-type]
+                self.emit("battery", stage, level=level)
                 if stage == "land":
                     self.wants_land = True
                     self.state.stop("error", f"battery at {level:g}: landing (battery_land)")

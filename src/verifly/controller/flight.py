@@ -13,6 +13,8 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 
+from verifly.triples import index3, vec3
+
 Index3 = tuple[int, int, int]
 Vec3 = tuple[float, float, float]
 
@@ -124,11 +126,11 @@ def flown_points(events: Sequence[dict], to_ned: Callable[[Index3], Vec3]) -> li
     pts: list[Vec3] = []
     for e in events:
         if e["kind"] == "plan" and not pts and e.get("path"):
-            pts.append(to_ned(tuple(e["path"][0])))  # type: ignore[arg-type]
+            pts.append(to_ned(index3(e["path"][0])))
         elif e["kind"] == "step" and pts:
-            pts.append(to_ned(tuple(e["point"])))  # type: ignore[arg-type]
+            pts.append(to_ned(index3(e["point"])))
         elif e["kind"] == "preempted" and pts and e.get("position"):
-            pts.append(tuple(e["position"]))  # type: ignore[arg-type]
+            pts.append(vec3(e["position"]))
     return pts
 
 

@@ -21,6 +21,7 @@ from verifly.controller.client import NS
 from verifly.controller.context import MissionContext
 from verifly.controller.loop import Loop
 from verifly.moves import MOVES
+from verifly.triples import index3
 from verifly.world import Index3, Vec3
 
 
@@ -43,30 +44,30 @@ class DroneChain:
         shape: Index3 | None = None,
         seed: int = 0,
     ) -> None:
-        self.route = tuple(tuple(int(c) for c in p) for p in route)
+        self.route: tuple[Index3, ...] = tuple(index3(p) for p in route)
         self.mode = mode
         self.p_advance, self.p_hover = p_advance, p_hover
         self.free = free
         self.shape = shape
         self.rng = random.Random(seed)
         self.progress = 0
-        self.at: Index3 = self.route[0]  # type: ignore[assignment]
+        self.at: Index3 = self.route[0]
 
     def step(self) -> tuple[int, Index3]:
         """Advance one time step; returns (progress, point)."""
         n, k = len(self.route), self.progress
         if k >= n - 1:
-            self.at = self.route[-1]  # type: ignore[assignment]
+            self.at = self.route[-1]
         elif self.mode == "known":
-            self.progress, self.at = k + 1, self.route[k + 1]  # type: ignore[assignment]
+            self.progress, self.at = k + 1, self.route[k + 1]
         else:
             r = self.rng.random()
             if r < self.p_advance:
-                self.progress, self.at = k + 1, self.route[k + 1]  # type: ignore[assignment]
+                self.progress, self.at = k + 1, self.route[k + 1]
             elif r < self.p_advance + self.p_hover:
-                self.at = self.route[k]  # type: ignore[assignment]
+                self.at = self.route[k]
             else:
-                self.at = self.rng.choice(self._neighbours(self.route[k]))  # type: ignore[arg-type]
+                self.at = self.rng.choice(self._neighbours(self.route[k]))
         return self.progress, self.at
 
     def _neighbours(self, here: Sequence[int]) -> list[Index3]:
@@ -78,7 +79,7 @@ class DroneChain:
             inside = self.shape is None or 0 <= q[m.axis] < self.shape[m.axis]
             if inside and (self.free is None or self.free(p)):
                 out.append(p)
-        return out or [tuple(here)]  # type: ignore[list-item]
+        return out or [index3(here)]
 
 
 class Traffic(Loop):
@@ -89,9 +90,9 @@ class Traffic(Loop):
         self.name = f"traffic-{spec.name}"
         self.spec = spec
         world = ctx.state.world.copy()
-        route = tuple(tuple(int(c) for c in p) for p in spec.grid_path)
+        route = tuple(index3(p) for p in spec.grid_path)
         self.chain = DroneChain(
-            route,  # type: ignore[arg-type]
+            route,
             mode=spec.mode,
             p_advance=spec.p_advance,
             p_hover=spec.p_hover,
@@ -99,9 +100,9 @@ class Traffic(Loop):
             shape=world.shape,
             seed=seed,
         )
-        self.origin: Vec3 = world.grid_to_ned(route[0])  # type: ignore[arg-type]
+        self.origin: Vec3 = world.grid_to_ned(route[0])
         self.next_step = 0
-        self.at: Index3 = route[0]  # type: ignore[assignment]
+        self.at: Index3 = route[0]
 
     def setup(self) -> None:
         assert self.client is not None
