@@ -1,7 +1,6 @@
 """The composed scenarios through the one front door: `verifly plan` plans every mix of
 features (issue 15), its JSON fits the one schema and equals what the composed planner
-says; `verifly fly` refuses, before take-off and in one line, what its pilot cannot
-follow yet (a policy over the whole composed state)."""
+says (`test_fly_composed` flies them)."""
 
 from __future__ import annotations
 
@@ -15,9 +14,10 @@ from verifly.engines.storm import StormEngine
 from verifly.planning.composed import plan_composed
 from verifly.planning.schema import validate
 from verifly.scenario import load_scenario
+from verifly.scenarios import bundled_dir
 from verifly.world import World
 
-HERE = Path(__file__).parent / "data" / "compose"
+HERE = bundled_dir()
 STOCHASTIC = ["wind_battery", "patrol_costs", "everything"]
 
 
@@ -38,14 +38,3 @@ def test_plan_goes_through_the_front_door(name: str, tmp_path: Path, capsys) -> 
     else:  # nothing random: the schedule planner, and the composed one agrees
         assert d["kind"] == "mission" and d["value"] == alone.value
     assert d["reachable"] and d["path"][0] == d["start"] and d["path"][-1] == d["goal"]
-
-
-def test_fly_refuses_a_composed_policy_before_take_off(tmp_path: Path, capsys) -> None:  # type: ignore[no-untyped-def]
-    out = tmp_path / "run"
-    code = main(["fly", str(HERE / "wind_battery.toml"), "--out", str(out)])
-    err = capsys.readouterr().err
-    assert code == 2 and "not built yet" in err and "Traceback" not in err
-    summary = json.loads((out / "summary.json").read_text())
-    assert summary["outcome"] == "error" and summary["steps"] == 0
-    kinds = [json.loads(line)["kind"] for line in (out / "events.jsonl").read_text().splitlines()]
-    assert "takeoff" not in kinds

@@ -1,11 +1,10 @@
-"""Issue 15's four composed scenarios (`tests/data/compose/*.toml`), at `verifly check`
+"""Issue 15's four composed scenarios (bundled: `src/verifly/data/scenarios/`), at `verifly check`
 level: each plans with the objective its features call for, the description has a line
 per feature, each feature changes the answer the way it should, and without the added
 feature the composed model gives what the bundled single-feature planners give (their
 semantics kept). PRISM opens each written model with Storm's value (`prism` marker).
 
-They live under `tests/data/compose/` until the front door plans compositions; then
-they move to `src/verifly/data/scenarios/` and every bundled-scenario test covers them.
+Being bundled, every bundled-scenario test covers them too; `test_fly_composed` flies them.
 """
 
 from __future__ import annotations
@@ -24,10 +23,10 @@ from verifly.engines.storm import StormEngine
 from verifly.model.composition import Composition
 from verifly.planning.composed import ComposedPlan, plan_composed
 from verifly.scenario import Scenario, load_scenario
-from verifly.scenarios import resolve
+from verifly.scenarios import bundled_dir, resolve
 from verifly.world import World
 
-HERE = Path(__file__).parent / "data" / "compose"
+HERE = bundled_dir()
 NAMES = ("wind_battery", "patrol_costs", "known_battery_costs", "everything")
 
 

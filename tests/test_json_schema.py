@@ -37,9 +37,15 @@ def test_plan_json_of_every_bundled_scenario_fits_the_schema(
     validate(d, "plan")
     assert json.loads((tmp_path / "plan.json").read_text()) == d
     assert d["reachable"] and d["moves"] == d["length"] == _moves(d["path"])
-    if d["kind"] in ("wind", "prob_drone"):
-        assert d["waits"] is None and d["policy"]
-        assert d["value"] == d["probability"] and 0.0 < d["probability"] <= d["pmax"] + 1e-9
+    if d["kind"] in ("wind", "prob_drone", "composed"):
+        # A composed policy is over the whole composed state: rows in extra.state_policy.
+        rows = d["extra"]["state_policy"] if d["kind"] == "composed" else d["policy"]
+        assert d["waits"] is None and rows
+        # The composed value is Pmax; the policy's own probability attains it (1e-6).
+        value = d["pmax"] if d["kind"] == "composed" else d["probability"]
+        assert d["value"] == value and 0.0 < d["probability"] <= d["pmax"] + 1e-9
+        if d["kind"] == "composed":
+            assert d["probability"] == pytest.approx(d["pmax"], abs=1e-6)
         assert d["time_steps"] == len(d["path"]) - 1
         assert d["objective"].startswith("max probability")
         return

@@ -297,7 +297,9 @@ class PrismEngine(Engine):
         model.write(workdir)
         flags = {
             "default": [],
-            "intervaliter": ["-intervaliter", "-epsilon", "1e-10"],
+            # Interval iteration collapses end components in a quotient MDP that needs
+            # more action variables than PRISM preallocates (20) on composed models.
+            "intervaliter": ["-intervaliter", "-epsilon", "1e-10", "-ddextraactionvars", "100"],
             "exact": ["-exact"],
         }[method]
         cmd = self._base(timeout) + [f"{model.name}.pm", f"{model.name}.props", "-prop", "1",

@@ -360,6 +360,7 @@ def plan_policy(
     battery_level: int | None,
     workdir: Path,
     timeout: float,
+    start_step: int = 0,
 ) -> PolicyPlan:
     """The front door's answer for a stochastic mission that combines features
     (`model.missions.stochastic_unsupported` names them): the composed model's policy as
@@ -368,10 +369,12 @@ def plan_policy(
     Its policy is over the whole composed state (charge, the known drones' clock, each
     probabilistic drone's point or progress, wait counters), so it is kept as rows of
     (state, action) in `extra["state_policy"]`; `policy` (grid point to next point) is
-    empty, and the pilot does not fly such a plan yet.
+    empty; `controller.strategies.composed` flies it. `start_step` (a re-plan's time step)
+    starts the known drones' clock and is kept in `extra`.
     """
     p = plan_composed(world, composition_of(mission), engine=engine, workdir=workdir, start=start,
-                      battery_level=battery_level, timeout=timeout)  # fmt: skip
+                      battery_level=battery_level, start_step=start_step,
+                      timeout=timeout)  # fmt: skip
     path = p.path if p.reachable else ()
     return PolicyPlan(
         reachable=p.reachable, path=path, path_ned=ned_path(world, path), engine=p.engine,
@@ -383,7 +386,7 @@ def plan_policy(
         time_steps=len(path) - 1 if path else None, pmax=float(p.pmax or 0.0),
         tie=_float(p.extra.get("tie")), pmax_precision=_float(p.extra.get("pmax_precision")),
         features=p.features,
-        extra={"description": list(p.description),
+        extra={"description": list(p.description), "start_step": start_step,
                "state_policy": [{"state": dict(v), "action": a} for v, a in p.policy],
                **{k: v for k, v in p.extra.items() if k not in ("tie", "pmax_precision")}},
     )  # fmt: skip

@@ -142,7 +142,7 @@ def plan(
 
     `step` is the time step the plan starts at (the known drones' clock) and
     `battery_level` the charge left (default: full); both only mean something for a
-    schedule. The models are written to `workdir`. The result is a `Plan`: a
+    schedule or a composed policy. The models are written to `workdir`. The result is a `Plan`: a
     `SchedulePlan` for battery / cost areas / known drones, a `PolicyPlan` for wind or a
     probabilistic drone (`choose` decides).
     """
@@ -153,7 +153,7 @@ def plan(
         if route.encoding == "composed":
             return composed.plan_policy(
                 world, m, engine, start=start, battery_level=battery_level,
-                workdir=workdir, timeout=timeout,
+                start_step=step, workdir=workdir, timeout=timeout,
             )  # fmt: skip
         if route.explicit:
             return policy.plan_explicit(

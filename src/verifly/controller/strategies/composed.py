@@ -1,0 +1,294 @@
+"""Flying a composed policy (issue 15): any mix of features, one decision per time step.
+
+A composed plan (`planning.composed.plan_policy`, kind "composed") is a policy over the
+whole state of the mission's one PRISM program (`model.compose`): our grid point, the
+crash flag `c`, the cost-area wait counter `w`, the battery `b`, the known drones' clock
+`t`, and for each probabilistic drone `j` its progress `k<j>` with either its point
+`q<j>x..z` (with wind) or its hit flag `h<j>` (without). Its rows
+(`plan.extra["state_policy"]`) say the action in every state the policy reaches.
+
+Each time step, on the simulator's clock (`timing.StepClock`), the pilot builds that
+state from what it observes: the grid point actually reached (a gust may have moved it),
+battery left = capacity minus every time step spent (moves, drifts, waits and noops, and
+the steps hovered while a new plan was made), the clock `t` = the time step, each
+probabilistic drone's progress from its point read from the simulator just before the
+step, and the wait counter from the cost areas of the point last entered. It looks the
+action up and flies it: a move is one grid move, `wait` and `noop` hover one step. With
+a probabilistic drone it observes and commands a fraction of a step early (`GUARD`), as
+`policy.py` does. Where no row matches (a state the policy never reaches, or its move is
+now blocked) it asks the checker for a new plan from where it is, on the battery left and
+at the time step the new plan will start (`planning.plan(start=, step=, battery_level=)`).
+
+Battery: the plan guarantees the goal with charge >= 0; a decision with the charge spent
+away from the goal stops the flight (`battery`), and every step goes through the battery
+failsafe (`Pilot.spend`), unchanged.
+
+Unlike the other strategies this one keeps what it observed (`Observed`: each drone's
+progress and point, the waits owed), because the composed state holds it and the shared
+`MissionState` has no field for several drones; only the pilot thread writes it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any, ClassVar
+
+from verifly.controller.strategies.base import Decision, FlightStrategy
+from verifly.controller.strategies.timed import TimedStrategy
+from verifly.model.costs import NOOP, wait_steps_at
+from verifly.model.missions import cost_areas_of
+from verifly.moves import MOVES, WAIT
+from verifly.planning import progress_of
+from verifly.trust import verify_path
+
+if TYPE_CHECKING:
+    from verifly.controller.checker import Checker
+    from verifly.controller.client import Telemetry
+    from verifly.controller.context import MissionContext
+    from verifly.controller.pilot import Pilot
+    from verifly.controller.state import MissionState
+    from verifly.world import Index3, World
+
+SHIFTS: dict[str, tuple[int, int, int]] = {m.action: m.vector for m in MOVES}
+HOVERS = (WAIT, NOOP)
+_SCHEDULE = TimedStrategy()  # holds no state: its re-plan timing is ours
+
+
+def rows_of(plan: Any) -> list[tuple[dict[str, int], str]]:
+    """The policy's rows (state valuation, action) from the plan's `state_policy`."""
+    rows = plan.extra.get("state_policy", ()) if plan is not None else ()
+    return [({k: int(v) for k, v in r["state"].items()}, str(r["action"])) for r in rows]
+
+
+def action_at(
+    rows: Sequence[tuple[Mapping[str, int], str]], state: Mapping[str, int]
+) -> str | None:
+    """The action of the first row whose every variable has its value in `state` (Storm
+    leaves out variables no command changes, as `ComposedPlan.action_at`)."""
+    for row, action in rows:
+        if all(k in state and state[k] == v for k, v in row.items()):
+            return action
+    return None
+
+
+@dataclass
+class Observed:
+    """What the composed state holds beyond our point and the clock (pilot thread)."""
+
+    progress: dict[str, int] = field(default_factory=dict)  # probabilistic drone -> k
+    points: dict[str, Index3] = field(default_factory=dict)  # ... -> its grid point
+    owed: int = 0  # cost-area waits still owed at the point last entered
+
+
+class ComposedStrategy(FlightStrategy):
+    """A composed policy: the action of the state observed, once per time step."""
+
+    name: ClassVar[str] = "composed"
+    replans_on_change: ClassVar[bool] = True  # a world the policy was not computed for
+    GUARD: ClassVar[float] = 0.15  # with a probabilistic drone: observe this early
+
+    def __init__(self) -> None:
+        self.seen = Observed()
+        self._rows: tuple[int, list[tuple[dict[str, int], str]]] = (-1, [])
+
+    # -- the mission's features -----------------------------------------------------------
+
+    @staticmethod
+    def _prob(ctx: MissionContext) -> tuple[Any, ...]:
+        return tuple(getattr(ctx.features, "probabilistic_drones", ()))
+
+    @staticmethod
+    def _horizon(ctx: MissionContext) -> int | None:
+        known = tuple(getattr(ctx.features, "known_drones", ()))
+        return max(len(d.grid_path) for d in known) - 1 if known else None
+
+    def rows(self, state: MissionState) -> list[tuple[dict[str, int], str]]:
+        """The current plan's rows, parsed once per plan."""
+        if self._rows[0] != state.path_id:
+            self._rows = (state.path_id, rows_of(state.plan))
+        return self._rows[1]
+
+    def composed_state(self, pilot: Pilot, here: Index3) -> dict[str, int]:
+        """The model's state as observed now (lock held); see the module doc."""
+        s, ctx = pilot.state, pilot.ctx
+        out = {"x": here[0], "y": here[1], "z": here[2], "c": 0, "w": self.seen.owed}
+        if ctx.battery_capacity is not None:
+            out["b"] = ctx.battery_capacity - s.time_step
+        horizon = self._horizon(ctx)
+        if horizon is not None:
+            out["t"] = min(max(s.time_step, 0), horizon)
+        for j, d in enumerate(self._prob(ctx), 1):
+            out[f"k{j}"] = self.seen.progress.get(d.name, 0)
+            at = self.seen.points.get(d.name, tuple(d.grid_path[0]))
+            out.update({f"q{j}{v}": int(c) for v, c in zip("xyz", at, strict=True)})
+            out[f"h{j}"] = 0
+        return out
+
+    # -- the pilot ------------------------------------------------------------------------
+
+    def due_stamp(self, pilot: Pilot) -> int | None:
+        s, clock = pilot.state, pilot.state.step_clock
+        if clock is None:
+            return -1
+        step = max(s.time_step, _plan_step(s.plan))
+        guard = self.GUARD if self._prob(pilot.ctx) else 0.0
+        return int(clock.stamp(step) - round(guard * clock.duration))
+
+    def observe(self, pilot: Pilot) -> bool:
+        """Each probabilistic drone's point and progress, read just before the step."""
+        assert pilot.client is not None
+        s = pilot.state
+        for d in self._prob(pilot.ctx):
+            with s.cond:
+                flown = s.others.get(d.name)
+                # The model steps every drone with us: decide step k only once it has
+                # taken its steps up to k (after a stall we would act on a stale point).
+                if flown is not None and flown["step"] < s.time_step:
+                    return False
+            theirs = pilot.client.telemetry(vehicle=d.name).position
+            origin = s.world.grid_to_ned(tuple(d.grid_path[0]))
+            world_ned = (theirs[0] + origin[0], theirs[1] + origin[1], theirs[2] + origin[2])
+            point = s.world.ned_to_grid(world_ned)
+            route = [tuple(p) for p in d.grid_path]
+            self.seen.points[d.name] = point
+            self.seen.progress[d.name] = progress_of(
+                route, point, self.seen.progress.get(d.name, 0)
+            )
+        return True
+
+    def _catch_up(self, pilot: Pilot) -> None:
+        """Steps that began while the drone held (a re-plan, a stall) were hovered: book
+        them, so the battery counts every time step spent (lock held)."""
+        s, clock = pilot.state, pilot.state.step_clock
+        now = s.clock.sim_ns()
+        if clock is None or now is None:
+            return
+        guard = self.GUARD if self._prob(pilot.ctx) else 0.0
+        current = (now + round(guard * clock.duration) - clock.t0) // clock.duration
+        if current > s.time_step:
+            here = s.pilot_point
+            s.emit("hovered", point=list(here) if here else None, steps=current - s.time_step,
+                   from_step=s.time_step, battery_left=pilot.battery_left(current))  # fmt: skip
+            s.waits_flown += current - s.time_step
+            s.time_step = current
+            pilot.spend()
+
+    def decide(self, pilot: Pilot) -> Decision | None:
+        """The policy's action in the state observed (lock held)."""
+        s = pilot.state
+        if s.blocked or s.stopped:
+            return None
+        if s.path_id != s.pilot_path_id:
+            s.pilot_path_id = s.path_id
+            if s.path_id > 0:
+                s.emit("switch", path_id=s.path_id, start=list(s.path[0]), at_start=True)
+        here = s.pilot_point
+        assert here is not None
+        if here == s.plan.goal:
+            s.emit("arrival", point=list(here), steps=s.steps_flown,
+                   **self.arrival_figures(pilot))  # fmt: skip
+            s.stop("goal", f"reached the goal {here} in {s.steps_flown} moves")
+            return None
+        self._catch_up(pilot)
+        if s.stopped:
+            return None
+        left = pilot.battery_left()
+        if left is not None and left <= 0:
+            s.emit("battery", stage="empty", level=left, at=list(here),
+                   note="the charge is spent away from the goal: against the plan")  # fmt: skip
+            s.stop("error", f"battery empty at {here} after {s.time_step} time steps")
+            return None
+        state = self.composed_state(pilot, here)
+        action = action_at(self.rows(s), state)
+        shift = SHIFTS.get(action or "")
+        nxt = (
+            None if shift is None else (here[0] + shift[0], here[1] + shift[1], here[2] + shift[2])
+        )
+        if action not in HOVERS and (nxt is None or not s.world.is_free(nxt)):
+            s.replan_requests += 1
+            s.emit("off_policy", point=list(here), state=state, action=action, step=s.time_step,
+                   note="no policy move from here: asking for a new plan")  # fmt: skip
+            s.cond.notify_all()
+            return None
+        pilot.move_step = s.time_step
+        if nxt is None:  # wait / noop: hover one step
+            s.time_step += 1
+            s.waits_flown += 1
+            if action == NOOP:
+                self.seen.owed = max(0, self.seen.owed - 1)
+            s.emit("wait", point=list(here), step=s.time_step, action=action,
+                   battery_left=pilot.battery_left())  # fmt: skip
+            pilot.spend()
+            return None
+        s.pilot_target = nxt
+        return nxt, "step"
+
+    def landed(self, pilot: Pilot, target: Index3, kind: str, ok: bool, tel: Telemetry) -> None:
+        """Where the drone actually is is its state (it may have drifted); the step is
+        spent, and the point reached owes its cost-area waits."""
+        s = pilot.state
+        point = s.world.ned_to_grid(tel.position)
+        s.steps_flown += 1
+        s.time_step = pilot.move_step + 1
+        s.pilot_point = point
+        s.pilot_arrived = True
+        self.seen.owed = wait_steps_at(_areas(pilot.ctx, s.world), point)
+        s.emit(
+            "step",
+            how="step",
+            index=s.steps_flown,
+            of=len(s.path) - 1,
+            point=list(point),
+            intended=list(target),
+            drifted=point != target,
+            step=s.time_step,
+            battery_left=pilot.battery_left(),
+            path_id=s.pilot_path_id,
+        )
+        pilot.spend()
+
+    def arrival_figures(self, pilot: Pilot) -> dict[str, Any]:
+        return {"time_steps": pilot.state.time_step, "battery_left": pilot.battery_left()}
+
+    # -- the checker ----------------------------------------------------------------------
+
+    def commit_point(self, state: MissionState) -> tuple[int, Index3 | None]:
+        s = state
+        here = s.pilot_point or (s.path[0] if s.path else None)
+        k = s.path.index(here) if here in s.path else 0
+        return k, None
+
+    def new_plan(self, checker: Checker, snap: World, start: Index3) -> tuple[Any, dict[str, Any]]:
+        """As a schedule's: from the step the new plan will start at (the next one, plus
+        the engine's lead), on the battery left then (`TimedStrategy.new_plan`)."""
+        return _SCHEDULE.new_plan(checker, snap, start)
+
+    # -- the failsafe and the report ------------------------------------------------------
+
+    def untrusted(self, world: World, plan: Any, start: Index3 | None) -> list[str]:
+        """Every move the policy commands, from the point of its row."""
+        rows = rows_of(plan)
+        if not rows:
+            return super().untrusted(world, plan, start)
+        origin = plan.start
+        problems: list[str] = []
+        for row, action in rows:
+            shift = SHIFTS.get(action)
+            if shift is None:
+                continue
+            here = tuple(row.get(v, origin[i]) for i, v in enumerate("xyz"))
+            to = tuple(c + d for c, d in zip(here, shift, strict=True))
+            problems += verify_path(world, [here, to], None, None)  # type: ignore[list-item]
+        return problems
+
+
+def _plan_step(plan: Any) -> int:
+    """The time step a plan starts at (a re-plan's `start_step`; 0 for the first)."""
+    extra = getattr(plan, "extra", None) or {}
+    return int(extra.get("start_step", 0) or 0)
+
+
+def _areas(ctx: MissionContext, world: World) -> Any:
+    areas = tuple(getattr(ctx.features, "cost_areas", ()))
+    return cost_areas_of(world, areas) if areas else ()
