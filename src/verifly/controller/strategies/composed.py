@@ -98,11 +98,6 @@ class ComposedStrategy(FlightStrategy):
     def _prob(ctx: MissionContext) -> tuple[Any, ...]:
         return tuple(getattr(ctx.features, "probabilistic_drones", ()))
 
-    @staticmethod
-    def _horizon(ctx: MissionContext) -> int | None:
-        known = tuple(getattr(ctx.features, "known_drones", ()))
-        return max(len(d.grid_path) for d in known) - 1 if known else None
-
     def rows(self, state: MissionState) -> list[tuple[dict[str, int], str]]:
         """The current plan's rows, parsed once per plan."""
         if self._rows[0] != state.path_id:
@@ -110,20 +105,9 @@ class ComposedStrategy(FlightStrategy):
         return self._rows[1]
 
     def composed_state(self, pilot: Pilot, here: Index3) -> dict[str, int]:
-        """The model's state as observed now (lock held); see the module doc."""
-        s, ctx = pilot.state, pilot.ctx
-        out = {"x": here[0], "y": here[1], "z": here[2], "c": 0, "w": self.seen.owed}
-        if ctx.battery_capacity is not None:
-            out["b"] = ctx.battery_capacity - s.time_step
-        horizon = self._horizon(ctx)
-        if horizon is not None:
-            out["t"] = min(max(s.time_step, 0), horizon)
-        for j, d in enumerate(self._prob(ctx), 1):
-            out[f"k{j}"] = self.seen.progress.get(d.name, 0)
-            at = self.seen.points.get(d.name, tuple(d.grid_path[0]))
-            out.update({f"q{j}{v}": int(c) for v, c in zip("xyz", at, strict=True)})
-            out[f"h{j}"] = 0
-        return out
+        """The model's state as observed now (lock held); see `state_of`."""
+        ctx = pilot.ctx
+        return state_of(ctx.features, here, pilot.state.time_step, ctx.battery_capacity, self.seen)
 
     # -- the pilot ------------------------------------------------------------------------
 
@@ -281,6 +265,27 @@ class ComposedStrategy(FlightStrategy):
             to = tuple(c + d for c, d in zip(here, shift, strict=True))
             problems += verify_path(world, [here, to], None, None)  # type: ignore[list-item]
         return problems
+
+
+def state_of(
+    features: Any, here: Index3, step: int, capacity: int | None, seen: Observed
+) -> dict[str, int]:
+    """The composed model's state (`model.compose`'s variable names) at time step `step`
+    with our drone at `here`: not crashed, the waits owed, battery `capacity - step`, the
+    known drones' clock `step` (it stops at their routes' end), and each probabilistic
+    drone's progress with its point (wind) and a clear hit flag (no wind)."""
+    out = {"x": here[0], "y": here[1], "z": here[2], "c": 0, "w": seen.owed}
+    if capacity is not None:
+        out["b"] = capacity - step
+    known = tuple(getattr(features, "known_drones", ()))
+    if known:
+        out["t"] = min(max(step, 0), max(len(d.grid_path) for d in known) - 1)
+    for j, d in enumerate(getattr(features, "probabilistic_drones", ()), 1):
+        out[f"k{j}"] = seen.progress.get(d.name, 0)
+        at = seen.points.get(d.name, tuple(d.grid_path[0]))
+        out.update({f"q{j}{v}": int(c) for v, c in zip("xyz", at, strict=True)})
+        out[f"h{j}"] = 0
+    return out
 
 
 def _plan_step(plan: Any) -> int:
