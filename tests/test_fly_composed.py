@@ -139,8 +139,9 @@ def test_composed_scenario_flies_to_the_goal(name: str, tmp_path: Path) -> None:
 def test_a_replan_mid_flight_has_a_row_for_the_state_the_pilot_builds(tmp_path: Path) -> None:
     """Off the policy the pilot asks for a new plan from its point, at the step that plan
     starts and on the battery left then: the new policy starts where the pilot stands
-    (the known drone's clock at that step, the charge left), so its first state has a
-    row (a clock started at 0 would hold that charge only at step 0)."""
+    (the known drone's clock at that step, the charge left, the patrol drone's progress
+    as seen), so its first state has a row (a clock started at 0 would hold that charge
+    only at step 0)."""
     from verifly.controller.strategies.composed import Observed, action_at, rows_of, state_of
     from verifly.planning import plan as plan_mission
     from verifly.planning.features import Mission
@@ -152,9 +153,12 @@ def test_a_replan_mid_flight_has_a_row_for_the_state_the_pilot_builds(tmp_path: 
     first = plan_mission(world, mission, engine, workdir=tmp_path / "first")
     here, step = tuple(first.path[2]), 4  # two steps late: two hovered
     cap = sc.battery.capacity  # type: ignore[union-attr]
-    state = state_of(mission, here, step, cap, Observed())  # type: ignore[arg-type]
-    assert state["t"] == step and state["b"] == cap - step
+    route = [tuple(p) for p in sc.other_drones[0].grid_path]  # patrol, seen two along
+    seen = Observed(progress={"patrol": 2}, points={"patrol": route[2]})  # type: ignore[dict-item]
+    state = state_of(mission, here, step, cap, seen)  # type: ignore[arg-type]
+    assert state["t"] == step and state["b"] == cap - step and state["k1"] == 2
     again = plan_mission(world, mission, engine, start=here, step=step,  # type: ignore[arg-type]
-                         battery_level=cap - step, workdir=tmp_path / "again")  # fmt: skip
+                         battery_level=cap - step, progress=[2],
+                         workdir=tmp_path / "again")  # fmt: skip
     assert again.kind == "composed" and again.reachable and again.extra["start_step"] == step
     assert action_at(rows_of(again), state) is not None

@@ -361,6 +361,7 @@ def plan_policy(
     workdir: Path,
     timeout: float,
     start_step: int = 0,
+    progress: Sequence[int] | None = None,
 ) -> PolicyPlan:
     """The front door's answer for a stochastic mission that combines features
     (`model.missions.stochastic_unsupported` names them): the composed model's policy as
@@ -370,11 +371,12 @@ def plan_policy(
     probabilistic drone's point or progress, wait counters), so it is kept as rows of
     (state, action) in `extra["state_policy"]`; `policy` (grid point to next point) is
     empty; `controller.strategies.composed` flies it. `start_step` (a re-plan's time step)
-    starts the known drones' clock and is kept in `extra`.
+    starts the known drones' clock and is kept in `extra`; `progress` places each
+    probabilistic drone on its route.
     """
     p = plan_composed(world, composition_of(mission), engine=engine, workdir=workdir, start=start,
                       battery_level=battery_level, start_step=start_step,
-                      timeout=timeout)  # fmt: skip
+                      progress=progress, timeout=timeout)  # fmt: skip
     path = p.path if p.reachable else ()
     return PolicyPlan(
         reachable=p.reachable, path=path, path_ned=ned_path(world, path), engine=p.engine,

@@ -134,6 +134,7 @@ def plan(
     start: Index3 | None = None,
     step: int = 0,
     battery_level: int | None = None,
+    progress: Sequence[int] | None = None,
     encoding: str = "auto",
     workdir: Path,
     timeout: float = 120.0,
@@ -142,7 +143,8 @@ def plan(
 
     `step` is the time step the plan starts at (the known drones' clock) and
     `battery_level` the charge left (default: full); both only mean something for a
-    schedule or a composed policy. The models are written to `workdir`. The result is a `Plan`: a
+    schedule or a composed policy; `progress` (each probabilistic drone's route index
+    reached) only for a composed policy. The models are written to `workdir`. The result is a `Plan`: a
     `SchedulePlan` for battery / cost areas / known drones, a `PolicyPlan` for wind or a
     probabilistic drone (`choose` decides).
     """
@@ -153,7 +155,7 @@ def plan(
         if route.encoding == "composed":
             return composed.plan_policy(
                 world, m, engine, start=start, battery_level=battery_level,
-                start_step=step, workdir=workdir, timeout=timeout,
+                start_step=step, progress=progress, workdir=workdir, timeout=timeout,
             )  # fmt: skip
         if route.explicit:
             return policy.plan_explicit(

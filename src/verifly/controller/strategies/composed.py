@@ -35,7 +35,7 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, ClassVar
 
 from verifly.controller.strategies.base import Decision, FlightStrategy
-from verifly.controller.strategies.timed import TimedStrategy
+from verifly.controller.strategies.timed import TimedStrategy, replan_mission
 from verifly.model.costs import NOOP, wait_steps_at
 from verifly.model.missions import cost_areas_of
 from verifly.moves import MOVES, WAIT
@@ -245,8 +245,16 @@ class ComposedStrategy(FlightStrategy):
 
     def new_plan(self, checker: Checker, snap: World, start: Index3) -> tuple[Any, dict[str, Any]]:
         """As a schedule's: from the step the new plan will start at (the next one, plus
-        the engine's lead), on the battery left then (`TimedStrategy.new_plan`)."""
-        return _SCHEDULE.new_plan(checker, snap, start)
+        the engine's lead), on the battery left then (`TimedStrategy.start_step`), with
+        each probabilistic drone where it was last seen on its route."""
+        s = checker.state
+        with s.cond:
+            step = _SCHEDULE.start_step(checker)
+            progress = [self.seen.progress.get(d.name, 0) for d in self._prob(checker.ctx)]
+        cap = checker.ctx.battery_capacity
+        level = None if cap is None else max(0, cap - step)
+        return replan_mission(checker.ctx, snap, start, step=step, battery_level=level,
+                              start_step=step, progress=progress or None)  # fmt: skip
 
     # -- the failsafe and the report ------------------------------------------------------
 

@@ -38,8 +38,10 @@ def replan_mission(
     step: int,
     battery_level: int | None,
     start_step: int,
+    progress: Sequence[int] | None = None,
 ) -> tuple[Any, dict[str, Any]]:
-    """`planning.plan` from `start`, timed (`ctx.plan_wall`: the next re-plan's lead)."""
+    """`planning.plan` from `start`, timed (`ctx.plan_wall`: the next re-plan's lead);
+    `progress`: the probabilistic drones' (a composed policy)."""
     clock = ctx.state.clock
     t = clock.wall()
     new = plan(
@@ -49,6 +51,7 @@ def replan_mission(
         start=start,
         battery_level=battery_level,
         step=start_step,
+        progress=progress,
         encoding=ctx.encoding,
         workdir=ctx.model_dir("new_path"),
         timeout=ctx.engine_timeout,
