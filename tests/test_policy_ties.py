@@ -33,10 +33,15 @@ ROUTES = {"explicit": "explicit", "text": None}
 
 
 def stochastic_scenarios() -> list[str]:
+    """The bundled single-feature stochastic scenarios (wind alone, one probabilistic drone
+    alone), the ones this file's oracles model; the ones that combine features have theirs
+    in `test_compose_combinations` (the 32 on/off mixes) and `test_compose_scenarios`."""
     out = []
     for name in bundled_names():
         sc = load_scenario(resolve(name))
-        if sc.wind is not None or any(d.mode == "probabilistic" for d in sc.other_drones):
+        prob = [d for d in sc.other_drones if d.mode == "probabilistic"]
+        alone = not (sc.battery or sc.cost_areas or len(sc.other_drones) > len(prob))
+        if alone and (sc.wind is not None) != (len(prob) == 1):
             out.append(name)
     return out
 
