@@ -40,6 +40,7 @@ from verifly.model.costs import NOOP, wait_steps_at
 from verifly.model.missions import cost_areas_of
 from verifly.moves import MOVES, WAIT
 from verifly.planning import progress_of
+from verifly.triples import index3
 from verifly.trust import verify_path
 
 if TYPE_CHECKING:
@@ -269,9 +270,9 @@ class ComposedStrategy(FlightStrategy):
             shift = SHIFTS.get(action)
             if shift is None:
                 continue
-            here = tuple(row.get(v, origin[i]) for i, v in enumerate("xyz"))
-            to = tuple(c + d for c, d in zip(here, shift, strict=True))
-            problems += verify_path(world, [here, to], None, None)  # type: ignore[list-item]
+            here = index3(row.get(v, origin[i]) for i, v in enumerate("xyz"))
+            to = index3(c + d for c, d in zip(here, shift, strict=True))
+            problems += verify_path(world, [here, to], None, None)
         return problems
 
 
