@@ -14,7 +14,7 @@ from verifly.engines.storm import StormEngine
 from verifly.planning.composed import plan_composed
 from verifly.planning.schema import validate
 from verifly.scenario import load_scenario
-from verifly.scenarios import bundled_dir
+from verifly.scenarios import bundled_dir, resolve
 from verifly.world import World
 
 HERE = bundled_dir()
@@ -38,3 +38,20 @@ def test_plan_goes_through_the_front_door(name: str, tmp_path: Path, capsys) -> 
     else:  # nothing random: the schedule planner, and the composed one agrees
         assert d["kind"] == "mission" and d["value"] == alone.value
     assert d["reachable"] and d["path"][0] == d["start"] and d["path"][-1] == d["goal"]
+
+
+def test_check_says_what_the_model_contains_one_line_per_feature(capsys) -> None:  # type: ignore[no-untyped-def]
+    assert main(["check", "everything", "--json"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    validate(d, "check")
+    sc = load_scenario(resolve("everything"))
+    # The features the scenario file turns on, read here from the scenario itself.
+    wanted = ["battery"] * (sc.battery is not None) + ["cost areas"] * bool(sc.cost_areas)
+    wanted += [f"{d_.mode.replace('probabilistic', 'probabilistic drone').replace('known', 'known drone')} {d_.name}" for d_ in sc.other_drones]  # fmt: skip
+    wanted += ["wind"] * (sc.wind is not None)
+    heads = [line.split(":")[0] for line in d["model"]]
+    assert sorted(heads[:-1]) == sorted(wanted) and heads[-1] == "objective"
+    assert "charge left" in d["model"][-1]
+    assert main(["check", "demo", "--json"]) == 0
+    plain = json.loads(capsys.readouterr().out)["model"]
+    assert plain == ["objective: the fewest moves (no battery, cost areas, other drones or wind)"]

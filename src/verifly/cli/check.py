@@ -20,7 +20,8 @@ from verifly import scenarios
 from verifly.cli import options
 from verifly.controller.world_build import discover_world, world_summary
 from verifly.errors import ExitCode
-from verifly.scenario import load_scenario
+from verifly.scenario import Scenario, load_scenario
+from verifly.world import World
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -58,12 +59,23 @@ def check_scenario(
         "events": len(scenario.events),
         "vehicles": [v.name for v in scenario.vehicles],
         "world": world_summary(world),
+        "model": _model_lines(scenario, world),
     }
     if cross_check:
         from verifly.crosscheck import cross_check as run_cross_check
 
         summary["cross_check"] = run_cross_check(scenario).to_dict()
     return summary
+
+
+def _model_lines(scenario: Scenario, world: World) -> list[str]:
+    """What the model contains, one line per feature, then the objective (issue 15)."""
+    from verifly.model.composition import Composition
+    from verifly.planning import Mission
+
+    if Mission.from_scenario(scenario).empty:
+        return ["objective: the fewest moves (no battery, cost areas, other drones or wind)"]
+    return list(Composition.from_scenario(scenario).describe(world))
 
 
 def _fmt(v: float | None) -> str:
@@ -86,6 +98,8 @@ def run(args: argparse.Namespace) -> int:
         f"start {tuple(summary['start'])}, goal {tuple(summary['goal'])}, "
         f"{summary['objects']} objects, {summary['events']} events"
     )
+    for line in summary["model"]:
+        print(f"  {line}")
     if xc is not None:
         print(f"cross-check of {xc['objective']} ({xc['states']:,} states):")
         for m in xc["methods"]:
