@@ -55,3 +55,28 @@ def test_check_says_what_the_model_contains_one_line_per_feature(capsys) -> None
     assert main(["check", "demo", "--json"]) == 0
     plain = json.loads(capsys.readouterr().out)["model"]
     assert plain == ["objective: the fewest moves (no battery, cost areas, other drones or wind)"]
+
+
+def test_a_battery_short_of_the_goal_exits_3_naming_the_shortfall(tmp_path: Path, capsys) -> None:  # type: ignore[no-untyped-def]
+    text = (bundled_dir() / "wind_battery.toml").read_text(encoding="utf-8")
+    sc = load_scenario(bundled_dir() / "wind_battery.toml")
+    assert sc.battery is not None and sc.battery.capacity > 8
+    short = tmp_path / "short.toml"
+    short.write_text(text.replace(f"capacity = {sc.battery.capacity}", "capacity = 8"), "utf-8")
+    # The fewest steps without wind or battery, by a BFS written here on the same world:
+    world = World.from_scenario(load_scenario(short))
+    frontier, seen, steps = [world.start_index], {world.start_index}, 0
+    while world.goal_index not in seen:
+        steps += 1
+        frontier = [
+            q
+            for p in frontier
+            for q in ((p[0] + dx, p[1] + dy, p[2] + dz) for dx, dy, dz in
+                      ((1, 0, 0), (-1, 0, 0), (0, 1, 0), (0, -1, 0), (0, 0, 1), (0, 0, -1)))
+            if world.grid.contains(q) and world.is_free(q) and q not in seen and not seen.add(q)
+        ]  # fmt: skip
+    assert steps > 8
+    assert main(["plan", str(short), "--out", str(tmp_path / "run")]) == 3
+    err = capsys.readouterr().err
+    assert f"the fastest way takes {steps} time steps, the battery has 8" in err
+    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
