@@ -52,13 +52,20 @@ from fractions import Fraction
 from verifly.engines.base import PrismModel
 from verifly.model.battery import BATTERY_VAR, Battery
 from verifly.model.costs import NOOP, CostArea, CostAreas
-from verifly.model.encodings import PositionOf, blocked_boxes
+from verifly.model.encodings import blocked_boxes
 from verifly.model.known_drone import WAIT, KnownDrone, KnownDrones
 from verifly.model.parts import LEAN_NAMES, MOVE_ACTIONS, MOVES, Move
 from verifly.model.probabilities import exact, prob_text
-from verifly.model.program import Command, Fragment, Module, Part, RewardItem, Variable, assemble
+from verifly.model.program import Command, Fragment, Module, Part, RewardItem, Variable
 from verifly.model.regions import IndexBox, box_condition
-from verifly.model.stochastic import GOAL_PROPERTY, HALT, Outcome, drift_moves, off_formula
+from verifly.model.stochastic import (
+    GOAL_PROPERTY,
+    HALT,
+    Outcome,
+    drift_moves,
+    off_formula,
+    policy_model,
+)
 from verifly.world import Index3, World
 
 CRASH_VAR = "c"
@@ -377,16 +384,7 @@ def build_stochastic_composition(
         f"objective: {GOAL_PROPERTY}; then, among the choices that keep it, the fewest "
         'expected time steps (reward "moves": 1 per move, drift, wait or noop)',
     ]
-    program = assemble(parts, header=header)
-    return PrismModel(
-        name=name,
-        text=program.render(),
-        objective=program.properties[0],
-        extra_properties=tuple(program.properties[1:]),
-        position=PositionOf(LEAN_NAMES),
-        move_actions=tuple(a for a in program.actions if a != HALT),
-        variables=tuple(v.name for v in program.variables),
-        meta={"kind": "composed", "encoding": "lean", "start": start,
+    meta = {"kind": "composed", "encoding": "lean", "start": start,
               "goal": world.goal_index, "start_step": start_step,
-              "battery_level": battery[1] if battery else None, "features": tuple(features)},
-    )  # fmt: skip
+              "battery_level": battery[1] if battery else None, "features": tuple(features)}  # fmt: skip
+    return policy_model(parts, header, name, meta)

@@ -340,7 +340,10 @@ class SafeGoal:
         )
 
 
-def _model(parts: list[Part], header: list[str], name: str, meta: dict) -> PrismModel:
+def policy_model(
+    parts: Sequence[Part | Fragment], header: list[str], name: str, meta: dict
+) -> PrismModel:
+    """A policy model from its parts: objective and reward as `assemble` writes them."""
     program = assemble(parts, header=header)
     return PrismModel(
         name=name,
@@ -382,7 +385,7 @@ def build_wind_model(
     actions = tuple(m.action for m in MOVES if world.shape[m.axis] > 1)
     parts: list[Part] = [moving, SafeGoal(actions)]
     header = _header(world, f"wind (success {success:g}, {drift} drift)", start, goal)
-    return _model(
+    return policy_model(
         parts,
         header,
         name,
@@ -429,7 +432,7 @@ def build_prob_drone_model(
         SafeGoal(actions),
     ]
     header = _header(world, f"probabilistic other drone, {encoding} encoding", start, goal)
-    return _model(
+    return policy_model(
         parts,
         header,
         name,

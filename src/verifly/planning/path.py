@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from verifly.engines.base import Engine
+from verifly.engines.base import Engine, PrismModel
 from verifly.errors import EngineError
 from verifly.model import build_model
 from verifly.planning.common import (
@@ -30,6 +30,20 @@ def _index(p: Index3) -> Index3:
     return (int(p[0]), int(p[1]), int(p[2]))
 
 
+def _model(
+    world: World, start: Index3 | None, kind: str, encoding: str
+) -> tuple[Index3, Index3, PrismModel]:
+    """(start, goal, the plain model from start): the world's start unless one is given."""
+    s = _index(world.start_index if start is None else start)
+    model = build_model(
+        world,
+        start=None if start is None else s,
+        encoding=encoding,
+        name="new_path_model" if kind == "new_path" else "model",
+    )
+    return s, world.goal_index, model
+
+
 def plan_text(
     world: World,
     *,
@@ -42,14 +56,7 @@ def plan_text(
 ) -> Plan:
     """The fewest-moves plan on the PRISM text of the model (any engine)."""
     clock = Clock()
-    given, start = start, _index(world.start_index if start is None else start)
-    goal = world.goal_index
-    model = build_model(
-        world,
-        start=None if given is None else start,
-        encoding=encoding,
-        name="new_path_model" if kind == "new_path" else "model",
-    )
+    start, goal, model = _model(world, start, kind, encoding)
     generate = clock.total()
     blocked = blocked_ends(world, start, goal)
     if blocked:
@@ -104,14 +111,7 @@ def plan_explicit(
 ) -> Plan:
     """The fewest-moves plan on Storm's numpy-built model; certificate in `precision`."""
     clock = Clock()
-    given, start = start, _index(world.start_index if start is None else start)
-    goal = world.goal_index
-    model = build_model(
-        world,
-        start=None if given is None else start,
-        encoding="lean",
-        name="new_path_model" if kind == "new_path" else "model",
-    )
+    start, goal, model = _model(world, start, kind, "lean")
     model_path, _ = model.write(workdir)
     generate = clock.total()
     left = clock.left(timeout)

@@ -70,6 +70,25 @@ class FlightStrategy(ABC):
     def decide(self, pilot: Pilot) -> Decision | None:
         """The next point to fly to (lock held), or None (goal, blocked, guard, wait)."""
 
+    def point_to_decide_from(self, pilot: Pilot) -> Index3 | None:
+        """The start of a per-step decision (lock held): note a switch to a new plan, stop
+        at the goal; the point the drone is at, or None when there is nothing to decide."""
+        s = pilot.state
+        if s.blocked or s.stopped:
+            return None
+        if s.path_id != s.pilot_path_id:
+            s.pilot_path_id = s.path_id
+            if s.path_id > 0:
+                s.emit("switch", path_id=s.path_id, start=list(s.path[0]), at_start=True)
+        here = s.pilot_point
+        assert here is not None
+        if here == s.plan.goal:
+            s.emit("arrival", point=list(here), steps=s.steps_flown,
+                   **self.arrival_figures(pilot))  # fmt: skip
+            s.stop("goal", f"reached the goal {here} in {s.steps_flown} moves")
+            return None
+        return here
+
     def before_move(self, pilot: Pilot) -> None:  # noqa: B027 (a hook, empty by default)
         """A move was decided (lock held): book what its start means (e.g. waits)."""
 

@@ -162,18 +162,8 @@ class ComposedStrategy(FlightStrategy):
     def decide(self, pilot: Pilot) -> Decision | None:
         """The policy's action in the state observed (lock held)."""
         s = pilot.state
-        if s.blocked or s.stopped:
-            return None
-        if s.path_id != s.pilot_path_id:
-            s.pilot_path_id = s.path_id
-            if s.path_id > 0:
-                s.emit("switch", path_id=s.path_id, start=list(s.path[0]), at_start=True)
-        here = s.pilot_point
-        assert here is not None
-        if here == s.plan.goal:
-            s.emit("arrival", point=list(here), steps=s.steps_flown,
-                   **self.arrival_figures(pilot))  # fmt: skip
-            s.stop("goal", f"reached the goal {here} in {s.steps_flown} moves")
+        here = self.point_to_decide_from(pilot)
+        if here is None:
             return None
         self._catch_up(pilot)
         if s.stopped:

@@ -71,18 +71,8 @@ class PolicyStrategy(FlightStrategy):
         """The policy's move from the grid point the drone is at (lock held)."""
         s = pilot.state
         plan = s.plan
-        if s.blocked or s.stopped:
-            return None
-        if s.path_id != s.pilot_path_id:
-            s.pilot_path_id = s.path_id
-            if s.path_id > 0:
-                s.emit("switch", path_id=s.path_id, start=list(s.path[0]), at_start=True)
-        here = s.pilot_point
-        assert here is not None
-        if here == plan.goal:
-            s.emit("arrival", point=list(here), steps=s.steps_flown,
-                   **self.arrival_figures(pilot))  # fmt: skip
-            s.stop("goal", f"reached the goal {here} in {s.steps_flown} moves")
+        here = self.point_to_decide_from(pilot)
+        if here is None:
             return None
         progress = pilot.progress if plan.route else None
         other = pilot.other if plan.encoding == "product" and plan.route else None
