@@ -243,7 +243,7 @@ def plan_explicit(
         lambda ex: solve_costs(ex, space, cost, s, goal, timeout=left),
         timeout=left,
     )
-    common = dict(
+    common: dict[str, Any] = dict(
         _fields("explicit", s, goal, start_step, mission, level),
         engine=result.engine,
         states=result.states,
@@ -304,7 +304,7 @@ def _known_drones_explicit(
     from verifly.engines.storm_explicit_mission import solve_known_drones
 
     goal = world.goal_index
-    common = dict(_fields("explicit", s, goal, start_step, mission, level),
+    common: dict[str, Any] = dict(_fields("explicit", s, goal, start_step, mission, level),
                   engine="storm", model_file=model_file)  # fmt: skip
 
     def took(out: dict[str, Any] | None) -> dict[str, float]:
