@@ -72,6 +72,27 @@ def test_engine_fails_during_a_replan_then_recovers(tmp_path: Path) -> None:
     assert flown_unchecked == 0
 
 
+def test_a_replan_that_works_at_once_after_a_failure_reports_the_recovery(tmp_path: Path) -> None:
+    # The engine fails the checker's re-plan, then answers the failsafe's immediate second
+    # try: that is the recovery, reported before the goal (not at a later checker round).
+    engine = FaultyEngine(storm(), fail_kinds=("new_path",))
+    engine.toggle(True)
+
+    def on_event(e: Any, state: Any) -> None:
+        d = e.to_dict()
+        if d["kind"] == "failsafe" and d["failsafe"] == "engine" and d["action"] == "hold":
+            engine.toggle(None)  # on the failsafe's own thread: the second try works
+
+    result, _ = fly(tmp_path, scenario=wall(), engine=engine, on_event=on_event, clock=WALL_CLOCK)
+    actions = [
+        e["action"] for e in events(result) if e["kind"] == "failsafe" and e["failsafe"] == "engine"
+    ]
+    assert result.outcome == "goal", result.message
+    assert actions[:3] == ["hold", "replanned", "recovered"], actions
+    assert engine.failures == 1 and unchecked(result) == 0
+    no_mission_threads()
+
+
 def test_engine_check_fails_but_the_path_is_re_checked_safe(tmp_path: Path) -> None:
     engine = FaultyEngine(storm(), fail_kinds=("check",), fail_rate=1.0)
     result, _ = fly(tmp_path, scenario=wall(), engine=engine, clock=WALL_CLOCK)

@@ -185,6 +185,9 @@ class Failsafe:
                 with s.cond:
                     self.engine_retry_at = None
                     self.emit("engine", "replanned", note="new plan, trust-checked")
+                # The engine answered: it has recovered now, not at the checker's
+                # next round, which may never come before the goal.
+                self.engine_ok()
                 return True
         with s.cond:
             if self.engine_given_up():
