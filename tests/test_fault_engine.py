@@ -3,6 +3,7 @@ unchecked plan; a move into a new obstacle is cut short in time."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import random
 import threading
@@ -25,8 +26,12 @@ AHEAD = 6.5  # m from the drone to the inserted cube's centre
 
 
 def wall() -> Any:
-    """demo_fly with its wall: 1 s after take-off it cuts the path, forcing a re-plan."""
-    return load_scenario(resolve("demo_fly"))
+    """demo_fly with its wall, forcing a re-plan: here it appears 0.2 s after take-off
+    (not 1 s), 9 m ahead of the drone, so these tests are about the engine, not about
+    how fast a loaded host reacts at 10x (test_fly_e2e flies the scenario's own 1 s)."""
+    scenario = load_scenario(resolve("demo_fly"))
+    (event,) = scenario.events
+    return dataclasses.replace(scenario, events=(event.model_copy(update={"at": 0.2}),))
 
 
 def unchecked(result: Any) -> int:

@@ -148,6 +148,7 @@ class Checker(Loop):
                          seg[0])  # fmt: skip
                 self.block(k, version, bad_in, inside_braking_distance=True, **figures)
             target = s.path[k]
+            s.preempted("stop" if bad_in is None else "brake", target)
         if bad_in is None:
             self.client.stop_at(s.world.grid_to_ned(target), self.ctx.velocity)
             s.emit("preempt", target=list(target), how="stop", **figures)
@@ -192,6 +193,8 @@ class Checker(Loop):
         if brk is not None and first_bad is not None:
             self._stop_segment(brk, first_bad, version)
         if preempt is not None and first_bad is not None:
+            with s.cond:
+                s.preempted("cancel", None)
             self.client.cancel()
             s.emit("preempt", target=list(preempt))
         ok = first_bad is None

@@ -14,6 +14,7 @@ path, the steps, waits and time steps flown.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 from verifly.controller.client import NS, to_ns
 from verifly.controller.context import MissionContext
@@ -41,6 +42,7 @@ class Pilot(Loop):
         self.other: Index3 | None = None  # its grid point, as last observed
         self.move_step = 0  # the time step the running move started in
         self.late = 0.0  # simulated seconds the running move started after its time (display)
+        self.decided_at = 0  # the state's `preempts` when the running move was decided
 
     def _connect(self) -> None:
         # The pilot's link may carry the injected gusts (see verifly.testing.gusts).
@@ -170,6 +172,7 @@ class Pilot(Loop):
             decision = self.decide()
             if decision is not None:
                 self.ctx.strategy.before_move(self)
+                self.decided_at = self.state.preempts
         if decision is not None:
             self.fly(*decision)
 
@@ -214,7 +217,7 @@ class Pilot(Loop):
         ned = s.world.grid_to_ned(target)  # the grid never changes: no lock needed
         distance = dist(self.position, ned)
         limit = 3.0 * distance / self.ctx.velocity + 10.0  # simulated seconds
-        expired = self.ctx.flight_expiry(self.client, limit)
+        expired = self._outrun_guard(self.ctx.flight_expiry(self.client, limit))
         try:
             ok = self.client.move_to(ned, self.ctx.velocity, math.inf, expired=expired)
         except ConnectionLost:
@@ -242,6 +245,36 @@ class Pilot(Loop):
             self.ctx.strategy.landed(self, target, kind, ok, tel)
             s.pilot_segment = None
             s.cond.notify_all()
+
+    def _outrun_guard(self, expired: Callable[[], bool]) -> Callable[[], bool]:
+        """`expired`, first re-sending a preempt the checker made after this move was
+        decided: that preempt may have reached the simulator before the move did (two
+        connections), and the move would then fly on through the stop. Re-sent on the
+        move's own connection, it lands after the move; the first look is right after
+        the move is sent (`AirSimClient.call`), the rest every poll while it runs."""
+        s, client, resent = self.state, self.client, False
+        assert client is not None
+
+        def guarded() -> bool:
+            nonlocal resent
+            if not resent:
+                with s.cond:
+                    late = s.preempts != self.decided_at and not s.stopped
+                    how, target = s.last_preempt
+                if late:
+                    resent = True
+                    if how == "stop" and target is not None:
+                        client.stop_at(s.world.grid_to_ned(target), self.ctx.velocity)
+                    elif how == "brake":
+                        client.brake()
+                    else:
+                        client.cancel()
+                    s.emit(
+                        "preempt_resent", how=how, target=None if target is None else list(target)
+                    )
+            return expired()
+
+        return guarded
 
     def reconnected(self) -> None:
         """After a lost link (pilot thread): re-read the vehicle and settle on the path

@@ -216,6 +216,11 @@ class MissionState:
         self.commit: Index3 | None = None  # where the drone stops while blocked
         self.replans = 0
         self.checked_version = world.version
+        # Every preempt of the pilot's move, counted, and the last one ("stop" at a grid
+        # point, "brake", "cancel"): a move decided before it but sent after it gets it
+        # again from the pilot (`Pilot.fly`), so it cannot outrun the stop.
+        self.preempts = 0
+        self.last_preempt: tuple[str, Index3 | None] = ("cancel", None)
         # pilot
         self.pilot_path_id = -1
         self.pilot_index = 0
@@ -254,6 +259,11 @@ class MissionState:
             self.emit("stop", reason=reason, message=message)
             self.cond.notify_all()
             return True
+
+    def preempted(self, how: str, target: Index3 | None) -> None:
+        """The checker is about to preempt the pilot's move (lock held; see `preempts`)."""
+        self.preempts += 1
+        self.last_preempt = (how, target)
 
     # -- events -------------------------------------------------------------------------
 
