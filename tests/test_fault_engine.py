@@ -78,17 +78,11 @@ def test_engine_fails_during_a_replan_then_recovers(tmp_path: Path) -> None:
 
 
 def test_a_replan_that_works_at_once_after_a_failure_reports_the_recovery(tmp_path: Path) -> None:
-    # The engine fails the checker's re-plan, then answers the failsafe's immediate second
-    # try: that is the recovery, reported before the goal (not at a later checker round).
-    engine = FaultyEngine(storm(), fail_kinds=("new_path",))
-    engine.toggle(True)
-
-    def on_event(e: Any, state: Any) -> None:
-        d = e.to_dict()
-        if d["kind"] == "failsafe" and d["failsafe"] == "engine" and d["action"] == "hold":
-            engine.toggle(None)  # on the failsafe's own thread: the second try works
-
-    result, _ = fly(tmp_path, scenario=wall(), engine=engine, on_event=on_event, clock=WALL_CLOCK)
+    # The engine fails the checker's re-plan (the first new_path call), then answers the
+    # failsafe's immediate second try: that is the recovery, reported before the goal
+    # (not at a later checker round, which may never come).
+    engine = FaultyEngine(storm(), fail_kinds=("new_path",), fail_first=1)
+    result, _ = fly(tmp_path, scenario=wall(), engine=engine, clock=WALL_CLOCK)
     actions = [
         e["action"] for e in events(result) if e["kind"] == "failsafe" and e["failsafe"] == "engine"
     ]
@@ -131,8 +125,11 @@ def test_a_wrong_first_plan_is_refused_and_nothing_flies(tmp_path: Path) -> None
 
 
 def test_fault_engine_spec() -> None:
-    e = from_spec(storm(), "fail_after=2,recover_after=5,slow=0.1,kinds=new_path+check")
+    e = from_spec(
+        storm(), "fail_after=2,recover_after=5,fail_first=1,slow=0.1,kinds=new_path+check"
+    )
     assert e.fail_after == 2 and e.recover_after == 5 and e.fail_kinds == ("new_path", "check")
+    assert e.fail_first == 1
     with pytest.raises(InputError, match="unknown item"):
         from_spec(storm(), "explode=1")
 

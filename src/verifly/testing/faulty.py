@@ -6,6 +6,8 @@ cue. The wrapper delegates to a real engine and injects, per call:
 
 * `fail_after=N`: calls after the first N fail (`EngineError`); `recover_after=M`: and
   from call M on they succeed again;
+* `fail_first=N`: the first N affected calls fail (counted among the affected calls
+  only, so "the first re-plan fails, the next works" is certain whatever else ran);
 * `fail_rate=p`: each call fails with probability p (seeded);
 * `slow=s`: each call first waits s wall seconds; if that passes its time-out, the call
   is an `EngineTimeout`, as a real engine would report it;
@@ -54,6 +56,7 @@ class FaultyEngine(Engine):
         *,
         fail_after: int | None = None,
         recover_after: int | None = None,
+        fail_first: int = 0,
         fail_rate: float = 0.0,
         slow: float = 0.0,
         no_scheduler_rate: float = 0.0,
@@ -62,12 +65,14 @@ class FaultyEngine(Engine):
     ) -> None:
         if not 0.0 <= fail_rate <= 1.0 or not 0.0 <= no_scheduler_rate <= 1.0:
             raise ValueError("rates must be in [0, 1]")
-        if slow < 0:
-            raise ValueError("slow must be >= 0")
+        if slow < 0 or fail_first < 0:
+            raise ValueError("slow and fail_first must be >= 0")
         self.inner = inner
         self.name = inner.name
         self.fail_after = fail_after
         self.recover_after = recover_after
+        self.fail_first = int(fail_first)
+        self.affected_calls = 0
         self.fail_rate = float(fail_rate)
         self.slow = float(slow)
         self.no_scheduler_rate = float(no_scheduler_rate)
@@ -115,12 +120,15 @@ class FaultyEngine(Engine):
             affected = self._affects(model)
             fail = False
             if affected:
+                self.affected_calls += 1
                 if self._forced is not None:
                     fail = self._forced
                 else:
                     if self.fail_after is not None and n > self.fail_after:
                         fail = self.recover_after is None or n < self.recover_after
                     if self.fail_rate and self._rng.random() < self.fail_rate:
+                        fail = True
+                    if self.affected_calls <= self.fail_first:
                         fail = True
             strip = bool(
                 affected and self.no_scheduler_rate and self._rng.random() < self.no_scheduler_rate
@@ -180,8 +188,10 @@ class FaultyEngine(Engine):
 
 
 def from_spec(inner: Engine, spec: str) -> FaultyEngine:
-    """`"fail_after=3,recover_after=6,slow=0.5,fail_rate=0.1,seed=2,kinds=new_path"`."""
-    ints: dict[str, int | None] = {"fail_after": None, "recover_after": None, "seed": 0}
+    """`"fail_after=3,recover_after=6,fail_first=1,slow=0.5,fail_rate=0.1,seed=2,kinds=new_path"`."""
+    ints: dict[str, int | None] = {
+        "fail_after": None, "recover_after": None, "fail_first": 0, "seed": 0,
+    }  # fmt: skip
     floats = {"fail_rate": 0.0, "slow": 0.0, "no_scheduler_rate": 0.0}
     kinds: tuple[str, ...] = ()
     for part in filter(None, (p.strip() for p in spec.split(","))):
@@ -198,7 +208,8 @@ def from_spec(inner: Engine, spec: str) -> FaultyEngine:
                 raise ValueError(f"unknown item {part!r}")
         except ValueError as exc:
             raise InputError(
-                f"--fault-engine {spec!r}: {exc} (keys: fail_after, recover_after, fail_rate,"
+                f"--fault-engine {spec!r}: {exc} (keys: fail_after, recover_after, fail_first,"
+                " fail_rate,"
                 " slow, no_scheduler_rate, seed, kinds)"
             ) from None
     try:
@@ -206,6 +217,7 @@ def from_spec(inner: Engine, spec: str) -> FaultyEngine:
             inner,
             fail_after=ints["fail_after"],
             recover_after=ints["recover_after"],
+            fail_first=ints["fail_first"] or 0,
             fail_rate=floats["fail_rate"],
             slow=floats["slow"],
             no_scheduler_rate=floats["no_scheduler_rate"],
