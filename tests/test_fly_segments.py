@@ -176,13 +176,31 @@ def test_a_newer_command_from_another_client_stops_the_segment() -> None:
         a, b = client(sim), client(sim)
         take_off(a)
         x0 = position(a)[0]
+        # Stepped, not raced: at 50x the cruise lasts 0.15 s of wall time, which a loaded
+        # host can miss (flaky.sh). The clock is paused and stepped 0.1 s at a time until
+        # the drone cruises; the newer command is taken while it is still paused.
+        a.simPause(True)
         a_move = a.moveToPositionAsync(x0 + 40.0, 0.0, -3.0, 5.0)
-        assert wait_until(lambda: dist(a.getMultirotorState().kinematics_estimated
-                                       .linear_velocity.to_numpy_array(), (0, 0, 0)) > 4.9)  # fmt: skip
+        a.ping()  # the move is in force before the clock moves
+
+        def speed() -> float:
+            v = a.getMultirotorState().kinematics_estimated.linear_velocity
+            return dist(v.to_numpy_array(), (0, 0, 0))
+
+        for _ in range(20):
+            if speed() > 4.9:
+                break
+            a.simContinueForTime(0.1)
+            assert wait_until(lambda: a.simIsPause())
+        assert speed() > 4.9
         here = position(b)[0]
-        stop = here + 5.0  # beyond braking (25 / 12.6 = 2 m) and the call's latency
-        b.moveToPositionAsync(stop, 0.0, -3.0, 5.0, drivetrain=airsim.DrivetrainType.ForwardOnly,
-                              lookahead=-1, adaptive_lookahead=1).join()  # fmt: skip
+        stop = here + 5.0  # beyond braking (25 / 12.6 = 2 m), as the test always had it
+        b_move = b.moveToPositionAsync(stop, 0.0, -3.0, 5.0,
+                                       drivetrain=airsim.DrivetrainType.ForwardOnly,
+                                       lookahead=-1, adaptive_lookahead=1)  # fmt: skip
+        b.ping()  # taken (a connection's requests are served in order)
+        a.simPause(False)
+        b_move.join()
         a_move.join()
         moves = [e for e in sim.events("done") if e["command"] == "moveToPosition"]
         assert [e["ok"] for e in moves[-2:]] == [False, True]
