@@ -218,7 +218,7 @@ class MissionState:
         self.checked_version = world.version
         # Every preempt of the pilot's move, counted, and the last one ("stop" at a grid
         # point, "brake", "cancel"): a move decided before it but sent after it gets it
-        # again from the pilot (`Pilot.fly`), so it cannot outrun the stop.
+        # again from the pilot (`Pilot._outrun_guard`), so it cannot outrun the stop.
         self.preempts = 0
         self.last_preempt: tuple[str, Index3 | None] = ("cancel", None)
         # pilot
