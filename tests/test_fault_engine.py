@@ -12,7 +12,8 @@ from typing import Any
 
 import pytest
 
-from test_fault_link import SEEDS, events, fly, no_mission_threads, storm
+from test_fault_link import SEEDS, events, no_mission_threads, storm
+from test_fault_link import fly as fly_link
 from verifly.engines.base import Engine, EngineResult, PrismModel
 from verifly.errors import InputError
 from verifly.scenario import load_scenario
@@ -23,6 +24,13 @@ from verifly.testing.faulty import FaultyEngine, from_spec
 pytestmark = pytest.mark.timeout(120)
 WALL_CLOCK = 10.0  # demo_fly's wall leaves a full-speed drone about 1 s (see test_fly_e2e)
 AHEAD = 6.5  # m from the drone to the inserted cube's centre
+
+
+def fly(*args: Any, **kw: Any) -> Any:
+    """test_fault_link's flight with a 2 s reply bound: these tests are about the engine,
+    and a loaded host has taken over 0.5 s (the link tests' bound) to answer a call."""
+    kw.setdefault("rpc_timeout", 2.0)
+    return fly_link(*args, **kw)
 
 
 def wall() -> Any:

@@ -318,3 +318,21 @@ def test_server_killed_and_restarted_mid_flight(tmp_path: Path) -> None:
         f"(wall), threads left 0, missions completed {len(reconnects)}/{len(reconnects)}"
     )
     assert len(reconnects) == 2
+
+
+def test_the_first_answer_may_be_slower_than_the_reply_bound(tmp_path: Path) -> None:
+    """`connect` waits past a short `rpc_timeout` for a slow first answer; a ping on the
+    link afterwards is held to the bound (a late reply is a lost link)."""
+    sim = Simulator(Scene.from_scenario(load_scenario(resolve("demo"))), port=0, out_dir=tmp_path)
+    sim.start()
+    try:
+        sim.faults.set(reply_delay=1.0, delay_share=1.0, seed=1)
+        with AirSimClient("127.0.0.1", sim.port, rpc_timeout=0.5) as client:
+            assert client.connect() is True
+            with pytest.raises(ConnectionLost, match="within 0.5"):
+                client.ping()
+        sim.faults.clear()
+        with AirSimClient("127.0.0.1", sim.port, rpc_timeout=0.5) as client:
+            assert client.ping() is True
+    finally:
+        sim.stop()

@@ -33,6 +33,7 @@ from verifly.errors import ConnectionLost, SimulatorError
 Vec3 = tuple[float, float, float]
 DEFAULT_PORT = 41451
 EXPIRY_POLL = 0.1  # wall s between looks at a call's `expired` condition
+CONNECT_TIMEOUT = 5.0  # wall s the first answer may take: a TCP connect to a cold server
 NS = 1_000_000_000  # nanoseconds per second: AirSim's time stamps are integer nanoseconds
 
 
@@ -184,6 +185,12 @@ class AirSimClient:
 
     def ping(self, timeout: float | None = None) -> bool:
         return bool(self.call("ping", timeout=timeout))
+
+    def connect(self) -> bool:
+        """The first ping: it may take `CONNECT_TIMEOUT` even when `rpc_timeout` is
+        shorter, which bounds replies on a link already up (a loaded host once took over
+        0.5 s to open the connection and answer, and the mission never started)."""
+        return self.ping(timeout=max(self.rpc_timeout, CONNECT_TIMEOUT))
 
     def enable_api(self, enabled: bool = True) -> None:
         self.call("enableApiControl", bool(enabled), self.vehicle)

@@ -150,7 +150,7 @@ def run_mission(
 
     try:
         client = client_factory()
-        client.ping()
+        client.connect()
         tel = client.telemetry()
         state.record_telemetry(tel)
         state.emit(
