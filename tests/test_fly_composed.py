@@ -162,3 +162,52 @@ def test_a_replan_mid_flight_has_a_row_for_the_state_the_pilot_builds(tmp_path: 
                          workdir=tmp_path / "again")  # fmt: skip
     assert again.kind == "composed" and again.reachable and again.extra["start_step"] == step
     assert action_at(rows_of(again), state) is not None
+
+
+def test_a_step_hovered_on_a_park_point_pays_its_wait(tmp_path: Path) -> None:
+    """A move that lands after the next step began (a loaded host) leaves that step
+    hovered; on a park point, with a wait owed, the model's only hover is `[noop]`, so
+    the booked hover pays the wait. The state the pilot then builds has a row in the
+    first policy (flaky.sh run 8: it kept `w=1`, left the policy and spent the battery
+    on a re-plan). The oracle is Storm's own policy: the row must be there."""
+    from types import SimpleNamespace
+
+    from verifly.controller.state import MissionClock, MissionState
+    from verifly.controller.strategies.composed import ComposedStrategy, action_at, rows_of
+    from verifly.controller.timing import StepClock
+    from verifly.model.costs import wait_steps_at
+    from verifly.model.missions import cost_areas_of
+    from verifly.planning import plan as plan_mission
+    from verifly.planning.features import Mission
+    from verifly.world import World
+
+    sc = load_scenario(resolve("everything"))
+    world, mission = World.from_scenario(sc), Mission.from_scenario(sc)
+    first = plan_mission(world, mission, make_engine("storm"), workdir=tmp_path / "first")
+    here = tuple(first.path[1])
+    owed = wait_steps_at(cost_areas_of(world, sc.cost_areas), here)
+    assert owed == 1 and tuple(first.path[2]) == here  # the plan enters the park, then noops
+
+    clock = MissionClock(clock_speed=CLOCK)
+    state = MissionState(world, tuple(tuple(p) for p in first.path), clock=clock)
+    step = 2_495_000_000
+    state.step_clock, state.plan, state.time_step = StepClock(t0=0, duration=step), first, 1
+    state.pilot_point = here
+    ctx = SimpleNamespace(features=mission, battery_capacity=sc.battery.capacity)  # type: ignore[union-attr]
+    pilot = SimpleNamespace(state=state, ctx=ctx, spend=lambda: None)
+    pilot.battery_left = lambda k=None: ctx.battery_capacity - (state.time_step if k is None else k)
+    flight = ComposedStrategy()
+    flight.seen.owed = owed  # as `landed` leaves it on entering the park point
+    patrol = sc.other_drones[0]
+    flight.seen.progress, flight.seen.points = (
+        {patrol.name: 0},
+        {patrol.name: tuple(patrol.grid_path[0])},
+    )
+    clock.observe(2 * step + step // 2)  # the move landed halfway through step 2
+    with state.cond:
+        flight._catch_up(pilot)  # type: ignore[arg-type]
+        built = flight.composed_state(pilot, here)  # type: ignore[arg-type]
+    assert state.time_step == 2 and built["w"] == 0 and built["b"] == sc.battery.capacity - 2  # type: ignore[union-attr]
+    assert action_at(rows_of(first), built) is not None, built
+    unpaid = dict(built, w=owed)
+    assert action_at(rows_of(first), unpaid) is None  # the state the old booking built

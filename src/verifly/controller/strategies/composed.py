@@ -143,8 +143,11 @@ class ComposedStrategy(FlightStrategy):
         return True
 
     def _catch_up(self, pilot: Pilot) -> None:
-        """Steps that began while the drone held (a re-plan, a stall) were hovered: book
-        them, so the battery counts every time step spent (lock held)."""
+        """Steps that began while the drone held (a re-plan, a stall, a move that landed
+        late) were hovered: book them, so the battery counts every time step spent, and
+        pay the cost-area waits owed with them, since while `w>0` the model's only hover
+        is `[noop]` (lock held). Unpaid, a late landing on a park point left `w=1` in a
+        state the policy never reaches, and the re-plan it asked for cost the battery."""
         s, clock = pilot.state, pilot.state.step_clock
         now = s.clock.sim_ns()
         if clock is None or now is None:
@@ -156,6 +159,7 @@ class ComposedStrategy(FlightStrategy):
             s.emit("hovered", point=list(here) if here else None, steps=current - s.time_step,
                    from_step=s.time_step, battery_left=pilot.battery_left(current))  # fmt: skip
             s.waits_flown += current - s.time_step
+            self.seen.owed = max(0, self.seen.owed - (current - s.time_step))
             s.time_step = current
             pilot.spend()
 
