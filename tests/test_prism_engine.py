@@ -197,7 +197,10 @@ def test_command_line() -> None:
     # own time-out a little before verifly's.
     engine = PrismEngine("/bin/true")
     cmd = engine.command(CORRIDOR, Path("/tmp/w"), timeout=100)
-    assert cmd[:6] == ["/bin/true", "-javamaxmem", "4g", "-timeout", "89", "corridor.pm"]
+    assert cmd[:8] == [
+        "/bin/true", "-javamaxmem", "4g", "-javaparams", "-XX:+ExitOnOutOfMemoryError",
+        "-timeout", "89", "corridor.pm",
+    ]  # fmt: skip
     assert cmd[cmd.index("-exportstrat") + 1] == (
         "corridor.strat.dot:type=dot,reach=true,states=true"
     )

@@ -183,6 +183,9 @@ def test_out_of_memory(tmp_path: Path, needs_prism: str) -> None:
             _big(tmp_path), workdir=tmp_path, timeout=120
         )
     assert "\n" not in str(info.value) and (tmp_path / "big.pm").exists()
+    # The JVM exits on the error itself, not on PRISM's timer later (seen under load).
+    log = (tmp_path / "prism.log").read_text()
+    assert "Terminating due to java.lang.OutOfMemoryError" in log and "Error: Timeout" not in log
 
 
 def test_java_missing(tmp_path: Path, needs_prism: str, monkeypatch: pytest.MonkeyPatch) -> None:

@@ -165,7 +165,9 @@ class PrismEngine(Engine):
 
     def _base(self, timeout: float | None = None) -> list[str]:
         cmd = [self._require()]
-        cmd += ["-javamaxmem", self._memory()]
+        # A JVM out of heap otherwise lingers until PRISM's timer ends it (seen: the
+        # OutOfMemoryError at once, the exit 100 s later), so it exits on the spot.
+        cmd += ["-javamaxmem", self._memory(), "-javaparams", "-XX:+ExitOnOutOfMemoryError"]
         if timeout is not None:
             # PRISM's own time-out, before verifly's kill, so that the usual end of a
             # slow run is PRISM's "Error: Timeout" with its log. PRISM's timer starts

@@ -102,14 +102,14 @@ def check_run(run: PrismRun, model_file: Path, memory: str) -> None:
     out = run.output
     errors = parse_errors(out)
     timeouts = [e for e in errors if e.startswith("Timeout")]
-    if timeouts:  # "Timeout (after N seconds)." (progress lines may follow: dropped)
-        first = timeouts[0].split(").", 1)[0] + ")."
-        raise EngineTimeout(f"PRISM timed out: {first} {where}")
-    if "OutOfMemoryError" in out:
+    if "java.lang.OutOfMemoryError" in out:  # the cause, though PRISM's timer may end the JVM
         raise EngineError(
             f"PRISM ran out of Java memory (-javamaxmem {memory}; "
             f"raise it with PRISM_JAVAMAXMEM, e.g. 8g, or use Storm) {where}"
         )
+    if timeouts:  # "Timeout (after N seconds)." (progress lines may follow: dropped)
+        first = timeouts[0].split(").", 1)[0] + ")."
+        raise EngineTimeout(f"PRISM timed out: {first} {where}")
     if run.returncode == 127 or re.search(r"java: (command )?not found|/java: No such", out):
         raise EngineUnavailable(
             f"PRISM cannot start Java (install Java 17 or set PRISM_JAVA): {last_line(out)} {where}"
