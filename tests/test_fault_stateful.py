@@ -153,8 +153,12 @@ class FakeClient:
         self._call()
         return True
 
-    def move_to(self, ned: Any, velocity: float, timeout: float, expired: Any = None) -> bool:
+    def move_to(
+        self, ned: Any, velocity: float, timeout: float, expired: Any = None, taken: Any = None
+    ) -> bool:
         self._call()
+        if taken is not None:
+            taken()
         s = self.v.state
         assert s is not None
         target = s.world.ned_to_grid(ned)

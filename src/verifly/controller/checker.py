@@ -15,7 +15,9 @@ point it can no longer stop before (`Checker.braking`: v·t + v²/2a ahead); a b
 beyond those: the checker preempts the segment with a newer `moveToPosition` to the
 first point it can stop at and replans from there; a block among them: it brakes at
 once (`hover`) and says so. One move at a time, the strategy says where
-(`FlightStrategy.commit_point`).
+(`FlightStrategy.commit_point`). A preempt is sent only once the simulator has taken
+any move the pilot decided before the block (`_after_pilot_move`), so it is the
+simulator's last command, whatever the two threads' timing.
 """
 
 from __future__ import annotations
@@ -128,6 +130,20 @@ class Checker(Loop):
         s.commit = s.path[k]
         s.cond.notify_all()
 
+    def _after_pilot_move(self) -> None:
+        """Before a preempt (lock held): wait until the simulator has taken a move the pilot
+        decided before the block (`pilot_sending`), so the preempt reaches it after that
+        move, never before. Bounded by the send's own reply time-outs (a send and a ping,
+        and a reading on a gusty link): past that the link is down, and the preempt goes."""
+        s = self.state
+        if not s.pilot_sending:
+            return
+        s.emit("preempt_waits", note="the pilot's move, decided before the block, is on "
+               "its way to the simulator: the preempt follows it")  # fmt: skip
+        s.cond.wait_for(
+            lambda: not s.pilot_sending or s.stopped, timeout=3.0 * self.ctx.rpc_timeout
+        )
+
     def _stop_segment(self, brk: Braking, first_bad: Index3 | None, version: int) -> None:
         """Stop a drone flying a segment (under the lock, then the RPC): at `brk.stop`, a newer
         moveToPosition when the block lies beyond the braking horizon; inside it, brake
@@ -148,7 +164,7 @@ class Checker(Loop):
                          seg[0])  # fmt: skip
                 self.block(k, version, bad_in, inside_braking_distance=True, **figures)
             target = s.path[k]
-            s.preempted("stop" if bad_in is None else "brake", target)
+            self._after_pilot_move()
         if bad_in is None:
             self.client.stop_at(s.world.grid_to_ned(target), self.ctx.velocity)
             s.emit("preempt", target=list(target), how="stop", **figures)
@@ -194,7 +210,7 @@ class Checker(Loop):
             self._stop_segment(brk, first_bad, version)
         if preempt is not None and first_bad is not None:
             with s.cond:
-                s.preempted("cancel", None)
+                self._after_pilot_move()
             self.client.cancel()
             s.emit("preempt", target=list(preempt))
         ok = first_bad is None

@@ -125,14 +125,8 @@ class AirSimClient:
         deadline is in simulated time, so the pilot passes one that reads the mission's
         clock (`timeout` is then infinite: a paused simulator makes a move wait, not fail).
         """
-        if self._closed:
-            raise ConnectionLost(f"{self._where()}: client already closed")
         limit = self.rpc_timeout if timeout is None else float(timeout)
-        try:
-            future = self._rpc.call_async(method, *args)
-        except (TransportError, OSError) as exc:
-            raise ConnectionLost(f"{self._where()}: {method}: {exc}") from None
-        return self._wait(future, method, limit, expired)
+        return self._wait(self._send_async(method, *args), method, limit, expired)
 
     def _wait(
         self, future: Any, method: str, limit: float, expired: Callable[[], bool] | None
@@ -218,13 +212,24 @@ class AirSimClient:
         velocity: float,
         timeout: float,
         expired: Callable[[], bool] | None = None,
+        taken: Callable[[], None] | None = None,
     ) -> bool:
         """moveToPosition; True when the vehicle arrived, False when preempted or failed.
 
         `timeout` bounds the wait in wall seconds, `expired` in simulated time (see `call`).
+        `taken`, if given, is called once the simulator has taken the move (a `ping` after
+        it on this connection answered: a connection's requests are served in order), or
+        the send failed; only then may another connection's preempt follow it.
         """
         args = self.move_to_args(ned, velocity)
-        return bool(self.call("moveToPosition", *args, timeout=timeout, expired=expired))
+        if taken is None:
+            return bool(self.call("moveToPosition", *args, timeout=timeout, expired=expired))
+        try:
+            future = self._send_async("moveToPosition", *args)
+            self.ping()
+        finally:
+            taken()
+        return bool(self._wait(future, "moveToPosition", float(timeout), expired))
 
     def send(self, method: str, *args: Any) -> None:
         """Send a command without waiting for it to finish (a stop that preempts a move).
@@ -233,13 +238,17 @@ class AirSimClient:
         has taken the command (msgpack-rpc serves a connection's requests in order), so
         the command is in force when this returns; its own answer is never awaited.
         """
+        self._send_async(method, *args)
+        self.ping()
+
+    def _send_async(self, method: str, *args: Any) -> Any:
+        """Put a request on the wire; its answer's future (not awaited here)."""
         if self._closed:
             raise ConnectionLost(f"{self._where()}: client already closed")
         try:
-            self._rpc.call_async(method, *args)
+            return self._rpc.call_async(method, *args)
         except (TransportError, OSError) as exc:
             raise ConnectionLost(f"{self._where()}: {method}: {exc}") from None
-        self.ping()
 
     def move_to_args(self, ned: Vec3, velocity: float) -> tuple[Any, ...]:
         """moveToPosition's arguments as AirSim takes them: no time-out, the drone free

@@ -14,7 +14,6 @@ path, the steps, waits and time steps flown.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 
 from verifly.controller.client import NS, to_ns
 from verifly.controller.context import MissionContext
@@ -42,7 +41,6 @@ class Pilot(Loop):
         self.other: Index3 | None = None  # its grid point, as last observed
         self.move_step = 0  # the time step the running move started in
         self.late = 0.0  # simulated seconds the running move started after its time (display)
-        self.decided_at = 0  # the state's `preempts` when the running move was decided
 
     def _connect(self) -> None:
         # The pilot's link may carry the injected gusts (see verifly.testing.gusts).
@@ -172,7 +170,7 @@ class Pilot(Loop):
             decision = self.decide()
             if decision is not None:
                 self.ctx.strategy.before_move(self)
-                self.decided_at = self.state.preempts
+                self.state.pilot_sending = True  # until the simulator has taken the move
         if decision is not None:
             self.fly(*decision)
 
@@ -212,14 +210,25 @@ class Pilot(Loop):
     # -- one move -------------------------------------------------------------------------
 
     def fly(self, target: Index3, kind: str) -> None:
+        """One move, decided with `pilot_sending` set: it stays set until the simulator has
+        taken the move, and the checker sends no preempt meanwhile. The two talk to the
+        simulator on two connections, which it serves in no order between them; so a stop
+        decided after this move could otherwise reach it first, and the move would fly
+        on through it (flaky.sh series 7, run 1: the drone hit the wall it had been
+        stopped for, in the 2.3 simulated s the simulator ran before a re-send landed)."""
         assert self.client is not None
         s = self.state
         ned = s.world.grid_to_ned(target)  # the grid never changes: no lock needed
         distance = dist(self.position, ned)
         limit = 3.0 * distance / self.ctx.velocity + 10.0  # simulated seconds
-        expired = self._outrun_guard(self.ctx.flight_expiry(self.client, limit))
+        expired = self.ctx.flight_expiry(self.client, limit)
         try:
-            ok = self.client.move_to(ned, self.ctx.velocity, math.inf, expired=expired)
+            try:
+                ok = self.client.move_to(
+                    ned, self.ctx.velocity, math.inf, expired=expired, taken=self._taken
+                )
+            finally:
+                self._taken()  # also when the move was never sent
         except ConnectionLost:
             # The move's time-out is on the simulator's clock; a reading on the way that
             # got no answer (rpc_timeout) raised ConnectionLost from here as well.
@@ -246,35 +255,14 @@ class Pilot(Loop):
             s.pilot_segment = None
             s.cond.notify_all()
 
-    def _outrun_guard(self, expired: Callable[[], bool]) -> Callable[[], bool]:
-        """`expired`, first re-sending a preempt the checker made after this move was
-        decided: that preempt may have reached the simulator before the move did (two
-        connections), and the move would then fly on through the stop. Re-sent on the
-        move's own connection, it lands after the move; the first look is right after
-        the move is sent (`AirSimClient.call`), the rest every poll while it runs."""
-        s, client, resent = self.state, self.client, False
-        assert client is not None
-
-        def guarded() -> bool:
-            nonlocal resent
-            if not resent:
-                with s.cond:
-                    late = s.preempts != self.decided_at and not s.stopped
-                    how, target = s.last_preempt
-                if late:
-                    resent = True
-                    if how == "stop" and target is not None:
-                        client.stop_at(s.world.grid_to_ned(target), self.ctx.velocity)
-                    elif how == "brake":
-                        client.brake()
-                    else:
-                        client.cancel()
-                    s.emit(
-                        "preempt_resent", how=how, target=None if target is None else list(target)
-                    )
-            return expired()
-
-        return guarded
+    def _taken(self) -> None:
+        """The simulator has taken the running move (or it was never sent): a preempt may
+        follow it now."""
+        s = self.state
+        with s.cond:
+            if s.pilot_sending:
+                s.pilot_sending = False
+                s.cond.notify_all()
 
     def reconnected(self) -> None:
         """After a lost link (pilot thread): re-read the vehicle and settle on the path

@@ -17,8 +17,8 @@ Owners:
   `checked_version`, `plan` (the plan `path` comes from: its schedule or policy),
   `requests_served`
 * pilot (flight control): `pilot_path_id`, `pilot_index`, `pilot_target`,
-  `pilot_arrived`, `pilot_segment`, `steps_flown`, `step_clock`, `time_step`, `waits_flown`,
-  `replan_requests`, `pilot_point`
+  `pilot_arrived`, `pilot_sending`, `pilot_segment`, `steps_flown`, `step_clock`,
+  `time_step`, `waits_flown`, `replan_requests`, `pilot_point`
 * traffic (one loop per other drone): `others[name]`
 * anyone, once: `stop_reason`, `stop_message`
 
@@ -216,17 +216,16 @@ class MissionState:
         self.commit: Index3 | None = None  # where the drone stops while blocked
         self.replans = 0
         self.checked_version = world.version
-        # Every preempt of the pilot's move, counted, and the last one ("stop" at a grid
-        # point, "brake", "cancel"): a move decided before it but sent after it gets it
-        # again from the pilot (`Pilot._outrun_guard`), so it cannot outrun the stop.
-        self.preempts = 0
-        self.last_preempt: tuple[str, Index3 | None] = ("cancel", None)
         # pilot
         self.pilot_path_id = -1
         self.pilot_index = 0
         self.pilot_target: Index3 | None = None
         self.pilot_segment: tuple[int, int] | None = None  # (from, to) path indices in flight
         self.pilot_arrived = False
+        # A move decided and not yet taken by the simulator: the checker sends a preempt
+        # only once it is clear, so no move decided before a stop reaches the simulator
+        # after it (the two loops talk to it on two connections; see `Pilot.fly`).
+        self.pilot_sending = False
         self.steps_flown = 0
         # timed plans and policies (issue 5): see verifly.controller.strategies
         self.plan: Any = None  # a planning.Plan; only its strategy reads its kind's fields
@@ -259,11 +258,6 @@ class MissionState:
             self.emit("stop", reason=reason, message=message)
             self.cond.notify_all()
             return True
-
-    def preempted(self, how: str, target: Index3 | None) -> None:
-        """The checker is about to preempt the pilot's move (lock held; see `preempts`)."""
-        self.preempts += 1
-        self.last_preempt = (how, target)
 
     # -- events -------------------------------------------------------------------------
 

@@ -85,6 +85,7 @@ class GustClient(AirSimClient):
         velocity: float,
         timeout: float,
         expired: Callable[[], bool] | None = None,
+        taken: Callable[[], None] | None = None,
     ) -> bool:
         world = self.gusts.world
         here = world.ned_to_grid(self.telemetry().position)
@@ -92,7 +93,7 @@ class GustClient(AirSimClient):
         actual = self.gusts.deflect(here, intended)
         if actual != intended:
             ned = world.grid_to_ned(actual)
-        return super().move_to(ned, velocity, timeout, expired)
+        return super().move_to(ned, velocity, timeout, expired, taken)
 
 
 @dataclass
