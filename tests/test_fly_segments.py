@@ -133,11 +133,25 @@ def test_demo_fly_stops_before_the_wall_replans_once(tmp_path: Path) -> None:
     assert result.replans == 1
     evs = events(tmp_path)
     blocked = next(e for e in evs if e["kind"] == "blocked")
-    assert blocked["inside_braking_distance"] is False
-    assert not any(e["kind"] == "brake" for e in evs)
-    # Where it stopped: at the blocked event's point, short of the wall's blocked x (49).
-    assert blocked["at"][0] < 49 and blocked["at"] == next(
-        e for e in evs if e["kind"] == "replan")["start"]  # fmt: skip
+    replan = next(e for e in evs if e["kind"] == "replan")
+    brakes = [e for e in evs if e["kind"] == "brake"]
+    if blocked["inside_braking_distance"]:
+        # A loaded host: the reading's age is judged on the estimate of the simulator's
+        # clock, which runs on at the nominal speed while a starved simulator stands
+        # still (flaky.sh series 8, run 4: 4.5 simulated s, a 25.7 m horizon), so the
+        # horizon took in the wall and it braked at once; then it must say so, and
+        # re-plan from the last free point before the wall (x 49).
+        assert len(brakes) == 1 and brakes[0]["rejoin"] == blocked["at"] == replan["start"]
+        assert blocked["at"][0] == 49
+        # Its own figures agree: the horizon reached the first blocked point (1 m grid;
+        # the drone's grid point is rounded, and the stop point is the first beyond it).
+        seen = next(e for e in evs if e["kind"] == "world" and e["action"] == "added")
+        ahead = blocked["first_blocked"][0] - seen["drone_at"][0]
+        assert blocked["braking_distance"] >= ahead - 1.5, (blocked, seen)
+    else:
+        # Where it stopped: at the blocked event's point, short of the wall's blocked x (49).
+        assert not brakes
+        assert blocked["at"][0] < 49 and blocked["at"] == replan["start"]
     closest = clearance(sc, tmp_path)  # from the simulator's trajectory, boxes as they came
     assert closest >= 0.5
     print(f"\n[figure] demo_fly: stopped at {blocked['at']}, closest approach "
