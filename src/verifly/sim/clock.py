@@ -78,7 +78,7 @@ class Pacer:
         self,
         clock_speed: float,
         step: float,
-        max_lag: float = 0.25,
+        max_lag: float = 0.1,
         wall: Callable[[], float] = time.monotonic,
     ) -> None:
         if not clock_speed > 0:

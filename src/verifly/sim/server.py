@@ -4,7 +4,8 @@ Threading model. One background thread owns an asyncio loop and a Tornado IOLoop
 (its own, never the caller's: a client in the same process runs its own loop, see
 NOTES.md). On that thread run the RPC handlers and a periodic tick (every `tick` wall
 seconds) that advances the world by the physics steps the wall clock owes at
-`clock_speed`. So all simulation state changes on one thread; `SimWorld.lock` is still
+`clock_speed`, at most `CHUNK_TICKS` ticks' worth at a time, serving the requests that
+came in between chunks (a late thread catches up without running ahead of its API). So all simulation state changes on one thread; `SimWorld.lock` is still
 taken by the tick and by every request, so that other threads (tests, the controller)
 can read state through `Simulator.state()` and friends consistently. Moves answer through
 `msgpackrpc.server.AsyncResult` when the tick finishes them, so the server keeps serving
@@ -56,6 +57,8 @@ from verifly.sim.trajectory import TrajectoryRecorder, TrajectorySample
 from verifly.sim.vehicle import Collision
 
 log = logging.getLogger("verifly.sim")
+
+CHUNK_TICKS = 2  # a paced tick runs at most this many ticks of nominal simulated time
 
 DEFAULT_HOST = "127.0.0.1"
 DEFAULT_PORT = 41451
@@ -434,6 +437,16 @@ class Simulator:
                     n = world.clock.allowed(due)
                     if n < due:
                         pacer.hold()
+                    # Behind (a starved thread): the backlog runs in chunks of two ticks'
+                    # nominal time, with the requests that came meanwhile served between
+                    # them, as AirSim serves its API beside its physics. In one batch, a
+                    # stop sent meanwhile took effect 2.3 simulated s late, after the
+                    # drone had hit the wall (flaky.sh series 9, run 1).
+                    chunk = max(1, int(CHUNK_TICKS * self._tick * pacer.clock_speed / pacer.step))
+                    again = n > chunk
+                    if again:
+                        pacer.refund(n - chunk)
+                        n = chunk
                     limit = time.perf_counter() + 0.05
                     done_before = world.completions
                     for i in range(n):
@@ -451,6 +464,8 @@ class Simulator:
                     if now - last_flush[0] > 0.5:
                         world.recorder.flush()
                         last_flush[0] = now
+                if again:
+                    io.add_callback(tick)  # serve what came in, then the next chunk
 
             def run_unpaced() -> None:
                 # Lockstep: a running command is flown as fast as the CPU allows and
