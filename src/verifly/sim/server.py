@@ -5,9 +5,10 @@ Threading model. One background thread owns an asyncio loop and a Tornado IOLoop
 NOTES.md). On that thread run the RPC handlers and a periodic tick (every `tick` wall
 seconds) that advances the world by the physics steps the wall clock owes at
 `clock_speed`, at most `CHUNK_TICKS` ticks' worth at a time, serving the requests that
-came in between chunks (a late thread catches up without running ahead of its API). So all simulation state changes on one thread; `SimWorld.lock` is still
-taken by the tick and by every request, so that other threads (tests, the controller)
-can read state through `Simulator.state()` and friends consistently. Moves answer through
+came in between chunks (a late thread catches up without running ahead of its API). So
+all simulation state changes on one thread; `SimWorld.lock` is still taken by the tick
+and by every request, so that other threads (tests, the controller) can read state
+through `Simulator.state()` and friends consistently. Moves answer through
 `msgpackrpc.server.AsyncResult` when the tick finishes them, so the server keeps serving
 meanwhile. `stop()` aborts running moves (their callers get False), closes the sockets and
 joins the thread with a time-out.
