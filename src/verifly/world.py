@@ -132,6 +132,20 @@ class Grid:
         return index3(lo_c), index3(hi_c)
 
 
+def obstacle_matters(grid: Grid, inflated: Box) -> bool:
+    """Whether an (already inflated) obstacle blocks any grid point: the one rule.
+
+    An obstacle is in the world when the box-to-grid rule gives it a grid point, wherever
+    the box itself lies: a wall a few centimetres past a face of the box of operation
+    blocks the boundary row (``ceil`` reaches it), so it must be planned around, and a
+    box that blocks no point is at least one grid step beyond the outermost grid points
+    on some axis, so no segment between grid points comes within a step of it.
+    Discovery (scene, voxel, file), merging, `verifly check`, `plan`, `fly`, the
+    re-check, sweeps and the cross-check all keep an obstacle by this function.
+    """
+    return grid.box_range(inflated) is not None
+
+
 def unreal_to_ned(point_cm: Vec3, start_cm: Vec3) -> Vec3:
     """Unreal centimetres to AirSim API NED metres relative to the drone's start."""
     return (
@@ -283,6 +297,14 @@ class World:
             if rng and all(lo <= i <= hi for i, lo, hi in zip(index, *rng, strict=True)):
                 hits.append(obj_id)
         return hits
+
+    def reaches(self, box: Box) -> bool:
+        """Whether `box`, inflated as this world inflates it, blocks any grid point.
+
+        The one rule for which obstacles matter (`obstacle_matters`), with this world's
+        scaling and margin.
+        """
+        return obstacle_matters(self.grid, self.inflate(box))
 
     def inflated_ranges(self) -> Iterator[tuple[int, Index3, Index3]]:
         """(id, lo, hi) inclusive grid ranges of every object that touches the grid."""

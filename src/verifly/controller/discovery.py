@@ -13,8 +13,9 @@ next by name:
   so the model gets boxes, not thousands of cells.
 * **file**: the scenario's objects (its `objects_file` and `[[objects]]`, seed section 4).
 
-Then, for every source: boxes whose inflated extent misses the box of operation are
-dropped (seed 9.2), and boxes whose *centres* are closer than `merging_distance` are
+Then, for every source: boxes that block no grid point once inflated are dropped (the
+one rule, `verifly.world.obstacle_matters`: a box just past a face still blocks the
+boundary row and is kept), and boxes whose *centres* are closer than `merging_distance` are
 merged into their bounding box (seed 9.3/9.4). Merging is single-linkage over the
 original centres (union-find), so the result does not depend on the order AirSim lists
 objects in, unlike merging pairwise and re-measuring from the grown box.
@@ -29,6 +30,7 @@ together (source, world, ground) for `plan`, `check`, sweeps and `fly` alike.
 
 from __future__ import annotations
 
+import logging
 import math
 import re
 from collections.abc import Iterable, Mapping
@@ -40,18 +42,40 @@ import numpy as np
 
 from verifly.errors import InputError, SimulatorError
 from verifly.triples import index3, vec3
-from verifly.world import Box, Vec3, World, ned_to_unreal
+from verifly.world import Box, Vec3, World, ned_to_unreal, obstacle_matters
 
 if TYPE_CHECKING:
     from verifly.controller.client import AirSimClient
     from verifly.scenario import Scenario
 
+log = logging.getLogger("verifly.discovery")
+
 Source = Literal["scene", "voxel", "file"]
 SOURCES: tuple[str, ...] = ("scene", "voxel", "file")
 
 
-# How far (cm) the drone may stray from the straight segment between two grid points.
+# How far (cm) the drone may stray from the straight segment between two grid points, in
+# calm air. Held by the pilot (it comes to rest before each move, `Pilot.settle`) and
+# measured by `bash run bench --safety`: 2.5 cm at most at 5 m/s on 25 to 200 cm grids.
 TRACKING_TOLERANCE_CM = 10.0
+# In the built-in simulator's gusts (`[sim.wind]`) the position controller lags the wind:
+# measured (bench/bench_safety.py) 12, 26, 91 and 104 cm off the line in gusts of 0.5, 1,
+# 2 and 3 m/s, 30 cm at turns in a steady 3 m/s. The allowance covers those figures.
+GUST_ALLOWANCE_CM_PER_MS = 50.0
+STEADY_ALLOWANCE_CM_PER_MS = 10.0
+
+
+def tracking_tolerance_cm(scenario: Scenario) -> float:
+    """How far the drone may stray from its segments in this scenario's air (cm)."""
+    wind = scenario.sim.wind
+    if wind is None:
+        return TRACKING_TOLERANCE_CM
+    steady = math.hypot(*wind.steady)
+    return (
+        TRACKING_TOLERANCE_CM
+        + GUST_ALLOWANCE_CM_PER_MS * float(wind.gust)
+        + STEADY_ALLOWANCE_CM_PER_MS * steady
+    )
 
 
 def mission_margin(scenario: Scenario) -> float:
@@ -59,12 +83,15 @@ def mission_margin(scenario: Scenario) -> float:
 
     The box-to-grid rule already keeps every unit segment between free grid points at
     least one grid step (alpha) from every box (see `verifly.world`). A drone of radius r
-    that strays at most `TRACKING_TOLERANCE_CM` from its segment therefore clears every
+    that strays at most the tracking tolerance from its segment therefore clears every
     box when alpha >= r + tolerance; only the shortfall needs a margin. Inflating by the
     full radius on top of that would close gaps the drone fits through and make
-    `verifly fly` see a different world from `verifly plan`.
+    `verifly fly` see a different world from `verifly plan`. The tolerance grows in the
+    simulator's gusts (`tracking_tolerance_cm`).
     """
-    need = scenario.sim.drone_radius + TRACKING_TOLERANCE_CM - scenario.discretization_factor
+    need = (
+        scenario.sim.drone_radius + tracking_tolerance_cm(scenario) - scenario.discretization_factor
+    )
     return max(float(scenario.safety_margin), need, 0.0)
 
 
@@ -120,11 +147,15 @@ def box_from_pose(
     )
 
 
-def in_bounds(box: Box, scenario: Scenario, margin: float | None = None) -> bool:
-    """Whether the box, once inflated as the world will, touches the box of operation."""
+def matters(box: Box, scenario: Scenario, margin: float | None = None) -> bool:
+    """Whether the box, inflated as the controller's world will, blocks any grid point.
+
+    `verifly.world.obstacle_matters` is the rule; this applies the mission's scaling and
+    margin. A box wholly outside the box of operation still matters when it blocks the
+    boundary row.
+    """
     m = mission_margin(scenario) if margin is None else margin
-    inflated = box.inflated(scenario.box_safety_scaling, m)
-    return inflated.intersects(Box(scenario.origin, scenario.upper))
+    return obstacle_matters(scenario.grid, box.inflated(scenario.box_safety_scaling, m))
 
 
 def merge_close(boxes: Mapping[str, Box], distance: float) -> dict[str, Box]:
@@ -163,8 +194,17 @@ def merge_close(boxes: Mapping[str, Box], distance: float) -> dict[str, Box]:
 
 
 def finish(boxes: Mapping[str, Box], scenario: Scenario, merging_distance: float) -> dict[str, Box]:
-    """In-bounds filter, then merging: what every source does to its raw boxes."""
-    kept = {n: b for n, b in boxes.items() if in_bounds(b, scenario)}
+    """Keep the boxes that matter (`matters`), then merge: what every source does.
+
+    A box that blocks no grid point is left out, and the log says so. Merging only grows
+    boxes, so every merged box still blocks the points its members blocked.
+    """
+    kept: dict[str, Box] = {}
+    for name, box in boxes.items():
+        if matters(box, scenario):
+            kept[name] = box
+        else:
+            log.info("%s: %s blocks no grid point: left out", scenario.name, name)
     return merge_close(kept, merging_distance)
 
 
@@ -300,6 +340,32 @@ class SceneSource:
 
     def read(self, client: AirSimClient) -> dict[str, Box]:
         return finish(self.raw(client), self.scenario, self.scenario.fly.merging_distance)
+
+
+def scene_listing(client: AirSimClient, scenario: Scenario) -> dict[str, Box]:
+    """Every object the simulator's scene lists, as boxes: what the flight's audit
+    measures clearance against (a real AirSim; the built-in simulator records its own).
+
+    The floor the drone stands on is left out: an object whose top is at or below the
+    start's height and whose footprint holds the start.
+    """
+    out: dict[str, Box] = {}
+    sx, sy, sz = scenario.start
+    for name in client.list_objects(".*"):
+        got = client.object_box(name)
+        if got is None:
+            continue  # NaN pose (real AirSim): nothing to measure against
+        box = box_from_pose(got[0], got[1], scenario.start)
+        under = box.min[0] <= sx <= box.max[0] and box.min[1] <= sy <= box.max[1]
+        if under and box.max[2] <= sz + 1.0:
+            continue
+        out[name] = box
+    return out
+
+
+def box_dicts(boxes: Mapping[str, Box]) -> list[dict[str, object]]:
+    """Named boxes as the events carry them (Unreal cm corners)."""
+    return [{"name": n, "min": list(b.min), "max": list(b.max)} for n, b in boxes.items()]
 
 
 class VoxelSource:
