@@ -124,7 +124,7 @@ def test_demo_wall_forces_one_replan_over_it(tmp_path: Path) -> None:
     assert result.replans == 1
     evs = events(tmp_path)
     kinds = [e["kind"] for e in evs]
-    assert kinds.count("replan") == 1 and "blocked" in kinds and kinds[-1] in ("released",)
+    assert kinds.count("replan") == 1 and "blocked" in kinds and kinds[-2:] == ["released", "audit"]
     replan = next(e for e in evs if e["kind"] == "replan")
     # The new path flies over the 11 m wall (grid z above 11 + margin) ...
     assert max(p[2] for p in replan["path"]) >= 12
@@ -183,7 +183,7 @@ def test_ctrl_c_lands_no_thread_and_reports(tmp_path: Path) -> None:
     result = fly("demo_fly_behind", tmp_path, on_event=interrupt)
     assert result.outcome == "interrupted" and result.exit_code == 130
     kinds = [e["kind"] for e in events(tmp_path)]
-    assert "hovering" in kinds and kinds[-1] == "released"
+    assert "hovering" in kinds and kinds[-2:] == ["released", "audit"]
     assert (tmp_path / "figure.png").exists()
     no_mission_threads()
 

@@ -21,6 +21,7 @@ class ExitCode(IntEnum):
     SIMULATOR = 5
     COLLISION = 6
     REFUTED = 7  # verifly sweep: the flights fall short of the certified probability
+    UNSAFE = 8  # the flight's audit: closer to an object or a drone than the radius allows
     INTERRUPTED = 130
     BROKEN_PIPE = 141  # the reader of stdout went away (128 + SIGPIPE, as a shell reports)
 

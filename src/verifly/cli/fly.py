@@ -378,6 +378,28 @@ def _fly(
         sim.stop()
 
 
+def audit_line(result: MissionResult) -> str:
+    """The audit in one line: what the flight measured against the whole scene."""
+    a = result.audit or {}
+    parts = ["audit: " + ("UNSAFE" if a.get("unsafe") else "safe")]
+    if result.min_clearance_m is not None:
+        parts.append(
+            f"clearance {result.min_clearance_m:.2f} m to {result.min_clearance_object} "
+            f"(radius {a.get('radius_m', 0.0):.2f} m)"
+        )
+    if result.min_separation_m is not None:
+        parts.append(
+            f"separation {result.min_separation_m:.2f} m to {result.min_separation_vehicle}"
+        )
+    if result.max_tracking_error_m is not None and result.tracking_tolerance_m is not None:
+        over = " EXCEEDED" if a.get("tracking_exceeded") else ""
+        parts.append(
+            f"tracking {result.max_tracking_error_m * 100:.1f} cm (tolerance "
+            f"{result.tracking_tolerance_m * 100:.0f} cm){over}"
+        )
+    return ", ".join(parts)
+
+
 def run(args: argparse.Namespace) -> int:
     """Fly, show progress, print where the report is; exit with the mission's code.
 
@@ -415,6 +437,8 @@ def run(args: argparse.Namespace) -> int:
             f"verifly fly: {result.outcome}: {result.steps} moves, {result.replans} "
             f"replan(s), {sim}{result.wall_time:.1f} s wall{clear}"
         )
+        if result.audit is not None:
+            print(f"verifly fly: {audit_line(result)}")
         if result.time_ratio is not None:
             print(
                 f"verifly fly: mission {result.mission_time_s:.1f} s simulated, average "

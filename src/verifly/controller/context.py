@@ -46,6 +46,9 @@ class MissionContext:
     source: Any = None  # SceneSource or VoxelSource: how the watcher reads the scene
     known: dict[str, Box] = field(default_factory=dict)  # last reading of the source
     ids: dict[str, int] = field(default_factory=dict)  # source name -> world object id
+    # Every object name the scene lists, for the audit (a real AirSim); None where the
+    # simulator records its own scene (the built-in one).
+    scene_names: set[str] | None = None
     takeoff: bool = True
     failsafe: Failsafe | None = None  # None: no failsafes
     # How the plan is flown (issue 5): `strategies.strategy_for(plan)`, picked once.

@@ -40,7 +40,12 @@ from verifly import planning
 from verifly.controller.checker import Checker
 from verifly.controller.client import ClientFactory, to_ns
 from verifly.controller.context import MissionContext
-from verifly.controller.discovery import mission_margin, mission_world
+from verifly.controller.discovery import (
+    box_dicts,
+    mission_margin,
+    mission_world,
+    scene_listing,
+)
 from verifly.controller.failsafe import Failsafe
 from verifly.controller.loop import Loop, reason_for
 from verifly.controller.pilot import Pilot
@@ -58,6 +63,7 @@ from verifly.objectfile import write_object_file
 if TYPE_CHECKING:
     from verifly.engines.base import Engine
     from verifly.scenario import Scenario
+    from verifly.world import Box
 
 log = logging.getLogger("verifly.controller")
 
@@ -181,10 +187,15 @@ def run_mission(
             "discovered",
             source=source_name,
             count=len(boxes),
-            objects=[{"name": n, "min": list(b.min), "max": list(b.max)} for n, b in boxes.items()],
+            objects=box_dicts(boxes),
             skipped=found.skipped,
             world=world_summary(state.world),
         )
+        listed: dict[str, Box] | None = None
+        if not opts.trajectory_from_sim:
+            # The audit's scene: the built-in simulator records its own; AirSim is asked.
+            listed = scene_listing(client, scenario)
+            state.emit("scene", action="listed", objects=box_dicts(listed))
         if opts.write_objects is not None:
             written = write_object_file(opts.write_objects, boxes.values())
             state.emit("objects_written", file=str(written), count=len(boxes))
@@ -206,6 +217,7 @@ def run_mission(
             known=found.first_reading,
             ids=ids,
             takeoff=opts.takeoff,
+            scene_names=None if listed is None else set(client.list_objects(".*")),
         )
         if opts.failsafe:
             ctx.failsafe = Failsafe(

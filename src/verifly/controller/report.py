@@ -1,21 +1,19 @@
-"""The mission's record read back: trajectory file, events, obstacles, story, clearance.
+"""The mission's record read back: trajectory file, events, obstacles, story.
 
 Reads only what the controller recorded (events and telemetry); never influences the
-flight. `result.py` turns it into the summary, `figure.py` into the mission figure.
+flight. `result.py` turns it into the summary, `figure.py` into the mission figure; the
+clearance a summary claims is the audit's (`audit.py`), measured against the whole scene.
 """
 
 from __future__ import annotations
 
 import json
-import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
-from verifly.world import Box, Vec3, ned_to_unreal
+from verifly.world import Box, Vec3
 
 Sample = tuple[float, Vec3, Vec3]  # (sim time stamp, NED position, NED velocity)
 
@@ -153,26 +151,3 @@ def story_from_events(events: Sequence[dict[str, Any]], limit: int = 12) -> list
             + out[-(limit - limit // 2 - 1) :]
         )
     return out
-
-
-def min_clearance(
-    samples: Sequence[Sample], obstacles: Sequence[ObstacleTrack], start_cm: Vec3
-) -> float | None:
-    """Smallest distance (m) from the flown positions to any obstacle present at the time."""
-    if not samples or not obstacles:
-        return None
-    pts = np.array([ned_to_unreal(p, start_cm) for _, p, _ in samples], dtype=float) / 100.0
-    times = np.array([t for t, _, _ in samples], dtype=float)
-    best = math.inf
-    for ob in obstacles:
-        lo, hi = np.array(ob.box.min) / 100.0, np.array(ob.box.max) / 100.0
-        mask = np.ones(len(times), dtype=bool)
-        if ob.appeared is not None:
-            mask &= times >= ob.appeared
-        if ob.removed is not None:
-            mask &= times < ob.removed
-        if not mask.any():
-            continue
-        gap = np.maximum(np.maximum(lo - pts[mask], pts[mask] - hi), 0.0)
-        best = min(best, float(np.sqrt((gap * gap).sum(axis=1)).min()))
-    return None if best == math.inf else best

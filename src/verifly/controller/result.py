@@ -13,11 +13,21 @@ from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+import numpy as np
+
+from verifly.controller.audit import (
+    Audit,
+    audit_flight,
+    certified_paths,
+    listed_objects,
+    read_simulator_record,
+    telemetry_record,
+)
 from verifly.controller.client import NS
+from verifly.controller.discovery import tracking_tolerance_cm
 from verifly.controller.figure import draw_figure
 from verifly.controller.flight import flight_figures
 from verifly.controller.report import (
-    min_clearance,
     picture_from_events,
     story_from_events,
     write_trajectory,
@@ -41,7 +51,10 @@ EXIT_CODES = {
     "engine": ExitCode.ENGINE,
     "interrupted": ExitCode.INTERRUPTED,
     "error": ExitCode.FAILURE,
+    "unsafe": ExitCode.UNSAFE,
 }
+
+MAIN_VEHICLE = "SimpleFlight"
 
 
 @dataclass
@@ -61,12 +74,22 @@ class MissionResult:
     world_changes: int = 0
     sim_time: float | None = None  # simulated seconds from take-off to the end
     wall_time: float = 0.0
+    # The audit (controller/audit.py): measured from the trajectory against the whole scene.
     min_clearance_m: float | None = None
+    min_clearance_object: str | None = None
+    min_clearance_t: float | None = None  # simulated s since take-off
+    min_separation_m: float | None = None
+    min_separation_vehicle: str | None = None
+    min_separation_t: float | None = None
+    max_tracking_error_m: float | None = None
+    max_tracking_error_t: float | None = None
+    tracking_tolerance_m: float | None = None
+    audit: dict[str, Any] | None = None
     world_version: int = 0  # how many changes the world saw (discovery included)
     objects: list[str] = field(default_factory=list)  # obstacle names at the end
     threads_left: list[str] = field(default_factory=list)
     files: dict[str, str] = field(default_factory=dict)
-    # Issue 5: how the plan was flown and what it promised.
+    # How the plan was flown and what it promised.
     mode: str = "path"  # path | timed | policy
     step_duration: float | None = None  # simulated seconds per time step
     time_steps: int = 0  # steps flown, moves and waits alike
@@ -79,7 +102,7 @@ class MissionResult:
     plan: dict[str, Any] | None = None
     drifts: int = 0  # injected gusts that moved the drone to a neighbour
     off_policy: int = 0  # times the drone was where the policy had no move
-    # Issue 16: how fast it flew, against the fastest its flown path allows.
+    # How fast it flew, against the fastest its flown path allows.
     mission_time_s: float | None = None  # simulated s from take-off to arrival
     average_speed: float | None = None  # m/s along the flown trajectory
     min_time_bound_s: float | None = None  # rest-to-rest straight segments at the limits
@@ -122,16 +145,35 @@ def write_result(
         files["trajectory"] = str(out / "trajectory.jsonl")
     files["models"] = str(out / "models")
     pic = picture_from_events(events)
-    clearance = min_clearance(samples, pic.obstacles, scenario.start)
     ctx = pilot.ctx if pilot is not None else None
+    audit = audit_mission(
+        scenario, state, events, samples, out if trajectory_from_sim else None,
+        ctx.strategy.name if ctx is not None else "path",
+    )  # fmt: skip
+    clearance = audit.min_clearance_m
+    if audit.unsafe and reason not in ("collision",):
+        state.emit("unsafe", reasons=audit.reasons)
+        if reason in ("goal", "error") or code == 0:
+            reason, code = "unsafe", int(ExitCode.UNSAFE)
+    if audit.tracking_exceeded:
+        state.emit(
+            "tracking", error_m=audit.max_tracking_error_m, at_t=audit.max_tracking_error_t,
+            tolerance_m=audit.tracking_tolerance_m,
+            note="the drone strayed from its certified segments by more than the tolerance",
+        )  # fmt: skip
+    state.emit("audit", **audit.to_dict())
+    events = [e.to_dict() for e in state.events]
     first = next((e for e in events if e["kind"] == "plan"), {})
     cap = ctx.battery_capacity if ctx is not None else None
     gusts = getattr(ctx.pilot_factory, "gusts", None) if ctx is not None else None
     zero_ns = state.clock.zero_ns
     sim_time = samples[-1][0] - zero_ns / NS if samples and zero_ns is not None else None
+    message = state.stop_message
+    if reason == "unsafe":
+        message = f"unsafe: {'; '.join(audit.reasons)} (the simulator flagged no collision)"
     result = MissionResult(
         outcome=reason,
-        message=state.stop_message,
+        message=message,
         exit_code=code,
         out_dir=str(out),
         replans=state.replans,
@@ -144,6 +186,15 @@ def write_result(
         sim_time=sim_time,
         wall_time=state.clock.wall(),
         min_clearance_m=clearance,
+        min_clearance_object=audit.min_clearance_object,
+        min_clearance_t=audit.min_clearance_t,
+        min_separation_m=audit.min_separation_m,
+        min_separation_vehicle=audit.min_separation_vehicle,
+        min_separation_t=audit.min_separation_t,
+        max_tracking_error_m=audit.max_tracking_error_m,
+        max_tracking_error_t=audit.max_tracking_error_t,
+        tracking_tolerance_m=audit.tracking_tolerance_m,
+        audit=audit.to_dict(),
         world_version=world_version,
         objects=objects,
         threads_left=threads_left,
@@ -173,7 +224,9 @@ def write_result(
         )
     if figure:
         try:
-            outcome = {"goal": "goal reached", "collision": "COLLISION"}.get(reason, reason)
+            outcome = {"goal": "goal reached", "collision": "COLLISION", "unsafe": "UNSAFE"}.get(
+                reason, reason
+            )
             title = (
                 f"verifly fly {scenario.name}: {outcome}, {state.replans} "
                 f"replan{'s' if state.replans != 1 else ''}, {state.steps_flown} moves"
@@ -216,3 +269,53 @@ def write_result(
     )
     files["summary"] = str(out / "summary.json")
     return result
+
+
+def audit_mission(
+    scenario: Scenario,
+    state: MissionState,
+    events: list[dict[str, Any]],
+    samples: list[Any],
+    sim_folder: Path | None,
+    mode: str,
+) -> Audit:
+    """The flight's audit (`controller.audit`) from what this mission recorded.
+
+    With the built-in simulator (`sim_folder`) it reads the simulator's own trajectory
+    and scene record; otherwise the controller's readings and the scene it listed.
+    """
+    zero_ns = state.clock.zero_ns
+    world = state.world
+    if sim_folder is not None and (sim_folder / "trajectory.jsonl").exists():
+        record = read_simulator_record(sim_folder / "trajectory.jsonl")
+    else:
+        record = telemetry_record(
+            MAIN_VEHICLE, samples, listed_objects(events, world.unreal_to_ned, zero_ns)
+        )
+    takeoff = next((e for e in events if e["kind"] == "takeoff"), {})
+    held_ns = takeoff.get("held_ns", zero_ns)  # tracking counts from the first move
+    stop = next((e for e in reversed(events) if e["kind"] == "stop"), None)
+    end_ns = None
+    if stop is not None and stop.get("sim_ns") is not None:
+        end_ns = (zero_ns or 0) + int(stop["sim_ns"])
+    lattice = None
+    if mode in ("policy", "composed"):
+        alpha_m = world.grid.alpha / 100.0
+        origin = np.asarray(world.unreal_to_ned(world.grid.origin))
+        sign = np.array([1.0, 1.0, -1.0])  # NED z is down, the grid's z is up
+
+        def to_grid(p: np.ndarray) -> np.ndarray:
+            return (p - origin) * sign / alpha_m
+
+        lattice = (to_grid, alpha_m)
+    return audit_flight(
+        record,
+        main=MAIN_VEHICLE,
+        radius=scenario.sim.drone_radius / 100.0,
+        tolerance=tracking_tolerance_cm(scenario) / 100.0,
+        zero_ns=zero_ns,
+        start_ns=held_ns,
+        end_ns=end_ns,
+        certified=certified_paths(events, world.grid_to_ned, zero_ns),
+        lattice=lattice,
+    )

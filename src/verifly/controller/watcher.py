@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from verifly.controller.client import Telemetry
 from verifly.controller.context import MissionContext
-from verifly.controller.discovery import Change, diff
+from verifly.controller.discovery import Change, box_dicts, box_from_pose, diff
 from verifly.controller.loop import Loop, check_collision
 from verifly.world import Box
 
@@ -50,6 +50,7 @@ class Watcher(Loop):
         self.state.record_telemetry(tel)
         if self.ctx.failsafe is not None:
             self.ctx.failsafe.check_box(tel)
+        self._list_scene()
         reading = self.ctx.source.read(self.client) if self.ctx.source is not None else {}
         self.polls += 1
         changes = diff(self.ctx.known, reading)
@@ -60,6 +61,26 @@ class Watcher(Loop):
             self.state.world_version = self.state.world.version
             check_collision(self.state, tel, self.ctx.collision_stamp)
             self.state.cond.notify_all()
+
+    def _list_scene(self) -> None:
+        """For the audit on a real AirSim: every object that appears in or leaves the
+        scene's listing, whatever its name, when the watcher first sees it."""
+        names = self.ctx.scene_names
+        if names is None:
+            return
+        assert self.client is not None
+        now = set(self.client.list_objects(".*"))
+        new: dict[str, Box] = {}
+        for name in sorted(now - names):
+            got = self.client.object_box(name)
+            if got is not None:
+                new[name] = box_from_pose(got[0], got[1], self.ctx.state.world.start)
+        gone = sorted(names - now)
+        self.ctx.scene_names = now
+        if new:
+            self.state.emit("scene", action="appeared", objects=box_dicts(new))
+        if gone:
+            self.state.emit("scene", action="removed", names=gone)
 
     def _apply(self, ch: Change, tel: Telemetry) -> None:
         world, ids = self.state.world, self.ctx.ids

@@ -66,12 +66,14 @@ class SimWorld:
         self.default_vehicle = scene.vehicles[0].name
         self.recorder = recorder or TrajectoryRecorder()
         self.wind = WindField(self.config.wind) if self.config.wind else None
-        self.takeoff_step: int | None = None  # main vehicle's first take-off command
+        # The main vehicle's first take-off command, or first command while landed.
+        self.takeoff_step: int | None = None
         self._pending: list[SceneEvent] = list(scene.events)
         self._record_every = max(1, round(self.config.record_interval / self.clock.step))
         self.listeners: list[Callable[[str, dict], None]] = []
         self._last_sampled: dict[str, tuple[Vec3, Vec3]] = {}
         self.completions = 0  # finished commands so far: the server pauses its batch on one
+        self._record_scene()
         self._sample_all()
 
     # -- lookup -----------------------------------------------------------------------
@@ -93,6 +95,8 @@ class SimWorld:
             raise SimulatorError(
                 f"Vehicle '{v.name}' cannot be controlled: enableApiControl(True) was not called"
             )
+        if v.name == self.default_vehicle and self.takeoff_step is None and v.landed:
+            self.takeoff_step = self.clock.steps  # a landed drone's first command lifts it
         t0 = self.clock.steps
 
         def finished(ok: bool) -> None:
@@ -185,12 +189,31 @@ class SimWorld:
 
     # -- scene ------------------------------------------------------------------------
 
+    def _record_scene(self) -> None:
+        """The trajectory's first lines: each vehicle's start and every object held.
+
+        With the scene changes that follow (`_scene_change`), they let the flight's audit
+        measure clearance against everything this simulator held, when it held it.
+        """
+        for v in self.vehicles.values():
+            self.recorder.event(
+                self.clock.now, "vehicle", ns=self.clock.now_ns, vehicle=v.name, start=list(v.start)
+            )
+        for b in self.objects.boxes():
+            self.recorder.event(
+                self.clock.now, "scene", ns=self.clock.now_ns, action="initial", name=b.name,
+                min=list(b.min), max=list(b.max),
+            )  # fmt: skip
+
     def _scene_change(self, action: str, name: str, box: SceneBox | None) -> None:
         if action == "destroy":
             self.objects.remove(name)
         elif box is not None:
             self.objects.put(SceneBox(name, box.center, box.size))
-        self.recorder.event(self.clock.now, "scene", ns=self.clock.now_ns, action=action, name=name)
+        corners = {} if box is None else {"min": list(box.min), "max": list(box.max)}
+        self.recorder.event(
+            self.clock.now, "scene", ns=self.clock.now_ns, action=action, name=name, **corners
+        )
         for fn in self.listeners:
             fn("scene", {"action": action, "name": name})
 

@@ -11,7 +11,11 @@ in the vehicle's API frame (NED, relative to its own start, as `getMultirotorSta
 reports them). A sample is written every `record_interval` of simulated time and whenever
 a command starts, ends or a collision happens, so the turning points are exact. Lines with
 `"event"` instead of `"pos"` mark those happenings (`command`, `done`, `collision`,
-`scene`) and are skipped by `read_trajectory`.
+`scene`) and are skipped by `read_trajectory`. The file opens with one `vehicle` line per
+vehicle (its `start` in world NED metres: its API frame's origin) and one `scene` line
+per object held (`action` `initial`, `min` and `max` in world NED metres); each later
+`scene` line (`spawn`, `move`, `destroy`) carries the new corners, so the file alone
+says what the simulator held at every instant (`read_scene`).
 """
 
 from __future__ import annotations
@@ -43,7 +47,9 @@ class TrajectoryRecorder:
         self._file: IO[str] | None = None
         if self.path is not None:
             self.path.parent.mkdir(parents=True, exist_ok=True)
-            self._file = self.path.open("w", encoding="utf-8")
+            # Line-buffered: a reader in the same process (the flight's audit, while the
+            # simulator still runs) sees every whole line written so far.
+            self._file = self.path.open("w", encoding="utf-8", buffering=1)
         self._keep = keep
         self.samples: dict[str, list[TrajectorySample]] = {}
         self.events: list[dict[str, Any]] = []
