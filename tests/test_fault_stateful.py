@@ -143,7 +143,7 @@ class FakeClient:
     def arm(self, armed: bool = True) -> None:
         self._call()
 
-    def takeoff_async(self) -> None:
+    def take_off_holding(self, ned: Any, velocity: float) -> None:
         self._call()
 
     def cancel(self) -> None:

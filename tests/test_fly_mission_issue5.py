@@ -67,14 +67,15 @@ def test_battery_and_cost_area_hover_and_battery_left(tmp_path: Path) -> None:
     t0, dt = steps_event["t0_ns"], steps_event["step_ns"]  # integer ns
     capacity = sc.battery.capacity  # type: ignore[union-attr]
 
-    # Moves flown, from the simulator's record (the first command is the hold at the start).
+    # Moves flown, from the simulator's record (the first two commands are the take-off's
+    # hold and the move to the start point, where the step clock starts).
     records = sim_records(tmp_path)
     moves = [
         r
         for r in records
         if r.get("event") == "command" and r.get("vehicle") == "SimpleFlight"
         if r.get("command") == "moveToPosition"
-    ][1:]
+    ][2:]
     dones = [
         r
         for r in records

@@ -157,6 +157,10 @@ def test_a_stop_reaches_the_simulator_after_the_move_it_stops(
         for r in caplog.records
         if (m := SERVED.match(r.getMessage()))
     ]
+    # The pilot's set-up holds the drone at its start (the take-off's hold), then the order
+    # that matters: the segment's move, then the checker's stop.
+    assert served and served[0] == (0.0, 0.0, 0.0), served
+    served = served[1:]
     want = [grid(target), grid(tuple(stop))]
     assert len(served) == 2 and all(
         max(abs(a - b) for a, b in zip(got, exp, strict=True)) < 1e-6

@@ -194,17 +194,14 @@ class AirSimClient:
 
     # -- moves (all wait for completion, up to `timeout` wall seconds) -----------------
 
-    def takeoff_async(self) -> Any:
-        """Send AirSim's take-off without waiting (the first path move supersedes it)."""
-        future = self._rpc.call_async("takeoff", 20, self.vehicle)
-        # Run the loop just long enough for the request to go out.
-        io = self._rpc._loop._ioloop
-        handle = io.call_later(0.02, io.stop)
-        try:
-            io.start()
-        finally:
-            io.remove_timeout(handle)
-        return future
+    def take_off_holding(self, ned: Vec3, velocity: float) -> None:
+        """Lift off by holding `ned` (the start): a move there, in force when this returns.
+
+        AirSim's own take-off climbs 3 m straight up, blind: through whatever stands over
+        the start. A position hold lifts SimpleFlight off as well, and the built-in
+        simulator counts a landed vehicle's first command as its take-off.
+        """
+        self.send("moveToPosition", *self.move_to_args(ned, velocity))
 
     def move_to(
         self,

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import math
 
-from verifly.controller.client import NS, to_ns
+from verifly.controller.client import NS, Telemetry, to_ns
 from verifly.controller.context import MissionContext
 from verifly.controller.failsafe import safe_landing
 from verifly.controller.flight import ARRIVE_TOLERANCE, dist
@@ -25,6 +25,10 @@ from verifly.controller.timing import StepClock
 from verifly.errors import ConnectionLost, SimulatorError
 from verifly.trust import verify_path
 from verifly.world import Index3, Vec3
+
+SETTLE_SPEED = 0.05  # m/s: at rest enough to turn (see Pilot.settle)
+SETTLE_POLL_S = 0.02  # simulated s between readings while settling
+SETTLE_LIMIT_S = 2.0  # simulated s at most
 
 
 class Pilot(Loop):
@@ -54,16 +58,21 @@ class Pilot(Loop):
         tel = c.telemetry()
         s.record_telemetry(tel)
         self.position = tel.position
-        if self.ctx.takeoff:
-            # AirSim's take-off climbs 3 m; the path already starts at the drone, so the
-            # first path move supersedes it. It is sent so the simulator (and AirSim's
-            # own state machine) know the flight began.
-            c.takeoff_async()
         s.clock.zero_ns = tel.stamp_ns
+        held = tel
+        if self.ctx.takeoff:
+            # The take-off is a hold at the start, where the drone comes to rest before its
+            # first move: AirSim's takeoff climbs 3 m blind (into a box over the start),
+            # and a climb left to run into the first segment flies it off that line.
+            c.take_off_holding(tel.position, self.ctx.velocity)
+            self.took_off = True
+            held = self.settle(c.telemetry())
+            self.position = held.position
         self.took_off = True
         s.emit(
-            "takeoff", position=list(tel.position), sim_stamp=tel.sim_time, stamp_ns=tel.stamp_ns
-        )
+            "takeoff", position=list(tel.position), sim_stamp=tel.sim_time, stamp_ns=tel.stamp_ns,
+            held_ns=held.stamp_ns,
+        )  # fmt: skip
         self.ctx.strategy.start(self)
 
     def start_steps(self) -> None:
@@ -243,8 +252,7 @@ class Pilot(Loop):
                     f"the drone did not reach grid point {target} {what}"
                 ) from None
             ok = False  # re-read where the drone is; rejoin after a re-check
-        tel = self.client.telemetry()
-        s.record_telemetry(tel)
+        tel = self.settle(self.client.telemetry())
         self.position = tel.position
         with s.cond:
             s.pilot_target = None
@@ -254,6 +262,27 @@ class Pilot(Loop):
             self.ctx.strategy.landed(self, target, kind, ok, tel)
             s.pilot_segment = None
             s.cond.notify_all()
+
+    def settle(self, tel: Telemetry) -> Telemetry:
+        """Wait, on the simulator's clock, until the drone is at rest after a move.
+
+        A move ends within a few centimetres of its point still at about 1 m/s; the next
+        one, at a turn, would carry that speed across its new line (31 cm off it at
+        5 m/s). At rest first, the drone turns within the tracking tolerance the grid's
+        clearance counts on (`discovery.TRACKING_TOLERANCE_CM`). A turn costs the
+        braking, about 0.15 simulated s. Bounded by `SETTLE_LIMIT_S`, as a gust may keep
+        the drone from ever resting.
+        """
+        assert self.client is not None
+        s = self.state
+        s.record_telemetry(tel)
+        until = tel.stamp_ns + to_ns(SETTLE_LIMIT_S)
+        while math.hypot(*tel.velocity) > SETTLE_SPEED and tel.stamp_ns < until and not s.stopped:
+            with s.cond:
+                s.cond.wait(self.ctx.wall(SETTLE_POLL_S))
+            tel = self.client.telemetry()
+            s.record_telemetry(tel)
+        return tel
 
     def _taken(self) -> None:
         """The simulator has taken the running move (or it was never sent): a preempt may

@@ -40,7 +40,7 @@ class PathStrategy(FlightStrategy):
     clocked: ClassVar[bool] = False
 
     def start(self, pilot: Pilot) -> None:
-        """No step clock: the first path move supersedes the take-off climb."""
+        """No step clock: the first path move follows the take-off's hold at the start."""
 
     # -- following a path (timed plans inherit it) ----------------------------------------
 
