@@ -397,7 +397,17 @@ def main(argv: list[str] | None = None) -> int:
         "--flight", choices=("on", "off", "only"), default="on",
         help="the flight section (bench_flight.py): after planning, skipped, or alone",
     )  # fmt: skip
-    args = ap.parse_args(argv)
+    ap.add_argument(
+        "--safety", action="store_true",
+        help="the guarantee in the scene (bench_safety.py): random worlds flown and audited",
+    )  # fmt: skip
+    args, rest = ap.parse_known_args(argv)
+    if args.safety:
+        from bench_safety import main as safety_main
+
+        return int(safety_main((["--worlds", args.worlds] if args.worlds else []) + rest))
+    if rest:
+        ap.error(f"unrecognized arguments: {' '.join(rest)}")
     repeat = args.repeat or (3 if args.quick else 5)
     if args.case:
         print(json.dumps(run_case(args.case[0], args.case[1], repeat, args.limit)))
