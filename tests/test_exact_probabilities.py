@@ -12,8 +12,8 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from verifly.crosscheck import scenario_model, storm_value
-from verifly.engines.base import PrismModel
 from verifly.engines.prism import PrismEngine
+from verifly.model.prism_model import PrismModel
 from verifly.model.probabilities import distribution, exact, prob_text
 from verifly.model.stochastic import build_wind_model
 from verifly.scenario import load_scenario

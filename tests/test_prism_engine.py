@@ -17,12 +17,12 @@ from pathlib import Path
 
 import pytest
 
-from verifly.engines.base import PrismModel
 from verifly.engines.prism import (
     PrismEngine,
     resolve_executable,
 )
 from verifly.errors import EngineError, EngineTimeout, EngineUnavailable
+from verifly.model.prism_model import PrismModel
 
 # -- the executable ----------------------------------------------------------------------
 

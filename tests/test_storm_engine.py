@@ -12,11 +12,11 @@ from pathlib import Path
 
 import pytest
 
-from verifly.engines.base import PrismModel
 from verifly.engines.resolve import resolve_engine
 from verifly.engines.storm import StormEngine
 from verifly.errors import EngineError, EngineTimeout, EngineUnavailable, InputError
 from verifly.model import build_model
+from verifly.model.prism_model import PrismModel
 from verifly.scenario import load_scenario
 from verifly.scenarios import resolve
 from verifly.world import World

@@ -33,9 +33,9 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-from verifly.engines.base import PrismModel
 from verifly.engines.storm_child import Progress, run_in_child
 from verifly.errors import EngineError, VeriflyError
+from verifly.model.prism_model import PrismModel
 from verifly.scenario import Scenario
 
 PRECISION = 1e-6  # the sound method's relative precision (the engine's default)

@@ -28,7 +28,6 @@ from typing import Any
 
 import numpy as np
 
-from verifly.engines.base import PrismModel
 from verifly.engines.prism_parsers import (
     InducedChain,
     TraFile,
@@ -42,6 +41,7 @@ from verifly.engines.prism_parsers import (
 )
 from verifly.engines.prism_strategy import chain_values, likeliest_run
 from verifly.errors import EngineError, EngineTimeout
+from verifly.model.prism_model import PrismModel
 
 TIE = 1e-6  # as storm_policy.TIE_TOLERANCE
 EPSILON = 1e-10

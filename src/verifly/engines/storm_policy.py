@@ -53,7 +53,6 @@ from typing import Any
 
 import numpy as np
 
-from verifly.engines.base import PrismModel
 from verifly.engines.policy_ties import OBJECTIVE, PMAX_PRECISION, attain, tie_schedule
 from verifly.engines.storm_child import run_storm
 from verifly.engines.storm_text import (
@@ -63,6 +62,7 @@ from verifly.engines.storm_text import (
     parse_and_build,
 )
 from verifly.errors import EngineError
+from verifly.model.prism_model import PrismModel
 
 GOAL, CRASH, STOP = "goal", "crash", "stop"
 REWARD = "moves"

@@ -1,4 +1,4 @@
-"""The battery (seed 11.1): one unit per time step, no step at zero.
+"""The battery: one unit per time step, no step at zero.
 
 A separate module that synchronises on every time-consuming action (the six moves, and
 `[noop]` / `[wait]` where cost areas or other drones add them), the PRISM-idiomatic way

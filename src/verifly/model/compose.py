@@ -49,12 +49,12 @@ from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from fractions import Fraction
 
-from verifly.engines.base import PrismModel
 from verifly.model.battery import BATTERY_VAR, Battery
 from verifly.model.costs import NOOP, CostArea, CostAreas
 from verifly.model.encodings import blocked_boxes
 from verifly.model.known_drone import WAIT, KnownDrone, KnownDrones
 from verifly.model.parts import LEAN_NAMES, MOVE_ACTIONS, MOVES, Move
+from verifly.model.prism_model import PrismModel
 from verifly.model.probabilities import exact, prob_text
 from verifly.model.program import Command, Fragment, Module, Part, RewardItem, Variable
 from verifly.model.regions import IndexBox, box_condition

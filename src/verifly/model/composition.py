@@ -18,11 +18,11 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
-from verifly.engines.base import PrismModel
 from verifly.model.compose import ProbDrone, Wind, build_stochastic_composition
 from verifly.model.missions import TIME_OBJECTIVE, build_mission_model
 from verifly.model.missions import cost_areas_of as _cost_areas_of
 from verifly.model.missions import known_drones_of as _known_drones_of
+from verifly.model.prism_model import PrismModel
 from verifly.model.stochastic import GOAL_PROPERTY, drone_chain
 from verifly.scenario import (
     BatterySettings,
@@ -38,7 +38,7 @@ DETERMINISTIC_OBJECTIVE = "min_time_steps"
 STOCHASTIC_OBJECTIVE = "max_probability_then_min_expected_time_steps"
 
 if TYPE_CHECKING:
-    from verifly.planning.features import Mission
+    from verifly.model.features import Mission
 
 
 @dataclass(frozen=True)
@@ -94,7 +94,7 @@ class Composition:
 
     def mission_features(self) -> Mission:
         """The deterministic features as the schedule planner takes them."""
-        from verifly.planning.features import Mission
+        from verifly.model.features import Mission
 
         return Mission(battery=self.battery, cost_areas=self.cost_areas, known_drones=self.known)
 

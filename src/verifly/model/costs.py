@@ -1,4 +1,4 @@
-"""Cost areas (the seed's noop areas, 11.2): entering a point inside costs extra steps.
+"""Cost areas (the seed's noop areas): entering a point inside costs extra steps.
 
 A wait counter `w : [0..max_wait] init 0` in its own module. A move sets `w` to the
 wait steps of its *target* point (`wait_<move>`, a formula: the largest `wait_steps` of

@@ -3,14 +3,15 @@
 * **lean** (default): variables `x, y, z` only; each move's guard says its target is
   not blocked, with the blocked region as the union of coalesced grid boxes. One state
   per reachable free point.
-* **seed**: the 2021 model (section 10 of the seed design) reproduced: a `step`
+* **seed**: the 2021 prototype's example model reproduced: a `step`
   variable alternating move / check, `[change_pos]` moves, one module per object
   blocking `[check]` inside it. Entering an object deadlocks (Storm and PRISM add a
   self-loop), so the goal is never reached that way. About twice the states of lean,
   the same optimal lengths; kept to compare.
 
-Three kinds (seed 5.5-5.7): the basic model (start to goal), the new-path model (the
-basic model from another start) and the check model (held to a given path, lean only).
+Three kinds, as the seed's model creator made them: the basic model (start to goal), the
+new-path model (the basic model from another start) and the check model (held to a
+given path, lean only).
 Obstacles come from `World.inflated_ranges()`, i.e. World's box-to-grid rule exactly.
 """
 
@@ -20,7 +21,6 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Literal
 
-from verifly.engines.base import PrismModel
 from verifly.model.parts import (
     LEAN_NAMES,
     OBJECTIVE,
@@ -35,6 +35,7 @@ from verifly.model.parts import (
     SeedMovement,
     SeedObjects,
 )
+from verifly.model.prism_model import PrismModel
 from verifly.model.program import Part, Program, assemble
 from verifly.model.regions import IndexBox, coalesce
 from verifly.moves import MOVE_ACTIONS, move_between

@@ -33,9 +33,9 @@ from typing import Any
 
 import numpy as np
 
-from verifly.engines.base import PrismModel
 from verifly.model import csr
 from verifly.model.csr import UmbModel
+from verifly.model.prism_model import PrismModel
 from verifly.moves import WAIT_CODE
 from verifly.wavefront import UNREACHED, FreeSpace, bfs
 from verifly.world import Index3, World

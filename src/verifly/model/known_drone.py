@@ -1,4 +1,4 @@
-"""Other drones on known paths (seed 11.3): a clock, their positions, and keep-away guards.
+"""Other drones on known paths: a clock, their positions, and keep-away guards.
 
 Time is one counter `t : [0..T] init start_step` in a `timer` module that synchronises on
 every time-consuming action (the moves, `[wait]`, and `[noop]` with cost areas), so one

@@ -17,7 +17,6 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
-from verifly.engines.base import PrismModel
 from verifly.errors import InputError
 from verifly.model.battery import Battery
 from verifly.model.costs import NOOP, CostArea, CostAreas, area_points, wait_steps_at
@@ -35,13 +34,14 @@ from verifly.model.parts import (
     Objective,
     move_between,
 )
+from verifly.model.prism_model import PrismModel
 from verifly.model.program import Command, Fragment, Module, Part, Variable, assemble
 from verifly.model.stochastic import build_prob_drone_model, build_wind_model
 from verifly.scenario import CostAreaSpec, OtherDroneSpec
 from verifly.world import Box, Index3, World
 
 if TYPE_CHECKING:
-    from verifly.planning.features import Mission
+    from verifly.model.features import Mission
 
 TIME_OBJECTIVE = 'R{"time"}min=? [ F "goal" ]'
 

@@ -32,7 +32,7 @@ not modelled, only sharing a point (within the safety distance) after a step.
 
 Two encodings of the same chain:
 
-* `product`: the seed's product (section 11.4): our position times theirs (`ox, oy,
+* `product`: the seed's "too complex" other drone: our position times theirs (`ox, oy,
   oz`) and their progress `k`. A policy may react to everything about them.
 * `progress` (default): our position times their progress `k` only; where they are in
   a step is drawn inside the step, so a drift costs no state. Exact, not a bound: their
@@ -59,9 +59,9 @@ from dataclasses import dataclass
 from fractions import Fraction
 from typing import Literal
 
-from verifly.engines.base import PrismModel
 from verifly.model.encodings import PositionOf, blocked_boxes
 from verifly.model.parts import LEAN_NAMES, BlockedTargets, GridMovement
+from verifly.model.prism_model import PrismModel
 from verifly.model.probabilities import distribution, exact, prob_text
 from verifly.model.program import Command, Fragment, Module, Part, RewardItem, Variable, assemble
 from verifly.model.regions import IndexBox, box_condition

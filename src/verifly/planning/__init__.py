@@ -7,7 +7,7 @@ where the mission needs one); `check(...)` says whether a plan can still be flow
 `checks`, `result` (the types and their JSON), `schema` (the JSON Schema), `common`.
 """
 
-from verifly.planning.features import Mission
+from verifly.model.features import Mission
 from verifly.planning.front import Route, auto_encoding, check, choose, kind_of, model_of, plan
 from verifly.planning.result import (
     CheckResult,

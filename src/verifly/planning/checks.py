@@ -1,6 +1,6 @@
 """Can a plan still be flown? The check models of a path and of a mission's schedule.
 
-`check_path` holds the drone to a path's points (seed 5.6, `check_model.pm`);
+`check_path` holds the drone to a path's points (the path-check model, `check_model.pm`);
 `check_schedule` holds it to a schedule's actions with every mission feature on
 (`mission_check_model.pm`), so it fails where the world changed under the plan.
 """
@@ -12,9 +12,9 @@ from pathlib import Path
 
 from verifly.engines.base import Engine
 from verifly.model import build_check_model
+from verifly.model.features import Mission
 from verifly.model.missions import build_mission_check_model, grid_point, known_drones_of
 from verifly.planning.common import Clock, timings
-from verifly.planning.features import Mission
 from verifly.planning.result import CheckResult
 from verifly.world import Index3, World
 

@@ -31,9 +31,9 @@ from verifly.engines.base import Engine, PrismModel
 from verifly.errors import EngineUnavailable, UnreachableGoal
 from verifly.model.composition import Composition, build_composed_model
 from verifly.model.costs import wait_steps_at
+from verifly.model.features import Mission
 from verifly.model.missions import cost_areas_of
 from verifly.planning.common import ned_path
-from verifly.planning.features import Mission
 from verifly.planning.result import MAX_PROBABILITY, PolicyPlan
 from verifly.scenario import Scenario
 from verifly.triples import index3

@@ -24,6 +24,7 @@ from typing import Literal
 from verifly.engines.base import Engine, PrismModel
 from verifly.errors import EngineError, InputError
 from verifly.model import build_model
+from verifly.model.features import Mission
 from verifly.model.missions import (
     build_mission_model,
     build_stochastic_model,
@@ -31,7 +32,6 @@ from verifly.model.missions import (
 )
 from verifly.planning import checks, composed, policy, schedule
 from verifly.planning import path as paths
-from verifly.planning.features import Mission
 from verifly.planning.result import (
     MAX_PROBABILITY,
     MIN_MOVES,

@@ -1,4 +1,4 @@
-"""The plain plan: the fewest moves from a start to the goal (seed 5.2, 5.3, 5.7).
+"""The plain plan: the fewest moves from a start to the goal (the seed's basic and new-path models).
 
 The scheduler's run from the initial state, read as grid points, is the path; an
 infinite minimal expected number of moves means no path (`reachable=False`, not an

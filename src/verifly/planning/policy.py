@@ -27,11 +27,11 @@ from typing import Any
 
 from verifly.engines.base import Engine, PrismModel
 from verifly.errors import EngineUnavailable
+from verifly.model.features import Mission
 from verifly.model.missions import build_stochastic_model
 from verifly.model.stochastic import drone_chain
 from verifly.moves import ACTION_DELTAS as _DELTA
 from verifly.planning.common import ned_path
-from verifly.planning.features import Mission
 from verifly.planning.result import PolicyKey, PolicyPlan
 from verifly.world import Index3, World
 

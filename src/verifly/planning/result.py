@@ -20,6 +20,7 @@ Kinds: a plain `Plan` (kind `basic` / `new_path`, fewest moves); `SchedulePlan` 
 
 from __future__ import annotations
 
+import json
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -69,6 +70,9 @@ class Plan:
     probability: float = 0.0
     expected_moves: float | None = None
     time_steps: int | None = None
+    # What the run that made it adds (`verifly.plan`, `verifly plan`): `scenario`, `out`,
+    # `engine_reason`, `world`. Empty for a plan made by `planning.plan` itself.
+    run: Mapping[str, Any] = field(default_factory=dict, repr=False, compare=False, kw_only=True)
 
     @property
     def length(self) -> int | None:
@@ -115,10 +119,11 @@ class Plan:
             "extra": {},
         }
 
-    def to_dict(self, *, policy: bool = True) -> dict[str, Any]:
+    def to_dict(self, *, policy: bool = True, run: bool = False) -> dict[str, Any]:
         """JSON-ready, the same keys for every kind (see the module doc and the schema).
 
-        `policy=False` leaves a policy's rows out (`policy` null), as the run summary does.
+        `policy=False` leaves a policy's rows out (`policy` null), as the run summary does;
+        `run=True` adds the keys of `run`, as `verifly plan --json` prints them.
         """
         d: dict[str, Any] = {
             "reachable": self.reachable,
@@ -146,7 +151,13 @@ class Plan:
         d.update(self.kind_fields())
         if not policy:
             d["policy"] = None
+        if run:
+            d.update(self.run)
         return d
+
+    def to_json(self, *, indent: int | None = None) -> str:
+        """The JSON `verifly plan --json` prints (`indent=2`: the run folder's plan.json)."""
+        return json.dumps(self.to_dict(run=True), indent=indent)
 
 
 @dataclass(frozen=True)

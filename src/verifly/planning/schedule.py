@@ -20,6 +20,7 @@ from verifly.engines.base import Engine, EngineResult, PrismModel
 from verifly.errors import EngineError
 from verifly.model.battery import BATTERY_VAR
 from verifly.model.encodings import PositionOf
+from verifly.model.features import Mission
 from verifly.model.missions import (
     battery_level_of,
     build_mission_model,
@@ -29,7 +30,6 @@ from verifly.model.missions import (
 )
 from verifly.model.parts import LEAN_NAMES
 from verifly.planning.common import Clock, blocked_ends, explicit_timings, ned_path, timings
-from verifly.planning.features import Mission
 from verifly.planning.result import MIN_TIME_STEPS, MIN_TIME_STEPS_BATTERY, SchedulePlan
 from verifly.world import Index3, World
 

@@ -2,7 +2,8 @@
 
 The scenario's battery, cost areas, other drones (known routes or probabilistic) and
 wind. `planning.choose` reads it to decide the model and the objective; the model
-builders (`verifly.model.missions`) read it to write the model.
+builders (`verifly.model.missions`) read it to write the model. It lives with the
+model builders, below the planner that hands it down (`verifly.planning.Mission` is this).
 """
 
 from __future__ import annotations

@@ -1,0 +1,63 @@
+"""Layers point down: each package imports none of the layers above it.
+
+`cli` -> `controller`, `sweep` -> `planning` -> `engines` -> `model` -> `world`, `scenario`;
+`sim` knows none of the planner. Read from the source with `ast`, every import counted:
+at module level, inside functions, and under `if TYPE_CHECKING:` (a type-only import
+still draws the arrow in a reader's head).
+"""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import pytest
+
+import verifly
+
+ROOT = Path(verifly.__file__).parent
+FORBIDDEN = {
+    "model": ("engines", "planning", "controller", "cli", "sweep"),
+    "engines": ("planning", "controller", "cli", "sweep"),
+    "planning": ("controller", "cli", "sweep"),
+    "sim": ("model", "engines", "planning", "controller", "cli", "sweep"),
+}
+
+
+def imports_of(path: Path) -> list[tuple[int, str]]:
+    """(line, dotted name) of every verifly module a file imports, anywhere in it."""
+    out = []
+    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+        if isinstance(node, ast.Import):
+            out += [(node.lineno, a.name) for a in node.names if a.name.startswith("verifly")]
+        elif (
+            isinstance(node, ast.ImportFrom)
+            and node.module
+            and node.level == 0
+            and node.module.startswith("verifly")
+        ):
+            out.append((node.lineno, node.module))
+    return out
+
+
+@pytest.mark.parametrize("layer", sorted(FORBIDDEN))
+def test_a_layer_imports_nothing_above_it(layer: str) -> None:
+    above = tuple(f"verifly.{p}" for p in FORBIDDEN[layer])
+    wrong = [
+        f"{f.relative_to(ROOT)}:{line} imports {name}"
+        for f in sorted((ROOT / layer).rglob("*.py"))
+        for line, name in imports_of(f)
+        if any(name == a or name.startswith(a + ".") for a in above)
+    ]
+    assert not wrong, "\n".join(wrong)
+
+
+def test_the_rule_sees_a_type_only_import(tmp_path: Path) -> None:
+    f = tmp_path / "m.py"
+    f.write_text(
+        "from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n"
+        "    from verifly.planning.front import plan\n"
+        "def g():\n    import verifly.controller\n",
+        encoding="utf-8",
+    )
+    assert [n for _, n in imports_of(f)] == ["verifly.planning.front", "verifly.controller"]
