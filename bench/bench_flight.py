@@ -1,4 +1,4 @@
-"""Flight at the mission's speed (issue 16): mission time against the minimum-time bound.
+"""Flight at the mission's speed: mission time against the minimum-time bound.
 
     python bench/bench_flight.py [--repeat N] [--drops N] [--clock X] [--json FILE]
     bash run bench            # the planning benchmark, then this section (--repeat 1)
@@ -9,8 +9,8 @@ arrival), the average speed, the minimum-time bound of the flown path at the veh
 limits (`verifly.controller.flight.path_min_time`: a trapezoidal or triangular profile
 per straight segment, through each turn at no more than the corner speed) and their
 ratio, medians over `--repeat` runs. The same run flies `demo` stop-and-go as well
-(`MissionOptions(segments=False)`: one grid move at a time from rest to rest, as every
-mission flew before issue 16): the baseline.
+(`MissionOptions(segments=False)`: one grid move at a time from rest to rest, as the seed
+flew): the baseline.
 Timed plans and policies fly one move per time step by design; their ratio shows the
 schedule, not the pilot.
 
@@ -87,7 +87,7 @@ def section(repeat: int = 1, drops: int = 0, clock: float = 10.0) -> dict[str, A
         rows.append({"scenario": label, "runs": runs, **{
             k: _median(runs, k) for k in ("mission_time_s", "min_time_bound_s", "time_ratio",
                                           "average_speed", "closest_m")}})  # fmt: skip
-    print("\nflight (issue 16): simulated mission time vs the minimum-time bound of the "
+    print("\nflight: simulated mission time vs the minimum-time bound of the "
           f"flown path, medians of {repeat}")  # fmt: skip
     print(f"{'scenario':<26}{'mode':<8}{'outcome':<9}{'replans':>8}{'time s':>9}"
           f"{'bound s':>9}{'ratio':>7}{'avg m/s':>9}{'closest m':>11}")  # fmt: skip

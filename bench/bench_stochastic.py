@@ -1,7 +1,7 @@
 """Benchmark the probabilistic-drone encodings: `explicit` and `progress` vs `product` (seed).
 
-`explicit` is the numpy-built progress model handed to Storm (issue 13,
-`verifly.engines.storm_explicit_policy`); `progress` and `product` are PRISM text.
+`explicit` is the numpy-built progress model handed to Storm
+(`verifly.engines.storm_explicit_policy`); `progress` and `product` are PRISM text.
 
     python bench/bench_stochastic.py [--sizes 6,10,16,24,32,48] [--limit SECONDS]
                                      [--max-states N] [--json FILE]

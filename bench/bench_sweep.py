@@ -18,7 +18,7 @@ built-in simulator over loopback, report — through the one task function
 * with `--paced`, one mission as `verifly fly wind --sync` flies it today (paced at the
   scenario's clock speed 1), for scale.
 
-Medians over `--repeats`; the issue's target is >= 60 wind missions/min with 2 workers.
+Medians over `--repeats`; the target is >= 60 wind missions/min with 2 workers.
 """
 
 from __future__ import annotations

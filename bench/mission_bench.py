@@ -1,11 +1,11 @@
-"""The mission-model section of `bench/run.py` (issue 13): each world on two routes.
+"""The mission-model section of `bench/run.py`: each world on two routes.
 
 * ``explicit``: verifly's planner as a user runs it (`planning.plan` with
   `encoding="auto"` and the Storm engine): numpy-built models handed to Storm, the
   PRISM text still written to the run folder.
 * ``storm-text``: the same planner on the PRISM text of the same model
   (`encoding="lean"`: Storm parses and builds the text; for wind and the patrol drone
-  the policy route on the written model, as before issue 13).
+  the policy route on the written model).
 
 Worlds (`mission_worlds.py`): ``mission:battery_costs`` (demo world, battery 120, a
 cost area across the route), ``mission:known_drone`` (demo world, a drone crossing the
@@ -77,7 +77,7 @@ def run_mission_case(spec: str, method: str, repeat: int, limit: float) -> dict[
         "phases": {k: round(float(v), 5) for k, v in plan.timings.items()},
         "message": plan.message,
     }
-    # How far the flown policy falls below Pmax, and what the plan promises (issue 13).
+    # How far the flown policy falls below Pmax, and what the plan promises.
     if hasattr(plan, "to_dict") and getattr(plan, "pmax", None) is not None:
         d = plan.to_dict()
         for key in ("pmax_shortfall", "pmax_precision"):
@@ -120,7 +120,7 @@ def table(results: list[dict[str, Any]]) -> str:
 
 
 def targets(results: list[dict[str, Any]]) -> list[dict[str, Any]]:
-    """Issue 13's targets against this run's explicit medians."""
+    """The mission-model targets against this run's explicit medians."""
     by = {(r["world"], r["method"]): r for r in results}
     out = []
     for world, secs, what in TARGETS:

@@ -1,4 +1,4 @@
-"""Mission-model benchmark worlds (issue 13): the demo world with a battery and a cost
+"""Mission-model benchmark worlds: the demo world with a battery and a cost
 area, a known drone, a probabilistic patrol drone, and wind worlds with two walls.
 
 Each is a `(World, Scenario)` pair built from the shipped demo scenario or from a plain

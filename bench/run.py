@@ -5,10 +5,10 @@
     bash run bench [same options]
 
 Worlds (`--worlds`): ``demo`` is the shipped demo scenario (the seed's tower) plus 40
-seeded random boxes, as in issue 6; ``demo0`` is the scenario alone; ``WxDxH`` (with
+seeded random boxes; ``demo0`` is the scenario alone; ``WxDxH`` (with
 options like ``:boxes=120:seed=3``) is a seeded random world from `bench/worlds.py`.
 ``:wall=1`` adds a wall across the middle that the drone must climb over, so the
-shortest path is longer than the L1 distance (the issue's worlds all have straight-line
+shortest path is longer than the L1 distance (the random worlds alone all have straight-line
 optima, where the explicit route's lower bound is free; see `storm_explicit`).
 
 Methods, each timed from a World to a certified path (nothing cached between runs):
@@ -16,7 +16,7 @@ Methods, each timed from a World to a certified path (nothing cached between run
 * ``bfs``: the baseline, a numpy BFS wavefront from the goal that stops at the start,
   and the path down it (`verifly.wavefront.wavefront_path`); no model checker, no
   certificate. ``bfs-full``: the same wavefront over every free point (the distance
-  field, as the issue's "plain numpy breadth-first wavefront"), then the path.
+  field: a plain numpy breadth-first wavefront), then the path.
 * ``explicit``: `ExplicitStormEngine` (corridor; lower bound by Storm or by the potential
   check, whichever `lower="auto"` picks), ``explicit-storm`` / ``explicit-potential``
   force one of the two, ``explicit-full`` gives Storm the whole model (value iteration
@@ -40,7 +40,7 @@ repeated, and one that runs past `--limit` is killed and reported as timed out. 
 are to ``bfs`` (``*-replan`` to ``bfs-replan``) of the same world in the same run.
 Results go to `--json` (default `bench/results/run.json`) for comparing runs.
 
-``--mission`` runs the mission-model section instead (issue 13, `bench/mission_bench.py`):
+``--mission`` runs the mission-model section instead (`bench/mission_bench.py`):
 battery and cost areas, a known drone, a probabilistic patrol drone and wind, each on
 the explicit route beside Storm on the PRISM text of the same model, in the same run.
 """
@@ -75,7 +75,7 @@ REPLAN_METHODS = ["bfs-replan", "explicit-replan", "planner-explicit-replan", "s
 QUICK_METHODS = ["bfs", "bfs-full", "planner-explicit", "explicit", "explicit-potential", "explicit-full",
                  "storm-lean", "bfs-replan",
                  "explicit-replan"]  # fmt: skip
-# Routes that take minutes and gigabytes on the big worlds (issue 6: the text routes
+# Routes that take minutes and gigabytes on the big worlds (the text routes
 # take 30-60 s on 200x200x50 already); run them there only when asked by --methods.
 SLOW_ON_BIG = {"explicit-full", "explicit-storm", "storm-lean", "storm-seed", "prism-lean",
                "prism-seed", "storm-lean-replan"}  # fmt: skip
@@ -303,7 +303,7 @@ def table(results: list[dict[str, Any]]) -> str:
 
 
 def targets(results: list[dict[str, Any]]) -> list[dict[str, Any]]:
-    """Issue 6's targets against this run's medians (only for worlds that were run)."""
+    """The planning targets against this run's medians (only for worlds that were run)."""
     by = {(r["world"], r["method"]): r for r in results}
     out = []
     for world, method, secs, mb, what in TARGETS:
@@ -390,7 +390,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--mission",
         action="store_true",
-        help="the mission-model section (issue 13): its worlds, explicit beside the text route",
+        help="the mission-model section: its worlds, explicit beside the text route",
     )
     ap.add_argument("--case", nargs=2, metavar=("WORLD", "METHOD"), help=argparse.SUPPRESS)
     ap.add_argument(
@@ -440,7 +440,7 @@ def main(argv: list[str] | None = None) -> int:
     for note in notes:
         print(f"  {note}")
     if checked:
-        print("\ntargets (issue 6):")
+        print("\ntargets:")
         for t in checked:
             mark = {True: "met", False: "NOT met", None: "n/a"}[t["met"]]
             print(f"  [{mark}] {t['target']}: {t['got']}")
@@ -448,10 +448,10 @@ def main(argv: list[str] | None = None) -> int:
         import mission_bench
 
         mission_bench.ratios(mission)
-        print("\nmission models (issue 13): explicit route beside Storm on the PRISM text")
+        print("\nmission models: explicit route beside Storm on the PRISM text")
         print(mission_bench.table(mission))
         done = mission_bench.targets(mission)
-        print("\ntargets (issue 13):")
+        print("\nmission-model targets:")
         for t in done:
             print(f"  [{'met' if t['met'] else 'NOT met'}] {t['target']}: {t['got']}")
         checked += done
@@ -473,7 +473,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def flight_section(quick: bool) -> int:
-    """Issue 16: mission time vs the minimum-time bound (bench_flight.py, its own JSON)."""
+    """Mission time vs the minimum-time bound (bench_flight.py, its own JSON)."""
     from bench_flight import main as flight_main
 
     return int(flight_main(["--repeat", "1", "--drops", "0"] if quick else []))

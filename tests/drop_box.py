@@ -1,4 +1,4 @@
-"""A box dropped on the path ahead of a drone at full speed (issue 16), judged from the
+"""A box dropped on the path ahead of a drone at full speed, judged from the
 simulator's own trajectory: the test and `bench/bench_flight.py` share it.
 
 A straight corridor, 40 m along x; the drone flies it as one segment at 5 m/s. When the

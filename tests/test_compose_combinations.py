@@ -1,4 +1,4 @@
-"""Issue 15: all 2^5 on/off mixes of battery, cost areas, a known drone, a probabilistic
+"""All 2^5 on/off mixes of battery, cost areas, a known drone, a probabilistic
 drone and wind plan on one small world, and each value equals an oracle written here.
 
 The world (5 x 4 x 1 points, 1 m apart), drawn with x down and y across:
@@ -10,7 +10,7 @@ The world (5 x 4 x 1 points, 1 m apart), drawn with x down and y across:
     x=3 . # # .
     x=4 . G . .
 
-The oracles know nothing of verifly's models: they encode the issue's semantics from the
+The oracles know nothing of verifly's models: they encode the features' semantics from the
 plain data below. Deterministic: a breadth-first search over (point, waits owed, time
 step), one layer per time step (so the first layer at the goal is the fewest time steps,
 and the battery bounds the number of layers): Dijkstra with unit costs. Stochastic:

@@ -1,5 +1,5 @@
 """The composed scenarios through the one front door: `verifly plan` plans every mix of
-features (issue 15), its JSON fits the one schema and equals what the composed planner
+features, its JSON fits the one schema and equals what the composed planner
 says (`test_fly_composed` flies them)."""
 
 from __future__ import annotations

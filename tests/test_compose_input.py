@@ -1,4 +1,4 @@
-"""Issue 15's bad input for composed missions: a battery short of the goal says by how
+"""Bad input for composed missions: a battery short of the goal says by how
 much (exit 3), a probabilistic drone's route leaving the box names the point (exit 2),
 and `describe` says what each feature puts in the model."""
 

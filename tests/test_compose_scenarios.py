@@ -1,4 +1,4 @@
-"""Issue 15's four composed scenarios (bundled: `src/verifly/data/scenarios/`), at `verifly check`
+"""The four composed scenarios (bundled: `src/verifly/data/scenarios/`), at `verifly check`
 level: each plans with the objective its features call for, the description has a line
 per feature, each feature changes the answer the way it should, and without the added
 feature the composed model gives what the bundled single-feature planners give (their

@@ -1,4 +1,4 @@
-"""The controller picks its flight strategy once (issue 12): no other mode branches.
+"""The controller picks its flight strategy once: no other mode branches.
 
 Read from the source with `ast`: outside `controller/strategies/__init__.py` (the one
 `strategy_for`), no controller module names a plan type (`Plan`, `SchedulePlan`,

@@ -1,6 +1,6 @@
 """Engines declare what they solve; planners and the resolver read the declaration.
 
-The point of issue 12's item 2: a wrapper (the fault drill's `FaultyEngine`) passes its
+The point: a wrapper (the fault drill's `FaultyEngine`) passes its
 engine's declaration through, so it takes the very route the engine takes alone (for
 Storm: the numpy-built explicit models), and the faults hit that route. The oracles
 here are a BFS over the grid (`oracles.bfs`) and the unwrapped engine's own plan.

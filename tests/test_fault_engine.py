@@ -154,7 +154,7 @@ def test_obstacle_inserted_on_the_current_path(tmp_path: Path) -> None:
             # When the drone is `at` m along the x-run of the first path (the simulator's
             # own reading), a 1 m cube AHEAD m further on: beyond the braking horizon of
             # a drone at 5 m/s (2 m, plus a poll and a re-check's reaction at this clock:
-            # 4 m), so it must stop before it (issue 16; see test_fly_segments for drops
+            # 4 m), so it must stop before it (see test_fly_segments for drops
             # inside the horizon).
             w = sim.world
             assert w is not None

@@ -109,7 +109,7 @@ def fly(
 ) -> tuple[MissionResult, Simulator]:
     """Fly a bundled mission; `on_step(sim, {"index": n})` runs each time the drone has
     flown another metre, one grid move (the simulator's own reading, on a thread of the
-    test: the pilot flies straight segments, issue 16, so its step events are few)."""
+    test: the pilot flies straight segments, so its step events are few)."""
     # Without the scripted block: it falls where the drone was at 6 s, which is where a
     # drone slowed by the faults still is.
     sc = scenario or replace(load_scenario(resolve(name)), events=())

@@ -1,4 +1,4 @@
-"""End to end: issue 15's four bundled scenarios that combine features, flown by the
+"""End to end: the four bundled scenarios that combine features, flown by the
 controller in the built-in simulator (loopback, the real cosysairsim client, clock 10x).
 
 `wind_battery`, `patrol_costs` and `everything` are composed policies (flown by
@@ -143,8 +143,8 @@ def test_a_replan_mid_flight_has_a_row_for_the_state_the_pilot_builds(tmp_path: 
     as seen), so its first state has a row (a clock started at 0 would hold that charge
     only at step 0)."""
     from verifly.controller.strategies.composed import Observed, action_at, rows_of, state_of
+    from verifly.model.features import Mission
     from verifly.planning import plan as plan_mission
-    from verifly.planning.features import Mission
     from verifly.world import World
 
     sc = load_scenario(resolve("everything"))
@@ -168,7 +168,7 @@ def test_a_step_hovered_on_a_park_point_pays_its_wait(tmp_path: Path) -> None:
     """A move that lands after the next step began (a loaded host) leaves that step
     hovered; on a park point, with a wait owed, the model's only hover is `[noop]`, so
     the booked hover pays the wait. The state the pilot then builds has a row in the
-    first policy (flaky.sh run 8: it kept `w=1`, left the policy and spent the battery
+    first policy (without it the pilot kept `w=1`, left the policy and spent the battery
     on a re-plan). The oracle is Storm's own policy: the row must be there."""
     from types import SimpleNamespace
 
@@ -176,9 +176,9 @@ def test_a_step_hovered_on_a_park_point_pays_its_wait(tmp_path: Path) -> None:
     from verifly.controller.strategies.composed import ComposedStrategy, action_at, rows_of
     from verifly.controller.timing import StepClock
     from verifly.model.costs import wait_steps_at
+    from verifly.model.features import Mission
     from verifly.model.missions import cost_areas_of
     from verifly.planning import plan as plan_mission
-    from verifly.planning.features import Mission
     from verifly.world import World
 
     sc = load_scenario(resolve("everything"))

@@ -31,7 +31,7 @@ CLOCK = 25.0
 # demo_fly_behind's block lands at a fixed simulated time, so a stall of the loaded
 # machine costs it clock-speed times as much flight: fly it on a slower clock.
 BEHIND_CLOCK = 10.0
-# demo_fly's wall appears about 1 s of full-speed flight (issue 16) before the drone could
+# demo_fly's wall appears about 1 s of full-speed flight before the drone could
 # no longer stop short of it: a stall of the loaded machine must not eat that at 25x.
 WALL_CLOCK = 10.0
 

@@ -1,4 +1,4 @@
-"""End to end: the issue-5 missions flown by the controller in the built-in simulator.
+"""End to end: the mission features' scenarios flown by the controller in the built-in simulator.
 
 Battery and cost areas (`battery_costs`), another drone on a known path (`known_drone`),
 wind (`wind`, over a fixed set of seeds). The figures are computed here from the

@@ -1,4 +1,4 @@
-"""Issue 16: segments at the mission's speed, the minimum-time bound, braking-aware stops.
+"""Segments at the mission's speed, the minimum-time bound, braking-aware stops.
 
 On simulator time, against the built-in simulator over loopback: the demo's mission time
 against the bound computed here independently (trapezoidal profiles over the straight
@@ -138,7 +138,7 @@ def test_demo_fly_stops_before_the_wall_replans_once(tmp_path: Path) -> None:
     if blocked["inside_braking_distance"]:
         # A loaded host: the reading's age is judged on the estimate of the simulator's
         # clock, which runs on at the nominal speed while a starved simulator stands
-        # still (flaky.sh series 8, run 4: 4.5 simulated s, a 25.7 m horizon), so the
+        # still (4.5 simulated s of age make a 25.7 m horizon), so the
         # horizon took in the wall and it braked at once; then it must say so, and
         # re-plan from the last free point before the wall (x 49).
         assert len(brakes) == 1 and brakes[0]["rejoin"] == blocked["at"] == replan["start"]
@@ -184,14 +184,14 @@ def test_box_dropped_ahead_at_full_speed(tmp_path: Path, seed: int) -> None:
 
 
 def test_a_newer_command_from_another_client_stops_the_segment() -> None:
-    # Issue 16's stop, as AirSim makes it: a newer moveToPosition preempts the running
+    # The segment's stop, as AirSim makes it: a newer moveToPosition preempts the running
     # one (its answer is False) and the vehicle brakes to rest at the new target.
     with running() as sim:
         a, b = client(sim), client(sim)
         take_off(a)
         x0 = position(a)[0]
         # Stepped, not raced: at 50x the cruise lasts 0.15 s of wall time, which a loaded
-        # host can miss (flaky.sh). The clock is paused and stepped 0.1 s at a time until
+        # host can miss. The clock is paused and stepped 0.1 s at a time until
         # the drone cruises; the newer command is taken while it is still paused.
         a.simPause(True)
         a_move = a.moveToPositionAsync(x0 + 40.0, 0.0, -3.0, 5.0)

@@ -1,4 +1,4 @@
-"""Hostile files (issue 11, section 3): devices, FIFOs, huge files, BOMs, unwritable --out.
+"""Hostile files: devices, FIFOs, huge files, BOMs, unwritable --out.
 
 Each case drives the real `verifly` command in a subprocess with a time-out; where the
 old behaviour was to read without end, the child also gets an address-space limit, so

@@ -1,4 +1,4 @@
-"""Hostile flags (issue 11, section 3): ports, hosts, addresses, clock speeds, limits.
+"""Hostile flags: ports, hosts, addresses, clock speeds, limits.
 
 Each bad value is exit 2 with one line naming the flag, from the real command in a
 subprocess; the flags a scenario file can also set are checked by the file's own type

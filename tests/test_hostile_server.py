@@ -1,4 +1,4 @@
-"""Hostile clients of `verifly sim` (issue 11, section 3): huge frames, voxel-grid paths.
+"""Hostile clients of `verifly sim`: huge frames, voxel-grid paths.
 
 The simulator runs as the real command in a subprocess on loopback; the hostile client
 is a raw socket, the well-behaved one the real cosysairsim client.

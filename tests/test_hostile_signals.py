@@ -1,4 +1,4 @@
-"""Stop signals (issue 11, section 3): SIGTERM and SIGHUP as Ctrl-C, repeated Ctrl-C, a
+"""Stop signals: SIGTERM and SIGHUP as Ctrl-C, repeated Ctrl-C, a
 Ctrl-C during start-up or while the report is written, and Storm's child process.
 
 Each test runs the real command in its own session, sends the signal when a line of

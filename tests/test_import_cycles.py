@@ -1,4 +1,4 @@
-"""No import cycle in `src/verifly` (issue 12): the layout must show the architecture.
+"""No import cycle in `src/verifly`: the layout must show the architecture.
 
 The import graph is read from the source with `ast` (not by importing it): every
 `import` and `from ... import` of a verifly module, at module level or inside a function

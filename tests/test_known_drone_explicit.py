@@ -1,4 +1,4 @@
-"""Known drones on the explicit (time-expanded) route (issue 13), against every schedule.
+"""Known drones on the explicit (time-expanded) route, against every schedule.
 
 The oracle tries every schedule: every sequence of steps (a unit move into a free point
 of the grid, or a wait) of length 0, 1, 2, ... until one reaches the goal, a step being

@@ -1,4 +1,4 @@
-"""Battery (issue 5, seed 11.1): one unit per step, the bound exact, the CLI's answers."""
+"""Battery: one unit per step, the bound exact, the CLI's answers."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Cost areas (issue 5, seed 11.2): waits owed per entered point, traded against detours."""
+"""Cost areas: waits owed per entered point, traded against detours."""
 
 from __future__ import annotations
 

@@ -1,6 +1,6 @@
-"""Battery and cost areas on the explicit route (issue 13), against a Dijkstra oracle.
+"""Battery and cost areas on the explicit route, against a Dijkstra oracle.
 
-The oracle is written here from the issue's definitions: a move into a free neighbour q
+The oracle is written here from the features' definitions: a move into a free neighbour q
 costs 1 + the wait steps of q (the largest of the cost areas whose box holds q's
 coordinates), 1 into the goal; the fewest time steps is the cheapest path, and a
 battery of `level` units allows at most `level` steps. Heap-based Dijkstra over

@@ -1,4 +1,4 @@
-"""Another drone on a known path (issue 5, seed 11.3): same clock, keep away, no swaps."""
+"""Another drone on a known path: same clock, keep away, no swaps."""
 
 from __future__ import annotations
 
@@ -221,7 +221,7 @@ def test_stochastic_features_choose_the_policy_route(tmp_path: Path) -> None:
     scenario = scenario_from_dict(data)
     features = planning.Mission.from_scenario(scenario)
     assert features.stochastic == ("wind",) and features.battery is not None
-    # Wind with a battery: the composed model (issue 15), with the battery honoured.
+    # Wind with a battery: the composed model, with the battery honoured.
     route = planning.choose(features, ENGINE)
     assert (route.kind, route.encoding, route.objective) == ("policy", "composed", MAX_PROBABILITY)
     world = World.from_scenario(scenario)

@@ -1,6 +1,6 @@
 """An independent oracle for the mission models, and its own hand-checked tests.
 
-Written from issue 5's definitions, not from verifly's model: a breadth-first search over
+Written from the features' definitions, not from verifly's model: a breadth-first search over
 (point, wait steps owed, time step), one layer per time step, so the first layer that
 holds the goal is the fewest time steps (moves plus waits). Rules:
 

@@ -1,6 +1,6 @@
-"""`verifly plan S` shows exactly the first plan `verifly fly S` flies (issue 12, point 5).
+"""`verifly plan S` shows exactly the first plan `verifly fly S` flies.
 
-For every bundled scenario, and for a test scenario where the two used to disagree (two
+For every bundled scenario, and for a test scenario where the two could disagree (two
 close boxes that fly merges, a lamp its name filter leaves out, the ground), the plan
 command's JSON is compared with the first `plan` event of a real `verifly fly` run: the
 built-in simulator in-process, spoken to over loopback through the cosysairsim client.
@@ -87,8 +87,8 @@ def assert_same_first_plan(planned: dict[str, Any], events: list[dict[str, Any]]
     flown = events[-1]
     discovered = next(e for e in events if e["kind"] == "discovered")
 
-    # A key one side leaves null is not a disagreement about the plan (today a plain
-    # plan's event leaves probability null where `plan --json` says 1.0: issue 12 point 4).
+    # A key one side leaves null is not a disagreement about the plan (a plain plan's
+    # event leaves probability null where `plan --json` says 1.0).
     compared = [k for k in SAME if planned.get(k) is not None and flown.get(k) is not None]
     assert {"reachable", "path", "start", "goal"} <= set(compared)
     assert {k: planned[k] for k in compared} == {k: flown[k] for k in compared}
@@ -171,7 +171,7 @@ def test_plan_airsim_nobody_listening_is_exit_5(
 def test_the_lamp_case_plans_over_the_merged_wall(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    """The case the issue names, against a BFS written here on the world fly discovers.
+    """The lamp scenario, against a BFS written here on the world fly discovers.
 
     Fly's world: boxes a and b merged into one wall over grid x 5..7, y 1..9, z 0..4;
     the lamp (not a TemplateCube) left out; the ground at z 0. The gap at y 5 is closed,

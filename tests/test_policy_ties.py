@@ -1,4 +1,4 @@
-"""The flown policy keeps its promise `pmax - probability <= pmax_precision` (issue 13).
+"""The flown policy keeps its promise `pmax - probability <= pmax_precision`.
 
 Oracles written here or in the stochastic test modules, none of verifly's model code:
 Pmax and the fewest expected moves under the old relative-tie rule by numpy value

@@ -2,11 +2,9 @@
 before it, whatever the two threads' timing.
 
 The pilot and the checker talk to the simulator on two connections, and it serves them
-in no order between them. flaky.sh series 7, run 1 (two CPU hogs beside the suite): the
-pilot decided its first segment, 30 m along x; the wall appeared 10 m ahead; the
-checker's stop reached the simulator first and the pilot's move just after it, and the
-simulator, late, then ran 2.3 simulated seconds in one go, into the wall, before the
-pilot's re-send of the stop landed.
+in no order between them. Under load, a stop could reach the simulator before a move
+the pilot had decided earlier (a 30 m segment along x, the wall 10 m ahead), and the
+move would then fly on into the wall.
 
 Here the real pilot and checker run against the built-in simulator over loopback, and
 the pilot's link holds its move back (a starved pilot thread) until the checker has

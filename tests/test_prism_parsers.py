@@ -175,7 +175,7 @@ def test_model_errors_keep_prisms_words(tmp_path: Path, fixture: str, words: str
     [
         ("timeout.log", 1, EngineTimeout, "PRISM timed out: Timeout (after 1 seconds)"),
         ("oom.log", 1, EngineError, "PRISM ran out of Java memory"),
-        # Kept from a loaded run (flaky.sh): the heap ran out, the JVM hung on until
+        # A loaded run's log: the heap ran out, the JVM hung on until
         # PRISM's own timer ended it; the memory is the cause to name.
         ("oom-then-timeout.log", 1, EngineError, "PRISM ran out of Java memory"),
         ("java-missing.log", 127, EngineUnavailable, "PRISM cannot start Java"),

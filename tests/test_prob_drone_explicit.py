@@ -1,4 +1,4 @@
-"""The probabilistic other drone on the explicit route (issue 13), against numpy value
+"""The probabilistic other drone on the explicit route, against numpy value
 iteration written here from the model's definition.
 
 The other drone on route r[0..n-1] at progress k advances to r[k+1] with p_advance,

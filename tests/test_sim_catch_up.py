@@ -1,8 +1,8 @@
 """A simulator that fell behind catches up in chunks, serving requests between them.
 
-flaky.sh series 9, run 1 (two CPU hogs beside the suite): the simulator's thread was
-starved, then ran its whole backlog, 2.3 simulated s, in one tick before it read the
-checker's stop, and the drone flew into the wall. AirSim serves its API beside its
+A starved simulator thread that ran its whole backlog (seconds of simulated time) in
+one tick would read the checker's stop only afterwards, and the drone would fly into
+the wall. AirSim serves its API beside its
 physics; so must the built-in simulator. Here the test holds the world's lock (the
 simulator's thread waits on it, as a starved one would), sends `hover` on a raw
 msgpack-rpc connection meanwhile, and lets go: the hover must take effect within a few

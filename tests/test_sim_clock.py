@@ -1,4 +1,4 @@
-"""The controller flies on the simulator's clock: slow and paused simulators (issue 11).
+"""The controller flies on the simulator's clock: slow and paused simulators.
 
 The built-in simulator is made to run at 30 % of its nominal clock speed
 (`Faults.set(sim_speed=0.3)`, as a loaded host or a real AirSim under load does) or is

@@ -167,7 +167,8 @@ def test_bundled_wind_scenario(tmp_path: Path) -> None:
 
 
 def test_bundled_wind_flies_straight_when_every_move_succeeds(tmp_path: Path) -> None:
-    # Issue: the policy went round in circles, (1,7) <-> (2,7), waiting for a drift.
+    # Among equally probable choices only fewest expected moves keeps the policy from going
+    # round in circles, (1,7) <-> (2,7), waiting for a drift.
     sc = load_scenario(resolve("wind"))
     world = World.from_scenario(sc)
     p = planning.plan(

@@ -5,8 +5,8 @@ box-to-grid rule reaches it: on the low side of an axis, a box whose top lies le
 one grid step below the origin has ``ceil((max - origin) / alpha) == 0``. (On the high
 side it never does: the last grid point lies at least one step inside the upper face,
 so ``floor((min - origin) / alpha)`` is past it.) A drift into such a point is a crash
-like a drift into any obstacle; the issue was a policy certified in a world without that
-box, whose `probability` was then higher than the policy is worth beside it.
+like a drift into any obstacle; a policy certified in a world without that box would
+claim a `probability` higher than the policy is worth beside it.
 
 Everything the checks compare against is computed in this file, from the definitions:
 
@@ -367,9 +367,9 @@ def test_wind_beside_boxes_beyond_a_face_matches_the_oracle(
         check_plan(p, chain, start, wind, v_star)
 
 
-# The issue's case: a 6 x 3 x 1 world at 100 cm whose boundary row y = 0 touches a box
-# 40 cm beyond the y = 0 face (outside the box of operation, so the old in-bounds filter
-# left it out, yet ceil(-0.4) = 0 blocks x = 1..4 of that row).
+# The case in point: a 6 x 3 x 1 world at 100 cm whose boundary row y = 0 touches a box
+# 40 cm beyond the y = 0 face (outside the box of operation, so an in-bounds filter would
+# leave it out, yet ceil(-0.4) = 0 blocks x = 1..4 of that row).
 ISSUE = Case(
     alpha=100,
     origin=(0, 0, 0),

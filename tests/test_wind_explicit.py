@@ -1,4 +1,4 @@
-"""Wind on the explicit route (issue 13) against a numpy value iteration written here.
+"""Wind on the explicit route against a numpy value iteration written here.
 
 The oracle builds the wind MDP from the scenario's definition (a commanded move into a
 free point succeeds with `success`, else drifts evenly to the moves at right angles

@@ -1,4 +1,4 @@
-"""The seed's object file (section 4): one box per line, `x_min, y_min, z_min, x_max, y_max, z_max`.
+"""The seed's object file: one box per line, `x_min, y_min, z_min, x_max, y_max, z_max`.
 
 Coordinates are Unreal centimetres (z up), as in the scenario file. Blank lines and
 lines starting with `#` are ignored so a user can annotate a file. Every bad line is

@@ -69,7 +69,7 @@ def check_scenario(
 
 
 def _model_lines(scenario: Scenario, world: World) -> list[str]:
-    """What the model contains, one line per feature, then the objective (issue 15)."""
+    """What the model contains, one line per feature, then the objective."""
     from verifly.model.composition import Composition
     from verifly.planning import Mission
 

@@ -1,4 +1,4 @@
-"""The mission controller (seed sections 8 and 9): discover, plan, fly, re-check, report.
+"""The mission controller (the seed's main and object finder): discover, plan, fly, report.
 
     from verifly.controller import run_mission, MissionOptions, client_factory
     result = run_mission(scenario, client_factory=client_factory("127.0.0.1", 41451),

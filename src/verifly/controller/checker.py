@@ -3,9 +3,9 @@
 `Checker` wakes on every new world version. It first checks the remaining path (from
 the point the pilot is committed to) against the blocked mask, which costs microseconds
 and, when it fails, stops the pilot at once; then it asks the engine with the flight
-strategy's check (`FlightStrategy.check`: the seed's check model, 5.6, or the mission
+strategy's check (`FlightStrategy.check`: the seed's path-check model, or the mission
 check). When the plan is no longer possible it plans a new one from the committed point
-(`FlightStrategy.new_plan`, e.g. the new-path model, 5.7) and publishes it; when there is
+(`FlightStrategy.new_plan`, e.g. the new-path model) and publishes it; when there is
 none, the drone holds and the checker tries again on the next change, until
 `hold_timeout` passes without a path (the goal is then unreachable). It is the only
 writer of the path, the plan and the commitment.

@@ -51,14 +51,14 @@ class MissionContext:
     scene_names: set[str] | None = None
     takeoff: bool = True
     failsafe: Failsafe | None = None  # None: no failsafes
-    # How the plan is flown (issue 5): `strategies.strategy_for(plan)`, picked once.
+    # How the plan is flown: `strategies.strategy_for(plan)`, picked once.
     strategy: FlightStrategy = field(default_factory=PathStrategy)
     features: Any = None  # mission.MissionFeatures when the scenario has any
     step_duration: float = 1.0  # simulated seconds per mission time step
     battery_capacity: int | None = None
     plan_wall: float = 0.0  # wall seconds the last engine call took (re-plan lead time)
     pilot_factory: ClientFactory | None = None  # the pilot's link, if not `factory`
-    # Issue 16: the vehicle's braking limit and a re-check's latency (simulated s) on
+    # The vehicle's braking limit and a re-check's latency (simulated s) on
     # top of the reading's age, for the braking horizon (see `Checker.braking`).
     max_acceleration: float = 6.3
     # Segments need a checker running while the pilot flies; the synchronous twin (one

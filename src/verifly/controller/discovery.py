@@ -1,4 +1,4 @@
-"""Obstacle discovery (the seed's object_finder, section 9): scene objects, voxels, files.
+"""Obstacle discovery (the seed's object_finder): scene objects, voxels, files.
 
 Three sources give the controller its boxes, all as raw (not inflated) boxes in Unreal
 centimetres keyed by a stable name, so the world updater can diff one reading against the
@@ -11,14 +11,16 @@ next by name:
 * **voxel**: `simCreateVoxelGrid` over the box of operation, read back from its binvox
   file; occupied cells are grouped into a few boxes (greedy runs along x, then y, then z)
   so the model gets boxes, not thousands of cells.
-* **file**: the scenario's objects (its `objects_file` and `[[objects]]`, seed section 4).
+* **file**: the scenario's objects (its `objects_file`, in the seed's object-file format,
+  and `[[objects]]`).
 
 Then, for every source: boxes that block no grid point once inflated are dropped (the
 one rule, `verifly.world.obstacle_matters`: a box just past a face still blocks the
-boundary row and is kept), and boxes whose *centres* are closer than `merging_distance` are
-merged into their bounding box (seed 9.3/9.4). Merging is single-linkage over the
-original centres (union-find), so the result does not depend on the order AirSim lists
-objects in, unlike merging pairwise and re-measuring from the grown box.
+boundary row and is kept), and boxes whose *centres* are closer than `merging_distance`
+are merged into their bounding box, as the seed's object finder merged them. Merging is
+single-linkage over the original centres (union-find), so the result does not depend on
+the order AirSim lists objects in, unlike merging pairwise and re-measuring from the
+grown box.
 
 Inflation is the World's job (`box_safety_scaling`, then a constant margin), and the
 controller's world adds whatever margin the grid's own clearance lacks to cover the drone's
@@ -306,7 +308,7 @@ def voxel_boxes(occupancy: np.ndarray, frame: VoxelFrame, start_cm: Vec3) -> dic
 
 
 class SceneSource:
-    """Scene objects whose names match a pattern, as boxes (seed 9.1 and 9.5)."""
+    """Scene objects whose names match a pattern, as boxes (the seed's get_objects)."""
 
     def __init__(
         self, scenario: Scenario, pattern: str | None = None, cube_size_cm: float = 100.0
@@ -403,7 +405,7 @@ class VoxelSource:
 
 
 def file_boxes(scenario: Scenario) -> dict[str, Box]:
-    """The scenario's own objects (seed section 4), in bounds and merged."""
+    """The scenario's own objects, kept by the one rule and merged."""
     raw = {o.name: o.box for o in scenario.objects}
     return finish(raw, scenario, scenario.fly.merging_distance)
 

@@ -1,4 +1,4 @@
-"""Flight at the mission's speed (issue 16): straight segments, braking, the time bound.
+"""Flight at the mission's speed: straight segments, braking, the time bound.
 
 The pilot flies a plain path as straight segments (collinear grid moves merged, each one
 `moveToPosition` to its end, which AirSim's path follower flies accelerating to the

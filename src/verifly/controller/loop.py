@@ -1,4 +1,4 @@
-"""The mission loop's contract (seed section 8), shared by the watcher, checker and pilot.
+"""The mission loop's contract (the seed's main threads), shared by the watcher, checker and pilot.
 
 Each loop is an object with `ready()` (is there something to do? read under the state's
 lock), `act()` (do one round of work: RPCs and model checking happen here, without the

@@ -1,14 +1,14 @@
 """`run_mission`: discover the world, plan, fly with three loops, report.
 
-The order of a mission (seed 8.4): connect; discover the obstacles (scene objects, voxel
-grid or the scenario's object file); plan the first path with the basic model; pick the
-flight strategy from that plan (`strategies.strategy_for`, once); start the watcher,
-checker and pilot (`watcher`, `checker`, `pilot`) over one `MissionState`; wait, on the
-calling thread, for the first stop reason (goal, collision, no path for `hold_timeout`,
-`mission_timeout`, a lost connection, an engine failure, Ctrl-C), showing every event to
-`on_event` as it comes; then shut down: preempt any move, join every thread, land at the
-goal (or where the battery failsafe ended the mission) or hover elsewhere, release API
-control, and write the report folder:
+The order of a mission (as the seed's main had it): connect; discover the obstacles
+(scene objects, voxel grid or the scenario's object file); plan the first path with the
+basic model; pick the flight strategy from that plan (`strategies.strategy_for`, once);
+start the watcher, checker and pilot (`watcher`, `checker`, `pilot`) over one
+`MissionState`; wait, on the calling thread, for the first stop reason (goal, collision,
+no path for `hold_timeout`, `mission_timeout`, a lost connection, an engine failure,
+Ctrl-C), showing every event to `on_event` as it comes; then shut down: preempt any
+move, join every thread, land at the goal (or where the battery failsafe ended the
+mission) or hover elsewhere, release API control, and write the report folder:
 
     events.jsonl        every event, one JSON object per line (see `state.Event`)
     trajectory.jsonl    the flown trajectory (the simulator's own record when it runs
@@ -19,7 +19,7 @@ control, and write the report folder:
     figure.png          the mission in one picture
     summary.json        the `MissionResult`
 
-Issue-5 scenarios (battery, cost areas, other drones, wind) are planned with
+Mission scenarios (battery, cost areas, other drones, wind) are planned with
 `planning.plan` and flown on the mission's clock (`timing`): a `SchedulePlan` by the
 "timed" strategy, step by step with its waits; a `PolicyPlan` by the "policy" one, from
 wherever the drone actually is (`strategies/`). Other drones are flown by one `traffic.Traffic` loop each
@@ -67,7 +67,7 @@ if TYPE_CHECKING:
 
 log = logging.getLogger("verifly.controller")
 
-REACTION_WALL = 0.01  # wall s a re-check's calls take (braking horizon, issue 16)
+REACTION_WALL = 0.01  # wall s a re-check's calls take (braking horizon)
 
 
 @dataclass(frozen=True)

@@ -223,8 +223,7 @@ class Pilot(Loop):
         taken the move, and the checker sends no preempt meanwhile. The two talk to the
         simulator on two connections, which it serves in no order between them; so a stop
         decided after this move could otherwise reach it first, and the move would fly
-        on through it (flaky.sh series 7, run 1: the drone hit the wall it had been
-        stopped for, in the 2.3 simulated s the simulator ran before a re-send landed)."""
+        on through it, into the wall the drone had been stopped for."""
         assert self.client is not None
         s = self.state
         ned = s.world.grid_to_ned(target)  # the grid never changes: no lock needed

@@ -227,7 +227,7 @@ class MissionState:
         # after it (the two loops talk to it on two connections; see `Pilot.fly`).
         self.pilot_sending = False
         self.steps_flown = 0
-        # timed plans and policies (issue 5): see verifly.controller.strategies
+        # timed plans and policies: see verifly.controller.strategies
         self.plan: Any = None  # a planning.Plan; only its strategy reads its kind's fields
         self.requests_served = 0
         self.step_clock: Any = None  # StepClock once the pilot started the steps

@@ -1,6 +1,6 @@
 """The mission's time steps on the simulator's clock.
 
-The issue-5 models count time in steps: one grid move, or one wait, per step, for our
+The mission models count time in steps: one grid move, or one wait, per step, for our
 drone and every other drone alike. In flight a rest-to-rest grid move takes a variable
 simulated time, so a step is given a fixed duration `step_duration` no shorter than one
 move (`default_step_duration`: the rest-to-rest time of one grid spacing at the

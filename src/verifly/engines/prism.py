@@ -18,7 +18,7 @@ Two modes:
   A probability's value is PRISM's sound interval iteration (a run of its own: PRISM
   builds no strategy with it). `solve_policy` gives the lexicographic policy of the
   wind and other-drone models (`verifly.engines.prism_policy`).
-* ``"witness"``: the seed's approach (seed sections 5.2, 5.3): check
+* ``"witness"``: the seed's approach (its get_path and model_possible): check
   ``A [ G !"goal" ]``; when false PRISM prints a path after ``Counterexample/witness``,
   one state per line. It is a path, not an optimal one; its value is its number of moves.
 

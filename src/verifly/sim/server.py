@@ -441,8 +441,8 @@ class Simulator:
                     # Behind (a starved thread): the backlog runs in chunks of two ticks'
                     # nominal time, with the requests that came meanwhile served between
                     # them, as AirSim serves its API beside its physics. In one batch, a
-                    # stop sent meanwhile took effect 2.3 simulated s late, after the
-                    # drone had hit the wall (flaky.sh series 9, run 1).
+                    # stop sent meanwhile would wait for the whole backlog: seconds of
+                    # simulated flight, enough to reach the wall it was meant to avoid.
                     chunk = max(1, int(CHUNK_TICKS * self._tick * pacer.clock_speed / pacer.step))
                     again = n > chunk
                     if again:

@@ -14,8 +14,8 @@ it, unless the task asks to keep it.
 
 Storm runs in the worker's own process (`isolate=False`): a Dask worker is a daemon
 process, which may not start the forkserver child the isolated engine uses, and one
-engine per worker process is the "Storm's start amortised per worker" the issue asks
-for. The scenario's `planning.timeout` is then checked after each solve, not during.
+engine per worker process pays Storm's start once per worker, not once per task.
+The scenario's `planning.timeout` is then checked after each solve, not during.
 """
 
 from __future__ import annotations

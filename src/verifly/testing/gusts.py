@@ -1,4 +1,4 @@
-"""The wind model's gusts, injected between the pilot and the simulator (issue 5).
+"""The wind model's gusts, injected between the pilot and the simulator.
 
 The planning model's wind is a discrete event: a move "ends at a neighbour instead" with
 probability 1 - success. The simulator's physical wind (`[sim.wind]`) pushes the drone

@@ -112,7 +112,7 @@ class FlightStrategy(ABC):
 
     def check(self, checker: Checker, snap: World, k: int, remaining: Sequence[Index3]) -> Any:
         """The engine's check of the rest of the path from path index `k` (no lock): the
-        path check model (seed 5.6)."""
+        path check model."""
         ctx = checker.ctx
         return check(
             snap,

@@ -1,4 +1,4 @@
-"""Flying a composed policy (issue 15): any mix of features, one decision per time step.
+"""Flying a composed policy: any mix of features, one decision per time step.
 
 A composed plan (`planning.composed.plan_policy`, kind "composed") is a policy over the
 whole state of the mission's one PRISM program (`model.compose`): our grid point, the

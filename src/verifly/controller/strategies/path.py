@@ -1,12 +1,12 @@
-"""Flying a plain path (issue 16): straight segments, as fast as allowed.
+"""Flying a plain path: straight segments, as fast as allowed.
 
 The pilot flies a plain path as straight segments (`flight.segment_end`): one
 `moveToPosition` to the end of the run of collinear free points ahead. Before each move
 it checks the next point is free in the current world (its own guard, so a box that
 appears between two checker rounds is never flown into). It adopts a new path at its
 first point, which is where the drone is or is about to be, so it never flies back along
-the old path. The checker re-checks the rest with the path check model (seed 5.6) and
-re-plans with the new-path model (5.7) from the committed point.
+the old path. The checker re-checks the rest with the path check model and
+re-plans with the new-path model from the committed point.
 
 The committed point, one move at a time (the synchronous twin, and timed plans, which
 follow paths with this same code): while the pilot flies from path[i] to path[i+1], it
@@ -100,7 +100,7 @@ class PathStrategy(FlightStrategy):
         pilot.guard_version = None
         s.pilot_segment = None
         if kind == "step" and self.segments(pilot):
-            # Issue 16: the straight run of free points ahead, as one move.
+            # The straight run of free points ahead, as one move.
             j = segment_end(path, i, world.is_free)
             s.pilot_segment = (i, j)
             target = path[j]

@@ -1,4 +1,4 @@
-"""Flying a policy (issue 5): wind and probabilistic drones, one decision per step.
+"""Flying a policy: wind and probabilistic drones, one decision per step.
 
 A policy says what to do at every grid point (and, with a probabilistic drone, at every
 progress of that drone), so the pilot decides once per time step from the grid point it

@@ -1,4 +1,4 @@
-"""Flying a timed plan (issue 5): a mission plan's path on the mission's step clock.
+"""Flying a timed plan: a mission plan's path on the mission's step clock.
 
 A mission plan (battery, cost areas, known drones) says at which time step the drone is
 at each path point and how many steps it hovers there (`times`, `waits`). The pilot
