@@ -62,6 +62,35 @@ def _environment(precision: float) -> tuple[Any, str]:
     return env, f"Storm interval iteration, soundness forced, precision {precision:g} {kind}"
 
 
+def _topological_environment(precision: float) -> tuple[Any, str]:
+    """Storm's topological solver with soundness forced: SCC by SCC (each to a share of
+    `precision`), optimistic value iteration in each, the solver Storm's text route uses.
+
+    Sound like interval iteration (the upper bound it returns is verified inductive:
+    one Bellman step does not raise it), but it does not wait for an upper bound
+    iterated down from 1. Interval iteration does, and on wind models that is what
+    takes the time: a drone circling where the free space is open (drifts landing on
+    free points, steered back) leaves only through several drifts in a row, so some
+    policy stays about 1e9 moves and the upper bound's error shrinks by a factor of
+    only about 1 - 1e-9 a sweep (a 252-point 8x9x4 world, tests/test_wind_slow_world.py:
+    229 s for Pmax by interval iteration, 0.6 s by this solver, 1.4e-10 apart). Not a
+    cure-all: on an open box of 9^3 points or more (no obstacle at all) it stalls as
+    well (Storm: optimistic value iteration "might be stuck"), on the text route too.
+    """
+    import stormpy
+    import stormpy.environments as envs
+
+    env = envs.sound()
+    mm = env.solver().min_max()
+    mm.method = envs.MinMaxMethod.TOPOLOGICAL
+    mm.precision = stormpy.Rational(precision)
+    kind = "relative" if mm.relative_termination_criterion else "absolute"
+    return env, (
+        "Storm topological solver (optimistic value iteration in each SCC), soundness "
+        f"forced, precision {precision:g} {kind}"
+    )
+
+
 def _check(model: Any, formula: str, **kw: Any) -> Any:
     import stormpy
 

@@ -5,8 +5,10 @@ What is computed (`solve_wind`), for the wind MDP M of `verifly.model.explicit_w
 1. **A region S and a bracket on Pmax.** S is the free points within r moves (inside
    the points reachable from the start) of one shortest path; Storm checks
    ``Pmax=? [ F "goal" ]`` (lo) and ``Pmax=? [ F ("goal" | "out") ]`` (hi) on M over
-   S with its sound interval iteration. lo <= Pmax(M) <= hi (module doc of
-   `explicit_wind`). While hi - lo is above `gap`, r doubles; once S holds every
+   S with a sound solver (`_topological_environment`: Storm's topological solver,
+   optimistic value iteration in each SCC, soundness forced; interval iteration can
+   take minutes on a world of a few hundred points, see there). lo <= Pmax(M) <= hi
+   (module doc of `explicit_wind`). While hi - lo is above `gap`, r doubles; once S holds every
    reachable point, `out` is unreachable and lo = hi = Pmax(M) up to Storm's precision.
    Drifts rarely carry a drone far from where it means to be, so a tube a few points
    wide already pins Pmax on big worlds.
@@ -39,7 +41,8 @@ from typing import Any
 import numpy as np
 
 from verifly.engines.policy_ties import OBJECTIVE, PMAX_PRECISION, attain, tie_schedule
-from verifly.engines.storm_explicit import _check, _environment, _Phases, tube
+from verifly.engines.storm_explicit import _check, _Phases, tube
+from verifly.engines.storm_explicit_checks import _topological_environment
 from verifly.model.explicit_sparse import (
     SparseMdp,
     induced,
@@ -174,7 +177,7 @@ def solve_region(
     """
     ph = _Phases(timeout)
     sf, gf = space.flat(start), space.flat(goal)
-    env, desc = _environment(precision)
+    env, desc = _topological_environment(precision)
     coarse = _fast_environment(choose_precision)
     common = dict(tie=float(tie), precision=desc, pmax_precision=float(promise),
                   objective=OBJECTIVE)  # fmt: skip
@@ -210,7 +213,7 @@ def solve_region(
             v = _values(model, f'Pmax=? [ F "{GOAL}" ]', coarse)
             v_error, bound_env = choose_precision, env
             if whole:
-                bound_env, desc = _environment(WHOLE_PRECISION)
+                bound_env, desc = _topological_environment(WHOLE_PRECISION)
             target = f'"{GOAL}"' if whole else f'("{GOAL}" | "{OUT}")'
             hi = float(_values(model, f"Pmax=? [ F {target} ]", bound_env)[mdp.init])
         ph.done("check")
