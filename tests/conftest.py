@@ -13,7 +13,8 @@ hand; `slow` may be (a test slow for another reason), but the rule below needs n
 The rule is mechanical. A test is `slow` when it carries a `prism`, `airsim_legacy` or
 `slow` marker, or when the code it reaches does one of the things in `STARTS`: calls
 `Simulator(...)`, `run_mission(...)`, `Pilot(...)`, the `fly` command function,
-`cross_check(...)`, `PrismEngine(...)` or the sweep's `connect` / `run_sweep`; uses
+`verifly.fly(...)`, `verifly.sweep(...)`, `cross_check(...)`, `PrismEngine(...)` or the
+sweep's `connect` / `run_sweep`; uses
 `subprocess`, `multiprocessing` or `distributed`; or calls the CLI's `main` and reaches
 one of `CLI_WORDS` (`"fly"`, `"sim"`, `"sweep"`, `"prism"`, `"--cross-check"`) as a
 string. A `main(["fly", ...])` that stops at bad input is `slow` too: the rule reads code,
@@ -22,9 +23,10 @@ not outcomes.
 "The code it reaches" is read from the source (`ast`), not run: the test's own top-level
 function or class (decorators and parametrize arguments included), every fixture it
 requests (the whole closure) and the module's xunit `setup_*` functions, and from those,
-transitively, every function or class defined under `tests/` or in `verifly.testing` (the
-package's test support) that they name: helpers in `*_helpers.py`, oracles, another test
-module's functions, `verifly.testing.worlds.fly_builtin`. Names are resolved in their
+transitively, every function or class defined under `tests/`, under `examples/` (the
+shipped examples, loaded as modules by tests/test_examples.py) or in `verifly.testing`
+(the package's test support) that they name: helpers in `*_helpers.py`, oracles, another
+test module's functions, an example's `run`, `verifly.testing.worlds.fly_builtin`. Names are resolved in their
 own module, imports inside functions included, so `from test_fault_link import fly as
 fly_link` is followed and `import subprocess as sp` still counts as `subprocess`; type
 annotations are not read. Strings in module-level constants the code names (say
@@ -131,6 +133,7 @@ def needs_prism(prism_exe: str) -> str:
 
 
 TESTS = Path(__file__).resolve().parent
+EXAMPLES = TESTS.parent / "examples"  # the shipped examples, which tests/test_examples.py runs
 
 # What puts a test in the slow tier when the code it reaches names it: a module, or a
 # `module.qualname` that counts when called (the trailing "()"). Prefixes match: the key
@@ -140,6 +143,8 @@ STARTS: dict[str, str] = {
     "verifly.controller.mission.run_mission()": "a flight",
     "verifly.controller.pilot.Pilot()": "a flight (the pilot, on any vehicle)",
     "verifly.cli.fly.fly()": "a flight",
+    "verifly.api.fly()": "a flight",
+    "verifly.api.sweep()": "a Dask cluster",
     "verifly.testing.worlds.fly_builtin()": "a flight",
     "verifly.sweep.runner.connect()": "a Dask cluster",
     "verifly.sweep.runner.run_sweep()": "a Dask cluster",
@@ -178,11 +183,14 @@ class Unit:
 
 @cache
 def _test_module(name: str) -> bool:
-    """Whether the rule reads module `name`: tests/, and the package's test support."""
+    """Whether the rule reads module `name`: tests/, examples/ and the package's test support."""
     if name == "verifly.testing" or name.startswith("verifly.testing."):
         return True
     file = getattr(sys.modules.get(name), "__file__", None)
-    return file is not None and Path(file).resolve().is_relative_to(TESTS)
+    if file is None:
+        return False
+    path = Path(file).resolve()
+    return path.is_relative_to(TESTS) or path.is_relative_to(EXAMPLES)
 
 
 def _under_tests(obj: object) -> bool:

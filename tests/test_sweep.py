@@ -240,14 +240,14 @@ def test_bad_seeds(text: str) -> None:
 
 def test_physics_gusts_are_seeded_and_the_lockstep_is_exact(client, tmp_path: Path, capsys) -> None:
     out = tmp_path / "physics"
-    # Gusts of 0.5 m/s: the tracking allowance (35 cm) still fits the 1 m corridor; at
+    # Gusts of 1 m/s: the tracking allowance (60 cm) still fits the 1 m corridor; at
     # 2 m/s it does not (test_obstacle_rule::test_gusts_grow_the_margin).
-    args = [str(CORRIDOR), "--gusts", "physics", "--vary", "sim.wind.gust=0,0.5", "--seeds", "0:4"]
+    args = [str(CORRIDOR), "--gusts", "physics", "--vary", "sim.wind.gust=0,1", "--seeds", "0:4"]
     code, err = _sweep(client, [*args, "--out", str(out)], capsys)
     assert code == ExitCode.OK, err
     rows = pq.read_table(out / "results").to_pylist()
     calm = [r for r in rows if r["variant"] == "sim.wind.gust=0"]
-    gusty = [r for r in rows if r["variant"] == "sim.wind.gust=0.5"]
+    gusty = [r for r in rows if r["variant"] == "sim.wind.gust=1"]
     assert len(calm) == len(gusty) == 4
     assert all(r["mode"] == "fly/physics" and r["drifts"] is None for r in rows)
     # No wind: every seed flies the same moves the same way (the commands are flown

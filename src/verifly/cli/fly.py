@@ -7,11 +7,8 @@ discovers the scene from it. Progress is shown live (rich on a terminal, one pla
 per event otherwise); the report folder (events, trajectory, models, figure) is printed
 at the end. Exit 0 at the goal; otherwise the `ExitCode` of what ended the mission, with
 a one-line reason on stderr. `--fault-engine SPEC` wraps the resolved engine in
-`verifly.testing.faulty.from_spec`, to watch the engine failsafes by hand.
-
-One module though over 400 lines: the command's flags, its live progress lines and
-the run that ties them together change together (a new event gets its flag, its line
-and its summary figure at once).
+`verifly.testing.faulty.from_spec`, to watch the engine failsafes by hand. The mission
+itself is `verifly.api.fly`: this module is its flags, its progress lines and its output.
 """
 
 from __future__ import annotations
@@ -21,24 +18,18 @@ import contextlib
 import json
 import math
 import sys
-import time
 from collections.abc import Callable
 from pathlib import Path
 from types import TracebackType
-from typing import Any, TextIO
+from typing import TextIO
 
+from verifly import api
 from verifly.cli import options
 from verifly.cli.signals import StopSignals
-from verifly.controller import MissionOptions, MissionResult, client_factory, run_mission
+from verifly.controller import MissionResult
 from verifly.controller.discovery import SOURCES
 from verifly.controller.state import Event, MissionState
-from verifly.engines.base import Engine
-from verifly.engines.resolve import mission_needs, resolve_engine
-from verifly.errors import ExitCode, InputError
-from verifly.planning import Mission
-from verifly.scenario import Scenario, load_scenario
-from verifly.scenarios import resolve
-from verifly.testing.faulty import from_spec
+from verifly.errors import ExitCode
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -110,22 +101,6 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     options.add_json(p)
     p.set_defaults(run=run)
     return p
-
-
-def report_folder(out: Path | None) -> Path:
-    """A fresh folder for this mission; never one holding earlier files."""
-    name = "fly-" + time.strftime("%Y%m%d-%H%M%S")
-    if out is not None and not any(options.writable_folder(out, "--out").iterdir()):
-        return out  # new or empty: nothing of the user's to overwrite
-    base = options.writable_folder(out if out is not None else Path.cwd() / "runs", "--out")
-    for n in range(1000):
-        candidate = base / (name if n == 0 else f"{name}-{n}")
-        try:
-            candidate.mkdir()
-        except FileExistsError:
-            continue
-        return candidate
-    raise InputError(f"{base}: could not make a fresh report folder")
 
 
 # -- progress ---------------------------------------------------------------------------
@@ -279,103 +254,23 @@ class LiveProgress:
 
 
 def fly(args: argparse.Namespace, progress: Progress | None = None) -> MissionResult:
-    """Run the mission `args` describe; returns its result (the report is written).
-
-    Every input is checked before anything starts: the scenario, `--write-objects`
-    (must not exist, its folder writable) and `--out` (made and probed). A stop signal
-    before the mission began still leaves a `summary.json` saying so.
-    """
-    scenario = load_scenario(resolve(args.scenario))
-    if args.write_objects is not None:
-        options.new_file(args.write_objects, "--write-objects")
-    engine, _reason = resolve_engine(
-        args.engine,
-        scenario.planning.engine,
-        prism_path=args.prism or scenario.planning.prism_path,
-        needs=mission_needs(Mission.from_scenario(scenario), scenario.planning.encoding),
-    )
-    spec = getattr(args, "fault_engine", None)
-    drill = None
-    if spec is not None:
-        # Testing the failsafes by hand: the resolved engine, misbehaving on cue.
-        engine = drill = from_spec(engine, spec)
-    folder = report_folder(args.out)
-    try:
-        return _fly(args, scenario, engine, folder, progress)
-    except KeyboardInterrupt:
-        _startup_summary(folder, scenario)
-        raise
-    finally:
-        if drill is not None:  # which calls went where, and which were faulted
-            text = json.dumps(dict(spec=spec, **drill.report()), indent=2) + "\n"
-            (folder / "fault_engine.json").write_text(text, encoding="utf-8")
-
-
-def _startup_summary(folder: Path, scenario: Scenario) -> None:
-    summary = folder / "summary.json"
-    if summary.exists():
-        return
-    d = {
-        "outcome": "interrupted",
-        "message": "interrupted during start-up, before the mission began",
-        "exit_code": int(ExitCode.INTERRUPTED),
-        "out_dir": str(folder),
-        "scenario": scenario.name,
-        "steps": 0,
-        "replans": 0,
-    }
-    summary.write_text(json.dumps(d, indent=2) + "\n", encoding="utf-8")
-
-
-def _fly(
-    args: argparse.Namespace,
-    scenario: Scenario,
-    engine: Engine,
-    folder: Path,
-    progress: Progress | None,
-) -> MissionResult:
-    common: dict[str, Any] = dict(
-        discovery=args.discovery,
+    """Run the mission `args` describe (`verifly.api.fly`); the report is written."""
+    return api.fly(
+        args.scenario,
+        airsim=args.airsim,
+        engine=args.engine,
+        prism=args.prism,
+        out=args.out,
         write_objects=args.write_objects,
+        discovery=args.discovery,
+        clock_speed=args.clock_speed,
         hold_timeout=args.hold_timeout,
-        threaded=not args.sync,
+        sync=args.sync,
         gust_seed=getattr(args, "gust_seed", None),
+        fault_engine=getattr(args, "fault_engine", None),
+        fault_sim_speed=getattr(args, "fault_sim_speed", None),
+        on_event=progress,
     )
-    if args.airsim is not None:
-        host, port = args.airsim
-        # On AirSim the other drones are flown by someone else.
-        opts = MissionOptions(clock_speed=args.clock_speed or 1.0, fly_others=False, **common)
-        factory = client_factory(host, port, rpc_timeout=scenario.fly.rpc_timeout)
-        return run_mission(
-            scenario,
-            client_factory=factory,
-            engine=engine,
-            out_dir=folder,
-            options=opts,
-            on_event=progress,
-        )
-    from verifly.sim import Scene, Simulator
-
-    speed = args.clock_speed or scenario.sim.clock_speed
-    sim = Simulator(Scene.from_scenario(scenario), port=0, clock_speed=speed, out_dir=folder)
-    try:  # the controller is still told `speed`: it must read the simulator's clock
-        sim.faults.set(sim_speed=getattr(args, "fault_sim_speed", None))
-    except ValueError as exc:
-        raise InputError(f"--fault-sim-speed: {exc}") from None
-    sim.start()
-    try:
-        opts = MissionOptions(clock_speed=speed, trajectory_from_sim=True, **common)
-        factory = client_factory("127.0.0.1", sim.port, rpc_timeout=scenario.fly.rpc_timeout)
-        return run_mission(
-            scenario,
-            client_factory=factory,
-            engine=engine,
-            out_dir=folder,
-            options=opts,
-            on_event=progress,
-        )
-    finally:
-        sim.stop()
 
 
 def audit_line(result: MissionResult) -> str:

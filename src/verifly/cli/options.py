@@ -49,14 +49,15 @@ def _reason(exc: ValidationError) -> str:
 def validated(annotation: Any, parse: Callable[[str], Any], key: str | None = None) -> Callable:
     """An argparse `type=` that parses the text, then validates it like the scenario file.
 
-    `key` names the scenario key with the same rule, for the message.
+    `key` names the scenario key with the same rule, for the message. A value that is
+    not text (a keyword of `verifly.api`) is validated as it is, as the file's would be.
     """
     adapter: TypeAdapter[Any] = TypeAdapter(annotation)
     like = f" (as {key} in a scenario file)" if key else ""
 
-    def convert(text: str) -> Any:
+    def convert(text: object) -> Any:
         try:
-            value = parse(text)
+            value = parse(text) if isinstance(text, str) else text
         except ValueError:
             raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
         try:

@@ -1,35 +1,27 @@
 """`verifly plan SCENARIO`: the fastest path to the goal, proved by a model checker.
 
 Every section of the scenario applies (battery, cost areas, other drones, wind), through
-`planning.plan`; without them it is the plain fewest-moves plan. The plan is the result
-object: `--json` prints its `to_dict()` (the keys of `verifly/data/plan.schema.json`,
-the same for every kind of plan) plus the scenario, the run folder and why that engine;
-the human output is written from the same dict, so the two cannot drift apart. Each run gets its own folder (default `runs/plan-<timestamp>`) with
-the model, its properties and `plan.json`; an existing non-empty folder is never
-written into, a fresh subfolder is made instead.
+`verifly.api.plan`; without them it is the plain fewest-moves plan. The plan is the result
+object: `--json` prints its `to_json()`, its `to_dict()` (the keys of
+`verifly/data/plan.schema.json`, the same for every kind of plan) plus the scenario, the
+run folder, why that engine and the world (`Plan.run`); the human output is written from
+the same dict, so the two cannot drift apart. Each run gets its own folder (default
+`runs/plan-<timestamp>`) with the model, its properties and `plan.json`; an existing
+non-empty folder is never written into, a fresh subfolder is made instead.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import sys
-import time
 from collections.abc import Iterable
-from pathlib import Path
 from typing import Any
 
+from verifly import api
 from verifly.cli import options
-from verifly.cli.options import writable_folder
-from verifly.controller.client import client_factory
 from verifly.controller.discovery import SOURCES
-from verifly.controller.world_build import world_for, world_summary
-from verifly.engines.resolve import mission_needs, resolve_engine
-from verifly.errors import ExitCode, InputError
+from verifly.errors import ExitCode
 from verifly.model import ENCODINGS
-from verifly.planning import Mission, plan
-from verifly.scenario import load_scenario
-from verifly.scenarios import resolve
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -65,28 +57,6 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     options.add_json(p, "the plan")
     p.set_defaults(run=run)
     return p
-
-
-def _fresh(base: Path, name: str) -> Path:
-    writable_folder(base, "--out")
-    for n in range(1000):
-        candidate = base / (name if n == 0 else f"{name}-{n}")
-        try:
-            candidate.mkdir()
-        except FileExistsError:
-            continue
-        return candidate
-    raise InputError(f"{base}: could not make a fresh run folder named {name}")
-
-
-def run_folder(out: Path | None) -> Path:
-    """A folder to write into that holds no user file."""
-    name = "plan-" + time.strftime("%Y%m%d-%H%M%S")
-    if out is None:
-        return _fresh(Path.cwd() / "runs", name)
-    if not any(writable_folder(out, "--out").iterdir()):
-        return out  # new or empty: nothing of the user's to overwrite
-    return _fresh(out, name)
 
 
 def _point(p: Iterable[object]) -> str:  # a point as the JSON holds it
@@ -137,38 +107,19 @@ def render_text(d: dict[str, Any]) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Plan, write the run folder, print; exit 0 (path), 3 (unreachable, reason on stderr)."""
-    scenario = load_scenario(resolve(args.scenario))
-    settings = scenario.planning
-    encoding = args.encoding or settings.encoding
-    engine, reason = resolve_engine(
-        args.engine,
-        settings.engine,
-        prism_path=args.prism or settings.prism_path,
-        needs=mission_needs(Mission.from_scenario(scenario), encoding),
+    """Plan (`verifly.api.plan`), print; exit 0 (path), 3 (unreachable, reason on stderr)."""
+    result = api.plan(
+        args.scenario,
+        engine=args.engine,
+        prism=args.prism,
+        encoding=args.encoding,
+        airsim=args.airsim,
+        discovery=args.discovery,
+        out=args.out,
     )
-    folder = run_folder(args.out)
-    # The world `verifly fly` plans its first path in (controller.world_build).
-    if args.airsim is None:
-        world = world_for(scenario, args.discovery, out_dir=folder)
-    else:
-        with client_factory(*args.airsim, rpc_timeout=scenario.fly.rpc_timeout)() as client:
-            client.ping()
-            world = world_for(scenario, args.discovery, client=client, out_dir=folder)
-    result = plan(
-        world,
-        Mission.from_scenario(scenario),
-        engine,
-        encoding=encoding,
-        workdir=folder,
-        timeout=settings.timeout,
-    )
-    d = result.to_dict()
-    d.update(scenario=scenario.name, out=str(folder), engine_reason=reason)
-    d.update(world=world_summary(world))
-    (folder / "plan.json").write_text(json.dumps(d, indent=2) + "\n", encoding="utf-8")
+    d = result.to_dict(run=True)
     if args.json:
-        sys.stdout.write(json.dumps(d) + "\n")
+        sys.stdout.write(result.to_json() + "\n")
     else:
         print(render_text(d))
     if not result.reachable:

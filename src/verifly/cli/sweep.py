@@ -12,27 +12,17 @@ valid; `--resume` finishes it), 1 when tasks were lost.
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import sys
 import time
-from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
+from verifly import api
 from verifly.cli import options
-from verifly.errors import ExitCode, InputError
-from verifly.scenarios import resolve
-from verifly.sweep import (
-    SweepRun,
-    build_spec,
-    connect,
-    draw,
-    parse_seeds,
-    render_text,
-    run_sweep,
-    summarise,
-    write_summary,
-)
+from verifly.errors import ExitCode
+
+if TYPE_CHECKING:
+    from verifly.sweep import SweepRun
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -98,54 +88,40 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     return p
 
 
-def sweep_folder(out: Path | None, resume: bool) -> Path:
-    """A fresh folder, or with --resume the folder of the sweep to finish."""
-    if resume:
-        if out is None or not (out / "results").is_dir():
-            raise InputError(f"--resume needs --out DIR of an earlier sweep (no {out}/results)")
-        return out
-    if out is None:
-        out = Path.cwd() / "runs" / ("sweep-" + time.strftime("%Y%m%d-%H%M%S"))
-    if out.exists() and (not out.is_dir() or any(out.iterdir())):
-        raise InputError(
-            f"--out {out}: exists and is not empty; pass --resume to finish that sweep "
-            "or choose another folder"
-        )
-    out.mkdir(parents=True, exist_ok=True)
-    return out
-
-
 class _Bar:
-    """A rich progress bar with the running success rate (or plain lines off a tty)."""
+    """A rich progress bar with the running success rate (or plain lines off a tty).
 
-    def __init__(self, total: int, done: int, live: bool) -> None:
-        self.total, self.live = total, live
+    It starts with the first row, which brings the sweep's size (`SweepRun.total`).
+    """
+
+    def __init__(self, live: bool) -> None:
+        self.live = live
         self.progress: Any = None
         self.last_line = 0.0
-        if live:
-            from rich.progress import (
-                BarColumn,
-                MofNCompleteColumn,
-                Progress,
-                TextColumn,
-                TimeElapsedColumn,
-                TimeRemainingColumn,
-            )
 
-            self.progress = Progress(
-                TextColumn("sweep"),
-                BarColumn(),
-                MofNCompleteColumn(),
-                TextColumn("{task.fields[rate]}"),
-                TimeElapsedColumn(),
-                TimeRemainingColumn(),
-                transient=False,
-            )
-            self.task = self.progress.add_task("sweep", total=total, completed=done, rate="")
+    def _start(self, total: int) -> None:
+        from rich.progress import (
+            BarColumn,
+            MofNCompleteColumn,
+            Progress,
+            TextColumn,
+            TimeElapsedColumn,
+            TimeRemainingColumn,
+        )
+
+        self.progress = Progress(
+            TextColumn("sweep"),
+            BarColumn(),
+            MofNCompleteColumn(),
+            TextColumn("{task.fields[rate]}"),
+            TimeElapsedColumn(),
+            TimeRemainingColumn(),
+            transient=False,
+        )
+        self.progress.__enter__()
+        self.task = self.progress.add_task("sweep", total=total, completed=0, rate="")
 
     def __enter__(self) -> _Bar:
-        if self.progress is not None:
-            self.progress.__enter__()
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -159,48 +135,43 @@ class _Bar:
             else ""
         )
         done = run.skipped + run.done
+        if self.live and self.progress is None:
+            self._start(run.total)
         if self.progress is not None:
             self.progress.update(self.task, completed=done, rate=rate)
-        elif time.monotonic() - self.last_line > 2.0 or done == self.total:
+        elif time.monotonic() - self.last_line > 2.0 or done == run.total:
             self.last_line = time.monotonic()
-            print(f"verifly sweep: {done}/{self.total} {rate}", file=sys.stderr, flush=True)
+            print(f"verifly sweep: {done}/{run.total} {rate}", file=sys.stderr, flush=True)
 
 
 def run(args: argparse.Namespace) -> int:
-    """Validate, run on Dask, judge; the exit code is the verdict."""
-    if args.workers is not None and args.workers < 1:
-        raise InputError(f"--workers must be at least 1, got {args.workers}")
-    if args.workers is not None and args.scheduler is not None:
-        raise InputError(
-            "--workers sizes the local cluster; with --scheduler the cluster's workers run the tasks"
-        )
-    if not args.connect_timeout > 0:
-        raise InputError(f"--connect-timeout must be positive, got {args.connect_timeout}")
-    spec = build_spec(
-        resolve(args.scenario),
-        seeds=parse_seeds(args.seeds),
-        vary=args.vary,
-        plan_only=args.plan_only,
-        gusts=args.gusts,
-        drift_success=args.fault_drift_success,
-        clock_speed=args.clock_speed,
-    )
-    out = sweep_folder(args.out, args.resume)
+    """Validate, run on Dask, judge (`verifly.api.sweep`); the exit code is the verdict."""
+    from verifly.sweep import render_text  # scipy and pyarrow: only when a sweep runs
+
     live = sys.stderr.isatty() and not args.json
-    with contextlib.ExitStack() as stack:
-        client = stack.enter_context(connect(args.scheduler, args.workers, args.connect_timeout))
-        already = 0
-        bar = stack.enter_context(_Bar(len(spec.tasks()), already, live))
-        result = run_sweep(spec, client, out, on_row=bar, keep_flights=args.keep_flights)
-    summary = summarise(spec, result, out)
-    with contextlib.suppress(Exception):  # a failed figure must not hide the verdict
-        draw(spec, summary, out)
-    write_summary(summary, out)
+    with _Bar(live) as bar:
+        result = api.sweep(
+            args.scenario,
+            seeds=args.seeds,
+            vary=args.vary,
+            plan_only=args.plan_only,
+            gusts=args.gusts,
+            workers=args.workers,
+            scheduler=args.scheduler,
+            connect_timeout=args.connect_timeout,
+            clock_speed=args.clock_speed,
+            out=args.out,
+            resume=args.resume,
+            keep_flights=args.keep_flights,
+            fault_drift_success=args.fault_drift_success,
+            on_row=bar,
+        )
+    summary, out = result.summary, result.out
     if args.json:
         sys.stdout.write(json.dumps(summary) + "\n")
     else:
         print(render_text(summary))
-    if result.interrupted:
+    if result.run.interrupted:
         print(
             f"verifly sweep: interrupted: {summary['rows']} of {summary['tasks']} tasks in the "
             f"table; `verifly sweep ... --out {out} --resume` runs the rest",

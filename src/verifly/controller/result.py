@@ -112,6 +112,18 @@ class MissionResult:
     def ok(self) -> bool:
         return self.outcome == "goal"
 
+    @property
+    def report_dir(self) -> Path:
+        """The report folder (`out_dir` as a path): events, trajectory, models, figure."""
+        return Path(self.out_dir)
+
+    @property
+    def summary(self) -> dict[str, Any]:
+        """The report's summary.json, read back: the keys of `to_dict()`."""
+        text = (self.report_dir / "summary.json").read_text(encoding="utf-8")
+        doc: dict[str, Any] = json.loads(text)
+        return doc
+
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
 

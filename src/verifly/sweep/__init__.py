@@ -6,7 +6,10 @@
     summary = summarise(spec, run, out)
 
 `spec` (what runs, validated), `task` (one mission on a worker), `table` (the Parquet
-rows), `runner` (Dask), `stats` (the verdict), `report` (summary and figure).
+rows), `runner` (Dask), `stats` (the verdict), `report` (summary and figure). The steps
+above are `verifly.sweep(...)`, the function (`verifly.api.sweep`): the attribute
+`verifly.sweep` stays that function, and this package is reached by its full name
+(`from verifly.sweep import build_spec`).
 """
 
 from verifly.sweep.report import draw, render_text, summarise, write_summary
