@@ -140,7 +140,13 @@ def main(argv: list[str] | None = None) -> int:
     ctx = mp.get_context("forkserver")  # not daemonic: Storm starts a child of its own
     jobs = [(seed, route) for seed in range(args.worlds) for route in ROUTES]
     with ProcessPoolExecutor(args.workers, mp_context=ctx) as pool:
-        flights = list(pool.map(_fly_world, jobs, chunksize=4))
+        flights = []
+        for f in pool.map(_fly_world, jobs, chunksize=4):
+            flights.append(f)
+            if len(flights) % 100 == 0:
+                bad = sum(x["outcome"] == "collision" or x.get("unsafe", False) for x in flights)
+                print(f"  ... {len(flights)} of {len(jobs)} flights, {bad} collisions or "
+                      f"unsafe, {time.monotonic() - t0:.0f} s", file=sys.stderr, flush=True)  # fmt: skip
         paced = list(pool.map(_fly_paced, _tracking_jobs(args.per_alpha)))
     wall = time.monotonic() - t0
     flown = [f for f in flights if f["outcome"] != "invalid"]
@@ -149,14 +155,15 @@ def main(argv: list[str] | None = None) -> int:
     tracks = [f["tracking_m"] for f in flown if f["tracking_m"] is not None]
     worst = max(flown, key=lambda f: f["tracking_m"] or 0.0) if flown else None
     print(f"safety: {args.worlds} random worlds x {len(ROUTES)} routes, {wall:.0f} s wall")
+    known = ("goal", "unreachable", "model_crash", "collision", "unsafe")
+    other = {k: v for k, v in outcomes.items() if k not in known}
     print(f"  flights flown            {len(flown)} ({outcomes.get('goal', 0)} at the goal, "
-          f"{outcomes.get('unreachable', 0)} unreachable worlds, "
-          f"{len(flights) - len(flown)} not valid scenarios)")  # fmt: skip
+          f"{outcomes.get('unreachable', 0)} in unreachable worlds, "
+          f"{outcomes.get('model_crash', 0)} wind flights a drift ended in a crash the model "
+          f"counts; {len(flights) - len(flown)} not valid scenarios)")  # fmt: skip
     print(f"  collisions               {outcomes.get('collision', 0)}")
     print(f"  unsafe audits            {sum(f['unsafe'] for f in flown)}")
-    print(
-        f"  other outcomes           {sum(outcomes.values()) - outcomes.get('goal', 0) - outcomes.get('unreachable', 0) - outcomes.get('collision', 0) - outcomes.get('unsafe', 0)}"
-    )
+    print(f"  other outcomes           {sum(other.values())} {dict(other) if other else ''}")
     if margins:
         print(f"  minimum clearance        {min(margins):+.3f} m beyond the drone's radius")
     if tracks and worst is not None:
@@ -178,9 +185,9 @@ def main(argv: list[str] | None = None) -> int:
               f"tolerance {TRACKING_TOLERANCE_CM:g} cm")  # fmt: skip
     args.json.parent.mkdir(parents=True, exist_ok=True)
     args.json.write_text(json.dumps({"flights": flights, "paced": paced, "wall_s": wall}, indent=1))
-    print(f"\nwrote {args.json}")
     over = [p for p in paced if p["tracking_m"] is not None and p["tracking_m"] > p["tolerance_m"]]
     print(f"  over their tolerance: {len(over)} of {len(paced)}")
+    print(f"\nwrote {args.json}")
     bad = outcomes.get("collision", 0) + sum(f["unsafe"] for f in flown)
     bad += sum(p["outcome"] == "collision" or p["unsafe"] for p in paced)
     return 1 if bad else 0
