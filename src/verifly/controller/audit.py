@@ -110,6 +110,26 @@ class Audit:
 # -- reading the records ------------------------------------------------------------------
 
 
+class _SceneHistory:
+    """Objects as they come and go: each one's box and since when, ended into the past."""
+
+    def __init__(self) -> None:
+        self.live: dict[str, tuple[Vec3, Vec3, int | None]] = {}
+        self.past: list[SceneObject] = []
+
+    def put(self, name: str, lo: Vec3, hi: Vec3, at: int | None) -> None:
+        self.end(name, at)
+        self.live[name] = (lo, hi, at)
+
+    def end(self, name: str, at: int | None) -> None:
+        old = self.live.pop(name, None)
+        if old is not None:
+            self.past.append(SceneObject(name, old[0], old[1], old[2], at))
+
+    def objects(self) -> list[SceneObject]:
+        return self.past + [SceneObject(n, lo, hi, at) for n, (lo, hi, at) in self.live.items()]
+
+
 def read_simulator_record(path: Path) -> FlightRecord:
     """The built-in simulator's trajectory file: tracks (world frame) and scene history.
 
@@ -117,8 +137,7 @@ def read_simulator_record(path: Path) -> FlightRecord:
     """
     starts: dict[str, Vec3] = {}
     raw: dict[str, list[tuple[int, Vec3]]] = {}
-    live: dict[str, tuple[Vec3, Vec3, int | None]] = {}
-    objects: list[SceneObject] = []
+    scene = _SceneHistory()
     with Path(path).open(encoding="utf-8") as f:
         for line in f:
             try:
@@ -131,22 +150,17 @@ def read_simulator_record(path: Path) -> FlightRecord:
                 starts[str(obj["vehicle"])] = _vec(obj["start"])
             elif kind == "scene":
                 name, action = str(obj["name"]), obj.get("action")
-                old = live.pop(name, None)
-                if old is not None:
-                    objects.append(SceneObject(name, old[0], old[1], old[2], ns))
                 if action != "destroy" and "min" in obj:
-                    live[name] = (
-                        _vec(obj["min"]),
-                        _vec(obj["max"]),
-                        ns if action != "initial" else None,
-                    )
+                    at = None if action == "initial" else ns
+                    scene.put(name, _vec(obj["min"]), _vec(obj["max"]), at)
+                else:
+                    scene.end(name, ns)
             elif kind is None and "pos" in obj:
                 raw.setdefault(str(obj["vehicle"]), []).append((ns, _vec(obj["pos"])))
-    objects += [SceneObject(n, lo, hi, at, None) for n, (lo, hi, at) in live.items()]
     tracks = {
         name: _track(name, pts, starts.get(name, (0.0, 0.0, 0.0))) for name, pts in raw.items()
     }
-    return FlightRecord(tracks, objects, "simulator")
+    return FlightRecord(tracks, scene.objects(), "simulator")
 
 
 def telemetry_record(
@@ -364,33 +378,27 @@ def listed_objects(
 
     Boxes in the events are Unreal centimetres; `to_ned` takes a point to world NED.
     """
-    live: dict[str, tuple[Vec3, Vec3, int | None]] = {}
-    done: list[SceneObject] = []
+    scene = _SceneHistory()
 
     def put(name: str, box: dict[str, Any], at: int | None) -> None:
         a, b = to_ned(_vec(box["min"])), to_ned(_vec(box["max"]))
         lo = (min(a[0], b[0]), min(a[1], b[1]), min(a[2], b[2]))
         hi = (max(a[0], b[0]), max(a[1], b[1]), max(a[2], b[2]))
-        live[name] = (lo, hi, at)
-
-    def end(name: str, at: int | None) -> None:
-        old = live.pop(name, None)
-        if old is not None:
-            done.append(SceneObject(name, old[0], old[1], old[2], at))
+        scene.put(name, lo, hi, at)
 
     for e in events:
         since = e.get("sim_ns")
         at = None if since is None else (zero_ns or 0) + since
         if e["kind"] == "scene" and e.get("action") == "removed":
             for name in e.get("names", []):
-                end(name, at)
+                scene.end(name, at)
         elif e["kind"] in ("scene", "discovered"):
             appeared = at if e.get("action") == "appeared" else None
             for o in e.get("objects", []):
-                if o["name"] not in live:
+                if o["name"] not in scene.live:
                     put(o["name"], o, appeared)
         elif e["kind"] == "world" and e.get("action") in ("added", "moved", "removed"):
-            end(e["name"], at)
+            scene.end(e["name"], at)
             if e["action"] != "removed" and e.get("box"):
                 put(e["name"], e["box"], at)
-    return done + [SceneObject(n, lo, hi, at, None) for n, (lo, hi, at) in live.items()]
+    return scene.objects()

@@ -344,20 +344,23 @@ class SceneSource:
         return finish(self.raw(client), self.scenario, self.scenario.fly.merging_distance)
 
 
-def scene_listing(client: AirSimClient, scenario: Scenario) -> dict[str, Box]:
-    """Every object the simulator's scene lists, as boxes: what the flight's audit
-    measures clearance against (a real AirSim; the built-in simulator records its own).
+def scene_listing(
+    client: AirSimClient, start_cm: Vec3, names: Iterable[str] | None = None
+) -> dict[str, Box]:
+    """Scene objects as boxes (`names`, default every one the scene lists): what the
+    flight's audit measures clearance against on a real AirSim (the built-in simulator
+    records its own scene).
 
     The floor the drone stands on is left out: an object whose top is at or below the
     start's height and whose footprint holds the start.
     """
     out: dict[str, Box] = {}
-    sx, sy, sz = scenario.start
-    for name in client.list_objects(".*"):
+    sx, sy, sz = start_cm
+    for name in client.list_objects(".*") if names is None else names:
         got = client.object_box(name)
         if got is None:
             continue  # NaN pose (real AirSim): nothing to measure against
-        box = box_from_pose(got[0], got[1], scenario.start)
+        box = box_from_pose(got[0], got[1], start_cm)
         under = box.min[0] <= sx <= box.max[0] and box.min[1] <= sy <= box.max[1]
         if under and box.max[2] <= sz + 1.0:
             continue

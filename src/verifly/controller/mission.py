@@ -63,7 +63,6 @@ from verifly.objectfile import write_object_file
 if TYPE_CHECKING:
     from verifly.engines.base import Engine
     from verifly.scenario import Scenario
-    from verifly.world import Box
 
 log = logging.getLogger("verifly.controller")
 
@@ -191,10 +190,11 @@ def run_mission(
             skipped=found.skipped,
             world=world_summary(state.world),
         )
-        listed: dict[str, Box] | None = None
+        names: set[str] | None = None
         if not opts.trajectory_from_sim:
             # The audit's scene: the built-in simulator records its own; AirSim is asked.
-            listed = scene_listing(client, scenario)
+            names = set(client.list_objects(".*"))
+            listed = scene_listing(client, scenario.start, sorted(names))
             state.emit("scene", action="listed", objects=box_dicts(listed))
         if opts.write_objects is not None:
             written = write_object_file(opts.write_objects, boxes.values())
@@ -217,7 +217,7 @@ def run_mission(
             known=found.first_reading,
             ids=ids,
             takeoff=opts.takeoff,
-            scene_names=None if listed is None else set(client.list_objects(".*")),
+            scene_names=names,
         )
         if opts.failsafe:
             ctx.failsafe = Failsafe(

@@ -60,15 +60,14 @@ class Pilot(Loop):
         self.position = tel.position
         s.clock.zero_ns = tel.stamp_ns
         held = tel
+        self.took_off = True
         if self.ctx.takeoff:
             # The take-off is a hold at the start, where the drone comes to rest before its
             # first move: AirSim's takeoff climbs 3 m blind (into a box over the start),
             # and a climb left to run into the first segment flies it off that line.
             c.take_off_holding(tel.position, self.ctx.velocity)
-            self.took_off = True
             held = self.settle(c.telemetry())
             self.position = held.position
-        self.took_off = True
         s.emit(
             "takeoff", position=list(tel.position), sim_stamp=tel.sim_time, stamp_ns=tel.stamp_ns,
             held_ns=held.stamp_ns,

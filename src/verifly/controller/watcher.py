@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from verifly.controller.client import Telemetry
 from verifly.controller.context import MissionContext
-from verifly.controller.discovery import Change, box_dicts, box_from_pose, diff
+from verifly.controller.discovery import Change, box_dicts, diff, scene_listing
 from verifly.controller.loop import Loop, check_collision
 from verifly.world import Box
 
@@ -70,11 +70,7 @@ class Watcher(Loop):
             return
         assert self.client is not None
         now = set(self.client.list_objects(".*"))
-        new: dict[str, Box] = {}
-        for name in sorted(now - names):
-            got = self.client.object_box(name)
-            if got is not None:
-                new[name] = box_from_pose(got[0], got[1], self.ctx.state.world.start)
+        new = scene_listing(self.client, self.state.world.start, sorted(now - names))
         gone = sorted(names - now)
         self.ctx.scene_names = now
         if new:
