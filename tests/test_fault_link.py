@@ -259,6 +259,19 @@ def test_connection_dropped_mid_flight(tmp_path: Path, down: float) -> None:
     assert safe == n
 
 
+def assert_rereads_go_on(result: MissionResult) -> None:
+    """A reply lost mid-segment leaves the pilot at the segment's point nearest the drone
+    (under half a step of it), never back where the segment began: so it goes on."""
+    ev = events(result)
+    plan = next(e for e in ev if e["kind"] == "plan")
+    path_ned = plan["plan"]["path_ned"]
+    rereads = [e for e in ev if e["kind"] == "failsafe" and e["action"] == "state_reread"]
+    for e in rereads:
+        assert math.dist(e["position"], path_ned[e["index"]]) <= 0.5 + 0.1, e
+    indices = [e["index"] for e in rereads]
+    assert indices == sorted(indices)
+
+
 def test_dropped_and_late_replies(tmp_path: Path) -> None:
     done, moves_held = 0, 0
     TimedClient.longest[0] = 0.0
@@ -280,6 +293,7 @@ def test_dropped_and_late_replies(tmp_path: Path) -> None:
         done += result.outcome == "goal"
         assert result.outcome == "goal", result.message
         assert sim.faults.stats.dropped > 0
+        assert_rereads_go_on(result)
         no_mission_threads()
     longest = TimedClient.longest[0]
     print(

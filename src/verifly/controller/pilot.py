@@ -302,6 +302,7 @@ class Pilot(Loop):
         with s.cond:
             if s.pilot_path_id != s.path_id or not s.path:
                 return
+            s.rejoin_segment(tel.position)  # cut off mid-segment: go on from there
             i = s.pilot_index
             here = s.path[i]
             nxt = s.path[i + 1] if i + 1 < len(s.path) else None

@@ -30,6 +30,7 @@ loop thread.
 from __future__ import annotations
 
 import json
+import math
 import threading
 import time
 from dataclasses import dataclass, field
@@ -287,6 +288,21 @@ class MissionState:
             if not self.samples or self.samples[-1][0] < tel.sim_time:
                 self.samples.append((tel.sim_time, tel.position, tel.velocity))
             self.cond.notify_all()
+
+    def rejoin_segment(self, position: tuple[float, float, float]) -> None:
+        """Stopped part way along a straight segment (lock held): the pilot goes on from
+        the segment's point nearest the drone, not back to where the segment began. The
+        segment's points are all free, and so is the line through them."""
+        if self.pilot_segment is None or self.pilot_path_id != self.path_id:
+            return
+        i, j = self.pilot_segment
+        near = min(
+            range(i, j + 1),
+            key=lambda m: math.dist(position, self.world.grid_to_ned(self.path[m])),
+        )
+        self.steps_flown += near - i
+        self.pilot_index = near
+        self.pilot_segment = None
 
     def close(self) -> None:
         self._log.close()

@@ -140,12 +140,7 @@ class PathStrategy(FlightStrategy):
             s.pilot_arrived = False
             # Stopped part way along its path: rejoin at the nearest point (a new path,
             # published meanwhile, is joined at its own first point instead).
-            if s.pilot_segment is not None and s.pilot_path_id == s.path_id:
-                i, j = s.pilot_segment
-                near = min(range(i, j + 1), key=lambda m: dist(
-                    tel.position, s.world.grid_to_ned(s.path[m])))  # fmt: skip
-                s.steps_flown += near - i
-                s.pilot_index = near
+            s.rejoin_segment(tel.position)
             same = s.pilot_path_id == s.path_id and s.pilot_index < len(s.path)
             s.emit(
                 "preempted", point=list(target), position=[round(v, 3) for v in tel.position],
