@@ -34,3 +34,17 @@ def test_bench_is_not_a_command(capsys: pytest.CaptureFixture[str]) -> None:
         main(["bench"])
     assert exc.value.code == 2
     assert "invalid choice: 'bench'" in capsys.readouterr().err
+
+
+def test_the_help_line_of_each_command_is_its_own() -> None:
+    """`verifly --help` lists the commands without importing them: each line it shows is
+    the one the command's module gives its parser."""
+    from verifly.cli.main import COMMANDS as TABLE
+
+    full = build_parser()
+    sub = next(a for a in full._actions if isinstance(a, argparse._SubParsersAction))
+    own = {a.dest: a.help for a in sub._choices_actions}
+    assert own == {name: help_line for name, (_, help_line) in TABLE.items()}
+    light = build_parser(["--help"])
+    sub = next(a for a in light._actions if isinstance(a, argparse._SubParsersAction))
+    assert {a.dest: a.help for a in sub._choices_actions} == own

@@ -1,9 +1,9 @@
 """The `verifly` command: one module per subcommand, errors caught once here.
 
 Each subcommand module exposes `add_parser(subparsers)` and `run(args) -> int`; the
-table of commands is the import list in `build_parser` (a missing module is an import
-error, not a command quietly left out). A
-`VeriflyError` is printed as one line on stderr and turned into its exit code; the
+table of commands is `COMMANDS`. Only the module of the command that runs is imported
+(`verifly --help` and `verifly check` load neither Storm nor the simulator; the other
+commands stand as their one-line help). A `VeriflyError` is printed as one line on stderr and turned into its exit code; the
 traceback goes to the debug log (`--debug` prints it). Stop signals (Ctrl-C, SIGTERM,
 SIGHUP) are handled from the first line on, imports included (`cli.signals`): one line,
 exit 130. A reader that goes away (`verifly check demo | true`) is a quiet exit 141, as
@@ -14,10 +14,12 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import importlib
 import logging
 import os
 import sys
 from collections.abc import Sequence
+from typing import NoReturn
 
 from verifly import __version__
 from verifly.cli.signals import StopSignals
@@ -26,20 +28,48 @@ from verifly.errors import ExitCode, VeriflyError
 log = logging.getLogger("verifly")
 
 
-def build_parser() -> argparse.ArgumentParser:
-    # Imported here, not at the top: the stop signals are handled before anything heavy
-    # (pydantic, numpy) is imported, so a Ctrl-C during start-up is one line too.
-    from verifly.cli import check, fly, plan, sim, sweep
-    from verifly.cli.options import OneLineParser
+class OneLineParser(argparse.ArgumentParser):
+    """argparse with its usage errors on one line (`verifly fly: error: ...`), exit 2."""
 
+    def error(self, message: str) -> NoReturn:
+        print(f"{self.prog}: error: {message} (see {self.prog} --help)", file=sys.stderr)
+        sys.exit(int(ExitCode.BAD_INPUT))
+
+
+# name -> (its module, the one line `verifly --help` shows for it)
+COMMANDS: dict[str, tuple[str, str]] = {
+    "plan": ("verifly.cli.plan", "plan a path to the goal by model checking"),
+    "sim": ("verifly.cli.sim", "run the built-in AirSim-compatible simulator"),
+    "fly": (
+        "verifly.cli.fly",
+        "fly a mission on model-checked paths, re-planning as the world changes",
+    ),
+    "check": ("verifly.cli.check", "validate a scenario file"),
+    "sweep": (
+        "verifly.cli.sweep",
+        "fly a mission over many seeds and parameters on Dask; test the guarantee",
+    ),
+}
+
+
+def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
+    """The parser for `argv`: its command's module is imported and adds its options; the
+    other commands are listed by name and help only. With no argv, every command's."""
+    # The command's module is imported here, not at the top: the stop signals are
+    # handled before anything heavy (pydantic, numpy) is imported, so a Ctrl-C during
+    # start-up is one line too.
+    chosen = None if argv is None else next((a for a in argv if not a.startswith("-")), "")
     parser = OneLineParser(
         prog="verifly", description="Fly drones on paths a model checker has proved safe."
     )
     parser.add_argument("--version", action="version", version=f"verifly {__version__}")
     parser.add_argument("--debug", action="store_true", help="log debug output and tracebacks")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
-    for command in (plan, sim, fly, check, sweep):
-        command.add_parser(sub)
+    for name, (module, help_line) in COMMANDS.items():
+        if chosen is None or chosen == name:
+            importlib.import_module(module).add_parser(sub)
+        else:
+            sub.add_parser(name, help=help_line)
     return parser
 
 
@@ -47,8 +77,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     stops = StopSignals().install()
     command = "verifly"
     try:
-        parser = build_parser()
-        args = parser.parse_args(argv)
+        argv = sys.argv[1:] if argv is None else list(argv)
+        args = build_parser(argv).parse_args(argv)
         command = f"verifly {args.command}"
         args.stop_signals = stops
         logging.basicConfig(

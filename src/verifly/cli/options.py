@@ -16,26 +16,17 @@ from __future__ import annotations
 import argparse
 import ipaddress
 import os
-import sys
 import tempfile
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any, NoReturn
+from typing import Any
 
 from pydantic import TypeAdapter, ValidationError
 
-from verifly.errors import ExitCode, InputError
+from verifly.errors import InputError
 from verifly.scenario import ClockSpeed, Duration, MaxStates
 
 DEFAULT_AIRSIM_PORT = 41451
-
-
-class OneLineParser(argparse.ArgumentParser):
-    """argparse with its usage errors on one line (`verifly fly: error: ...`), exit 2."""
-
-    def error(self, message: str) -> NoReturn:
-        print(f"{self.prog}: error: {message} (see {self.prog} --help)", file=sys.stderr)
-        sys.exit(int(ExitCode.BAD_INPUT))
 
 
 def _reason(exc: ValidationError) -> str:
