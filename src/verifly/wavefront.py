@@ -22,6 +22,9 @@ from verifly.triples import index3
 from verifly.world import Index3
 
 UNREACHED = -1
+# Padded grid points from which `bfs` runs compiled: below, numpy's layers cost about as
+# much as importing the compiler does (bench/run.py measures both).
+COMPILED_FROM = 4_000_000
 
 
 @dataclass
@@ -99,8 +102,25 @@ def bfs(
     """Unit-move distances (padded flat, int32) from flat `source`; `UNREACHED` elsewhere.
 
     Stops after the layer that reaches flat `stop`, or after layer `max_depth`: then
-    exactly the points at distance <= that layer carry their distance.
+    exactly the points at distance <= that layer carry their distance. A grid of
+    `COMPILED_FROM` points or more is searched by the compiled kernel
+    (`verifly.compiled_bfs`), a smaller one by numpy layers; the two agree exactly.
     """
+    if space.free.size >= COMPILED_FROM:
+        from verifly import compiled_bfs
+
+        return compiled_bfs.bfs(space.free, space.offsets, source, stop, max_depth)
+    return bfs_layers(space, source, stop=stop, max_depth=max_depth)
+
+
+def bfs_layers(
+    space: FreeSpace,
+    source: int,
+    *,
+    stop: int | None = None,
+    max_depth: int | None = None,
+) -> np.ndarray:
+    """`bfs` in numpy, a layer at a time: each costs time in proportion to its size."""
     free, offsets = space.free, space.offsets
     dist = np.full(free.size, UNREACHED, dtype=np.int32)
     if not free[source]:
