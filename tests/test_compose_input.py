@@ -11,7 +11,8 @@ import pytest
 
 from verifly.engines.storm import StormEngine
 from verifly.errors import ExitCode, ScenarioError, UnreachableGoal
-from verifly.model.composition import Composition
+from verifly.model.composed import describe
+from verifly.model.features import Mission
 from verifly.planning.composed import plan_composed
 from verifly.scenario import scenario_from_dict
 from verifly.world import World
@@ -84,7 +85,7 @@ def test_describe_has_one_line_per_feature() -> None:
         wind={"success": 0.9},
     )
     scenario = scenario_from_dict(data, source="corridor.toml")
-    lines = Composition.from_scenario(scenario).describe(World.from_scenario(scenario))
+    lines = describe(Mission.from_scenario(scenario), World.from_scenario(scenario))
     heads = [line.split(":")[0] for line in lines]
     assert heads == ["battery", "cost areas", "known drone courier", "probabilistic drone patrol",
                      "wind", "objective"]  # fmt: skip

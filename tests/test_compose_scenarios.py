@@ -20,7 +20,6 @@ import pytest
 from test_mission_oracle import Mission, optimum
 from verifly import planning
 from verifly.engines.storm import StormEngine
-from verifly.model.composition import Composition
 from verifly.planning.composed import ComposedPlan, plan_composed
 from verifly.scenario import Scenario, load_scenario
 from verifly.scenarios import bundled_dir, resolve
@@ -34,7 +33,7 @@ def scenario(name: str) -> Scenario:
     return load_scenario(HERE / f"{name}.toml")
 
 
-def plan(sc: Scenario | Composition, world: World, tmp: Path) -> ComposedPlan:
+def plan(sc: Scenario | planning.Mission, world: World, tmp: Path) -> ComposedPlan:
     return plan_composed(world, sc, engine=StormEngine(isolate=False), workdir=tmp)
 
 
@@ -46,7 +45,7 @@ def test_wind_battery(tmp_path: Path) -> None:
     # Without the battery: the bundled wind planner's own answer (text route, same tie).
     alone = planning.plan(world, planning.Mission.from_scenario(load_scenario(resolve("wind"))), StormEngine(),
                           workdir=tmp_path / "alone", encoding="progress")  # fmt: skip
-    free = plan(Composition.from_scenario(sc).without_battery(), world, tmp_path / "free")
+    free = plan(planning.Mission.from_scenario(sc).without_battery(), world, tmp_path / "free")
     assert free.value == pytest.approx(alone.pmax, abs=1e-9)
     assert free.expected_time_steps == pytest.approx(alone.expected_moves, rel=1e-6)
     # The battery costs probability: the safe way round and its corrections must fit in 36.
@@ -66,7 +65,7 @@ def test_patrol_costs(tmp_path: Path) -> None:
     # encoding, from different code): the same probability and expected steps.
     alone = planning.plan(world, planning.Mission.from_scenario(load_scenario(resolve("prob_drone"))), StormEngine(),
                           workdir=tmp_path / "alone", encoding="progress")  # fmt: skip
-    no_park = dataclasses.replace(Composition.from_scenario(sc), cost_areas=())
+    no_park = dataclasses.replace(planning.Mission.from_scenario(sc), cost_areas=())
     free = plan(no_park, world, tmp_path / "free")
     assert free.value == pytest.approx(alone.pmax, abs=1e-9)
     assert free.expected_time_steps == pytest.approx(alone.expected_moves, rel=1e-6)
@@ -105,7 +104,7 @@ def test_everything(tmp_path: Path) -> None:
         "battery", "cost areas", "known drone courier", "probabilistic drone patrol", "wind",
         "objective"]  # fmt: skip
     assert p.objective == "max_probability_then_min_expected_time_steps"
-    free = plan(Composition.from_scenario(sc).without_battery(), world, tmp_path / "free")
+    free = plan(planning.Mission.from_scenario(sc).without_battery(), world, tmp_path / "free")
     assert 0.5 < p.value < free.value < 1.0  # wind and the patrol leave risk; the battery adds
     assert p.path[0] == world.start_index and p.path[-1] == world.goal_index
     start = {

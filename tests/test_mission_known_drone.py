@@ -220,7 +220,7 @@ def test_stochastic_features_choose_the_policy_route(tmp_path: Path) -> None:
     }  # fmt: skip
     scenario = scenario_from_dict(data)
     features = planning.Mission.from_scenario(scenario)
-    assert features.stochastic == ("wind",) and features.battery is not None
+    assert features.stochastic_features == ("wind",) and features.battery is not None
     # Wind with a battery: the composed model, with the battery honoured.
     route = planning.choose(features, ENGINE)
     assert (route.kind, route.encoding, route.objective) == ("policy", "composed", MAX_PROBABILITY)

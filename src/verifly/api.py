@@ -433,12 +433,13 @@ def check(
 
 def _model_lines(scenario: Scenario, world: World) -> tuple[str, ...]:
     """What the model contains, one line per feature, then the objective."""
-    from verifly.model.composition import Composition
+    from verifly.model.composed import describe
     from verifly.planning import Mission
 
-    if Mission.from_scenario(scenario).empty:
+    mission = Mission.from_scenario(scenario)
+    if mission.empty:
         return ("objective: the fewest moves (no battery, cost areas, other drones or wind)",)
-    return tuple(Composition.from_scenario(scenario).describe(world))
+    return tuple(describe(mission, world))
 
 
 # -- sweep --------------------------------------------------------------------------------

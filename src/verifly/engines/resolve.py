@@ -15,11 +15,14 @@ from __future__ import annotations
 
 import difflib
 import os
-from collections.abc import Mapping, Sequence
-from typing import Protocol
+from collections.abc import Mapping
+from typing import TYPE_CHECKING
 
 from verifly.engines.base import Engine, ExplicitRoute, Needs
 from verifly.errors import EngineUnavailable, InputError
+
+if TYPE_CHECKING:
+    from verifly.model.features import Mission
 
 ENV_VAR = "VERIFLY_ENGINE"
 ENGINE_NAMES = ("storm", "prism")
@@ -36,20 +39,7 @@ def _normalise(choice: str, source: str) -> str:
     return name
 
 
-class Features(Protocol):
-    """What `mission_needs` reads of a mission (`verifly.planning.Mission`)."""
-
-    @property
-    def battery(self) -> object: ...
-    @property
-    def cost_areas(self) -> Sequence[object]: ...
-    @property
-    def known_drones(self) -> Sequence[object]: ...
-    @property
-    def stochastic(self) -> Sequence[str]: ...
-
-
-def mission_needs(features: Features, encoding: str = "auto") -> Needs:
+def mission_needs(features: Mission, encoding: str = "auto") -> Needs:
     """What a mission with `features` asks of an engine (one place decides it).
 
     Wind or one probabilistic drone: a policy of max probability then fewest expected
@@ -59,7 +49,7 @@ def mission_needs(features: Features, encoding: str = "auto") -> Needs:
     """
     route: ExplicitRoute | None
     if features.stochastic:
-        kinds = list(features.stochastic)
+        kinds = list(features.stochastic_features)
         route = None if len(kinds) > 1 else "wind" if kinds == ["wind"] else "prob_drone"
         return Needs("max_prob_then_min_expected", "stochastic", True, route, encoding)
     if features.known_drones:

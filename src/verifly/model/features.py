@@ -2,8 +2,10 @@
 
 The scenario's battery, cost areas, other drones (known routes or probabilistic) and
 wind. `planning.choose` reads it to decide the model and the objective; the model
-builders (`verifly.model.missions`) read it to write the model. It lives with the
-model builders, below the planner that hands it down (`verifly.planning.Mission` is this).
+builders (`verifly.model.missions` for one feature family at a time,
+`verifly.model.composed` for any mix) read it to write the model. It lives with the
+model builders, below the planner that hands it down (`verifly.planning.Mission` is this)
+and the engine resolver that matches it to an engine's declaration.
 """
 
 from __future__ import annotations
@@ -21,7 +23,7 @@ from verifly.scenario import (
 
 @dataclass(frozen=True)
 class Mission:
-    """The mission features a scenario turns on (each off when its section is absent).
+    """The mission features a scenario turns on (each off when empty / None).
 
     `source` names the scenario file in messages about what cannot be combined.
     """
@@ -47,8 +49,13 @@ class Mission:
         )
 
     @property
-    def stochastic(self) -> tuple[str, ...]:
-        """The features that make moves uncertain (the plan is then a policy)."""
+    def stochastic(self) -> bool:
+        """Something moves at random: the plan is a policy, the objective a probability."""
+        return self.wind is not None or bool(self.probabilistic_drones)
+
+    @property
+    def stochastic_features(self) -> tuple[str, ...]:
+        """The features that make moves uncertain, wind first."""
         out = ["wind"] if self.wind is not None else []
         return (*out, *(f"probabilistic drone {d.name}" for d in self.probabilistic_drones))
 
@@ -59,10 +66,13 @@ class Mission:
 
     @property
     def names(self) -> tuple[str, ...]:
+        """Every feature on, as models, plans and events list them."""
         out = ["battery"] if self.battery else []
         out += ["cost_areas"] if self.cost_areas else []
         out += [f"known drone {d.name}" for d in self.known_drones]
-        return (*out, *self.stochastic)
+        out += [f"probabilistic drone {d.name}" for d in self.probabilistic_drones]
+        out += ["wind"] if self.wind is not None else []
+        return tuple(out)
 
     def without_battery(self) -> Mission:
         return replace(self, battery=None)

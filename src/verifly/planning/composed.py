@@ -1,6 +1,6 @@
 """Plan any mix of battery, cost areas, known and probabilistic drones and wind.
 
-`plan_composed` solves the mission's one PRISM program (`model.composition`) and says
+`plan_composed` solves the mission's one PRISM program (`model.composed`) and says
 what its value is the value of:
 
 * deterministic missions (no wind, no probabilistic drone): the fewest time steps
@@ -29,7 +29,7 @@ from typing import Any, SupportsFloat, SupportsIndex
 
 from verifly.engines.base import Engine, PrismModel
 from verifly.errors import EngineUnavailable, UnreachableGoal
-from verifly.model.composition import Composition, build_composed_model
+from verifly.model.composed import build_composed_model, describe, objective, objective_text
 from verifly.model.costs import wait_steps_at
 from verifly.model.features import Mission
 from verifly.model.missions import cost_areas_of
@@ -141,10 +141,10 @@ def _needs_policies(engine: Engine) -> Engine:
     )
 
 
-def fewest_steps(world: World, composition: Composition, start: Index3) -> int | None:
+def fewest_steps(world: World, mission: Mission, start: Index3) -> int | None:
     """Time steps of the fastest way with every move exact and no other drone: moves
     plus the cost areas' waits (a lower bound for every mission on this world)."""
-    areas = cost_areas_of(world, composition.cost_areas)
+    areas = cost_areas_of(world, mission.cost_areas)
     goal = world.goal_index
     best = {start: 0}
     heap = [(0, start)]
@@ -170,7 +170,7 @@ def fewest_steps(world: World, composition: Composition, start: Index3) -> int |
 
 def plan_composed(
     world: World,
-    mission: Scenario | Composition,
+    mission: Scenario | Mission,
     *,
     engine: Engine,
     workdir: Path,
@@ -186,14 +186,14 @@ def plan_composed(
     known drones' clock) and `progress` (each probabilistic drone's route index).
     """
     t0 = time.perf_counter()
-    c = mission if isinstance(mission, Composition) else Composition.from_scenario(mission)
+    c = mission if isinstance(mission, Mission) else Mission.from_scenario(mission)
     s = index3(world.start_index if start is None else start)
     level = battery_level
     if c.battery is not None and level is None:
         level = c.battery.capacity
     common: dict[str, Any] = dict(
-        objective=c.objective, objective_text=c.objective_text, stochastic=c.stochastic,
-        features=c.names, description=tuple(c.describe(world, battery_level=level)),
+        objective=objective(c), objective_text=objective_text(c), stochastic=c.stochastic,
+        features=c.names, description=tuple(describe(c, world, battery_level=level)),
         start=s, goal=world.goal_index,
     )  # fmt: skip
     if not c.stochastic:
@@ -265,7 +265,7 @@ def _point(valuation: Mapping[str, int], start: Index3) -> Index3:
 
 def _battery_shortfall(
     world: World,
-    c: Composition,
+    c: Mission,
     where: dict[str, Any],
     level: int | None,
     solver: Engine,
@@ -299,7 +299,7 @@ def _battery_shortfall(
 
 def _deterministic(
     world: World,
-    c: Composition,
+    c: Mission,
     s: Index3,
     battery_level: int | None,
     start_step: int,
@@ -313,7 +313,7 @@ def _deterministic(
     from verifly.planning import schedule
 
     plan = schedule.plan_text(
-        world, c.mission_features(), start=s if s != world.start_index else None,
+        world, c, start=s if s != world.start_index else None,
         battery_level=battery_level, start_step=start_step, engine=engine,
         workdir=workdir, timeout=timeout,
     )  # fmt: skip
@@ -341,15 +341,9 @@ def _deterministic(
     )
 
 
-def composition_of(mission: Mission) -> Composition:
-    """The composition of a mission's features (the same fields, one model)."""
-    return Composition(mission.battery, mission.cost_areas, mission.known_drones,
-                       mission.probabilistic_drones, mission.wind, mission.source)  # fmt: skip
-
-
 def model_of(world: World, mission: Mission) -> PrismModel:
     """The composed model of `mission` from the world's start (what a cross-check solves)."""
-    return build_composed_model(world, composition_of(mission))
+    return build_composed_model(world, mission)
 
 
 def plan_policy(
@@ -375,7 +369,7 @@ def plan_policy(
     starts the known drones' clock and is kept in `extra`; `progress` places each
     probabilistic drone on its route.
     """
-    p = plan_composed(world, composition_of(mission), engine=engine, workdir=workdir, start=start,
+    p = plan_composed(world, mission, engine=engine, workdir=workdir, start=start,
                       battery_level=battery_level, start_step=start_step,
                       progress=progress, timeout=timeout)  # fmt: skip
     path = p.path if p.reachable else ()

@@ -1,7 +1,7 @@
 """Flying a composed policy: any mix of features, one decision per time step.
 
 A composed plan (`planning.composed.plan_policy`, kind "composed") is a policy over the
-whole state of the mission's one PRISM program (`model.compose`): our grid point, the
+whole state of the mission's one PRISM program (`model.composed`): our grid point, the
 crash flag `c`, the cost-area wait counter `w`, the battery `b`, the known drones' clock
 `t`, and for each probabilistic drone `j` its progress `k<j>` with either its point
 `q<j>x..z` (with wind) or its hit flag `h<j>` (without). Its rows
@@ -273,7 +273,7 @@ class ComposedStrategy(FlightStrategy):
 def state_of(
     features: Any, here: Index3, step: int, capacity: int | None, seen: Observed
 ) -> dict[str, int]:
-    """The composed model's state (`model.compose`'s variable names) at time step `step`
+    """The composed model's state (`model.composed`'s variable names) at time step `step`
     with our drone at `here`: not crashed, the waits owed, battery `capacity - step`, the
     known drones' clock `step` (it stops at their routes' end), and each probabilistic
     drone's progress with its point (wind) and a clear hit flag (no wind)."""
