@@ -2,7 +2,7 @@
 
 Each bad value is exit 2 with one line naming the flag, from the real command in a
 subprocess; the flags a scenario file can also set are checked by the file's own type
-(`verifly.cli.options`), which the last tests compare value by value.
+(`verifly.options`), which the last tests compare value by value.
 """
 
 from __future__ import annotations
@@ -79,7 +79,7 @@ def test_physics_step_too_fine_is_rejected(tmp_path: Path) -> None:
 
 def test_flag_and_file_accept_the_same_clock_speeds() -> None:
     """One validation: each value is accepted by both or rejected by both."""
-    from verifly.cli import options
+    from verifly import options
 
     base = {
         "discretization_factor": 100,

@@ -3,7 +3,7 @@
 `verifly/__init__.py` re-exports these; the `verifly` command is one client of them:
 each command parses its flags, calls the function here and prints what it returns.
 Keyword options are the command's flags (`clock_speed` for `--clock-speed`) and are
-checked by the same functions (`verifly.cli.options`: `clock_speed` as the scenario's
+checked by the same functions (`verifly.options`: `clock_speed` as the scenario's
 `sim.clock_speed`, `max_states` as `planning.max_states`, `airsim` as `HOST:PORT`), so a
 value the command refuses is refused here, as an `InputError` naming the keyword.
 
@@ -37,7 +37,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, TypeVar
 
-from verifly.cli import options
+from verifly import options
 from verifly.errors import ExitCode, InputError
 from verifly.scenario import Scenario, load_scenario
 from verifly.scenarios import resolve
@@ -66,7 +66,7 @@ T = TypeVar("T")
 
 
 def _flag(keyword: str, convert: Callable[[Any], T], value: object) -> T:
-    """`value` through the flag's own check (`cli.options`); its refusal as an InputError."""
+    """`value` through the flag's own check (`verifly.options`); its refusal as an InputError."""
     try:
         return convert(value)
     except argparse.ArgumentTypeError as exc:

@@ -52,7 +52,7 @@ Int = Annotated[int, Strict()]
 Str = Annotated[str, Strict()]
 Triple = tuple[Num, Num, Num]
 
-# Values a command-line flag can set too: `verifly.cli.options` validates the flag with
+# Values a command-line flag can set too: `verifly.options` validates the flag with
 # the same type, so a flag and the file accept exactly the same values.
 ClockSpeed = Annotated[Num, Field(gt=0, le=10_000)]  # simulated s per wall s
 PhysicsStep = Annotated[Num, Field(ge=0.001, le=1)]  # s; below 1 ms the pacer cannot keep up

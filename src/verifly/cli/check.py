@@ -18,13 +18,14 @@ import json
 from verifly import api
 from verifly.cli import options
 from verifly.errors import ExitCode
+from verifly.options import max_states
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("check", help="validate a scenario file")
     options.add_scenario(p, "demo")
     p.add_argument(
-        "--max-states", type=options.max_states, default=None, help="override planning.max_states"
+        "--max-states", type=max_states, default=None, help="override planning.max_states"
     )
     options.add_json(p, "the check")
     p.add_argument(

@@ -30,6 +30,7 @@ from verifly.controller import MissionResult
 from verifly.controller.discovery import SOURCES
 from verifly.controller.state import Event, MissionState
 from verifly.errors import ExitCode
+from verifly.options import address, duration
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -44,7 +45,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     options.add_scenario(p, "demo_fly")
     p.add_argument(
         "--airsim",
-        type=options.address,
+        type=address,
         metavar="HOST:PORT",
         help="fly in a running AirSim or `verifly sim` (default: the built-in simulator, "
         "in-process)",
@@ -69,7 +70,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     )
     p.add_argument(
         "--hold-timeout",
-        type=options.duration,
+        type=duration,
         default=60.0,
         metavar="S",
         help="give up when no path exists for S simulated seconds (default 60)",

@@ -22,6 +22,7 @@ from verifly.cli import options
 from verifly.controller.discovery import SOURCES
 from verifly.errors import ExitCode
 from verifly.model import ENCODINGS
+from verifly.options import address
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -44,7 +45,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     options.add_out(p, "run folder (default runs/plan-TIME)")
     p.add_argument(
         "--airsim",
-        type=options.address,
+        type=address,
         metavar="HOST:PORT",
         help="read the obstacles from a running AirSim or `verifly sim`, as `verifly fly "
         "--airsim` does (default: the built-in simulator's scene of the scenario)",

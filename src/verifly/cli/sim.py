@@ -17,6 +17,7 @@ from types import FrameType
 from verifly.cli import options
 from verifly.cli.signals import STOP_SIGNALS
 from verifly.errors import ExitCode, InputError, SimulatorError
+from verifly.options import host, port, writable_folder
 from verifly.scenario import load_scenario
 from verifly.scenarios import resolve
 from verifly.sim import DEFAULT_HOST, DEFAULT_PORT, Scene, Simulator
@@ -35,13 +36,13 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     options.add_scenario(p, "demo")
     p.add_argument(
         "--host",
-        type=options.host,
+        type=host,
         default=DEFAULT_HOST,
         help=f"address to bind (default {DEFAULT_HOST}; IPv4 only)",
     )
     p.add_argument(
         "--port",
-        type=options.port,
+        type=port,
         default=DEFAULT_PORT,
         help=f"port, 0 for any free one (default {DEFAULT_PORT})",
     )
@@ -127,7 +128,7 @@ def run(args: argparse.Namespace) -> int:
         logging.basicConfig(format="%(asctime)s %(levelname)s %(name)s: %(message)s")
 
     scenario = load_scenario(resolve(args.scenario))
-    options.writable_folder(args.out, "--out")
+    writable_folder(args.out, "--out")
     scene = Scene.from_scenario(scenario)
     sim = Simulator(
         scene,
