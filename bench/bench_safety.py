@@ -42,7 +42,7 @@ def _fly_world(job: tuple[int, str]) -> dict[str, Any]:
     global _engine
     if _engine is None:
         _engine = make_engine("storm")
-    from verifly.controller.world_build import world_for
+    from verifly.worldbuild import world_for
 
     seed, route = job
     sc = load_safety_world(seed, route)
@@ -133,7 +133,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--json", type=Path, default=HERE / "results" / "safety.json")
     args = ap.parse_args(argv)
-    from verifly.controller.discovery import TRACKING_TOLERANCE_CM
+    from verifly.discovery import TRACKING_TOLERANCE_CM
     from verifly.testing.worlds import ROUTES
 
     t0 = time.monotonic()

@@ -10,11 +10,11 @@ from pathlib import Path
 import pytest
 
 from verifly.controller.checker import Checker
-from verifly.controller.client import parse_address
 from verifly.controller.context import MissionContext
 from verifly.controller.state import STALL_WALL, EventLog, MissionClock, MissionState
 from verifly.controller.timing import StepClock
 from verifly.errors import SimulatorError
+from verifly.simclient import parse_address
 from verifly.world import Box, Grid, World
 
 pytestmark = pytest.mark.timeout(30)

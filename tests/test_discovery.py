@@ -12,8 +12,7 @@ import random
 import numpy as np
 import pytest
 
-from verifly.controller.client import AirSimClient
-from verifly.controller.discovery import (
+from verifly.discovery import (
     TRACKING_TOLERANCE_CM,
     SceneSource,
     VoxelSource,
@@ -27,6 +26,7 @@ from verifly.controller.discovery import (
 )
 from verifly.scenario import scenario_from_dict
 from verifly.sim import Scene, SceneBox, Simulator
+from verifly.simclient import AirSimClient
 from verifly.world import Box
 
 pytestmark = pytest.mark.timeout(60)

@@ -22,8 +22,8 @@ from typing import Any
 import pytest
 
 from verifly.controller import MissionOptions, MissionResult, client_factory, run_mission
-from verifly.controller.discovery import ground_box, mission_world
 from verifly.controller.failsafe import safe_landing
+from verifly.discovery import ground_box, mission_world
 from verifly.engines.resolve import make_engine
 from verifly.scenario import FailsafeSettings, Scenario, load_scenario, scenario_from_dict
 from verifly.scenarios import resolve

@@ -20,13 +20,13 @@ from typing import Any
 import pytest
 
 from verifly.controller import MissionOptions, MissionResult, run_mission
-from verifly.controller.client import AirSimClient
 from verifly.engines.base import Engine
 from verifly.engines.resolve import make_engine
 from verifly.errors import ConnectionLost, SimulatorError
 from verifly.scenario import FailsafeSettings, Scenario, load_scenario
 from verifly.scenarios import resolve
 from verifly.sim import Scene, Simulator
+from verifly.simclient import AirSimClient
 from verifly.world import unreal_to_ned
 
 pytestmark = pytest.mark.timeout(120)

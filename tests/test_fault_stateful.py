@@ -47,16 +47,16 @@ from hypothesis.stateful import (
 
 from verifly import planning
 from verifly.controller.checker import Checker
-from verifly.controller.client import Telemetry
 from verifly.controller.context import MissionContext
-from verifly.controller.discovery import Change, mission_margin, mission_world
 from verifly.controller.failsafe import Failsafe
 from verifly.controller.pilot import Pilot
 from verifly.controller.state import MissionClock, MissionState
 from verifly.controller.watcher import Watcher
+from verifly.discovery import Change, mission_margin, mission_world
 from verifly.engines.storm import StormEngine
 from verifly.errors import ConnectionLost
 from verifly.scenario import FailsafeSettings, scenario_from_dict
+from verifly.simclient import Telemetry
 from verifly.testing.faulty import FaultyEngine
 from verifly.world import Box, Index3
 

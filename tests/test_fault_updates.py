@@ -28,8 +28,8 @@ import pytest
 
 import verifly.controller.mission as mission_mod
 from verifly.controller import MissionOptions, client_factory, run_mission
-from verifly.controller.discovery import Change
 from verifly.controller.watcher import Watcher
+from verifly.discovery import Change
 from verifly.engines.resolve import make_engine
 from verifly.scenario import scenario_from_dict
 from verifly.sim import Scene, Simulator

@@ -1,9 +1,12 @@
 """Layers point down: each package imports none of the layers above it.
 
-`cli` -> `controller`, `sweep` -> `planning` -> `engines` -> `model` -> `world`, `scenario`;
-`sim` knows none of the planner. Read from the source with `ast`, every import counted:
-at module level, inside functions, and under `if TYPE_CHECKING:` (a type-only import
-still draws the arrow in a reader's head).
+`cli` -> `api` -> `controller`, `sweep` -> `worldbuild` (with `discovery`, `simclient`),
+`planning` -> `engines` -> `model` -> `world`, `scenario`; `sim` knows none of the
+planner. World construction is shared by plan and fly, so it sits below the controller;
+the API is the library's face, so it knows nothing of the command line that is one of
+its clients. Read from the source with `ast`, every import counted: at module level,
+inside functions, and under `if TYPE_CHECKING:` (a type-only import still draws the
+arrow in a reader's head).
 """
 
 from __future__ import annotations
@@ -16,12 +19,23 @@ import pytest
 import verifly
 
 ROOT = Path(verifly.__file__).parent
+# A layer is a package (its folder) or a module (`name.py`).
 FORBIDDEN = {
-    "model": ("engines", "planning", "controller", "cli", "sweep"),
-    "engines": ("planning", "controller", "cli", "sweep"),
-    "planning": ("controller", "cli", "sweep"),
-    "sim": ("model", "engines", "planning", "controller", "cli", "sweep"),
+    "model": ("engines", "planning", "controller", "cli", "sweep", "api", "worldbuild"),
+    "engines": ("planning", "controller", "cli", "sweep", "api", "worldbuild"),
+    "planning": ("controller", "cli", "sweep", "api", "worldbuild"),
+    "sim": ("model", "engines", "planning", "controller", "cli", "sweep", "api", "worldbuild"),
+    "worldbuild": ("controller", "cli", "sweep", "api"),
+    "discovery": ("controller", "cli", "sweep", "api", "worldbuild"),
+    "simclient": ("controller", "cli", "sweep", "api", "worldbuild"),
+    "api": ("cli",),
 }
+
+
+def files_of(layer: str) -> list[Path]:
+    """The source files of a layer: a package's every module, or the one module."""
+    folder = ROOT / layer
+    return sorted(folder.rglob("*.py")) if folder.is_dir() else [ROOT / f"{layer}.py"]
 
 
 def imports_of(path: Path) -> list[tuple[int, str]]:
@@ -45,11 +59,17 @@ def test_a_layer_imports_nothing_above_it(layer: str) -> None:
     above = tuple(f"verifly.{p}" for p in FORBIDDEN[layer])
     wrong = [
         f"{f.relative_to(ROOT)}:{line} imports {name}"
-        for f in sorted((ROOT / layer).rglob("*.py"))
+        for f in files_of(layer)
         for line, name in imports_of(f)
         if any(name == a or name.startswith(a + ".") for a in above)
     ]
     assert not wrong, "\n".join(wrong)
+
+
+def test_every_layer_exists() -> None:
+    """A layer renamed or moved away would pass the rule above by having no files."""
+    assert all(f.is_file() for layer in FORBIDDEN for f in files_of(layer))
+    assert all(files_of(layer) for layer in FORBIDDEN)
 
 
 def test_the_rule_sees_a_type_only_import(tmp_path: Path) -> None:

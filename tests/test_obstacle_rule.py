@@ -16,11 +16,11 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from verifly.cli.main import main
-from verifly.controller.discovery import file_boxes, matters, mission_margin
-from verifly.controller.world_build import discover_world
+from verifly.discovery import file_boxes, matters, mission_margin
 from verifly.scenario import load_scenario, scenario_from_dict
 from verifly.scenarios import resolve
 from verifly.world import Box
+from verifly.worldbuild import discover_world
 
 BASE = {
     "discretization_factor": 100,
@@ -103,8 +103,8 @@ def test_gusts_grow_the_margin() -> None:
     import tomllib
     from pathlib import Path
 
-    from verifly.controller.discovery import tracking_tolerance_cm
-    from verifly.controller.world_build import world_for
+    from verifly.discovery import tracking_tolerance_cm
+    from verifly.worldbuild import world_for
 
     corridor = Path(__file__).parent / "data" / "sweep_corridor.toml"
     data = tomllib.loads(corridor.read_text(encoding="utf-8"))

@@ -24,13 +24,13 @@ import pytest
 
 from verifly.cli.fly import fly
 from verifly.cli.main import build_parser, main
-from verifly.controller.client import client_factory
 from verifly.controller.state import Event, MissionState
-from verifly.controller.world_build import discover_world
 from verifly.errors import VeriflyError
 from verifly.scenario import load_scenario
 from verifly.scenarios import bundled_names
 from verifly.sim import Scene, Simulator
+from verifly.simclient import client_factory
+from verifly.worldbuild import discover_world
 
 LAMP = Path(__file__).parent / "data" / "close_boxes_lamp.toml"
 SCENARIOS = [*bundled_names(), str(LAMP)]

@@ -26,16 +26,16 @@ import pytest
 
 from verifly import planning
 from verifly.controller.checker import Checker
-from verifly.controller.client import AirSimClient
 from verifly.controller.context import MissionContext
-from verifly.controller.discovery import mission_world
 from verifly.controller.pilot import Pilot
 from verifly.controller.state import MissionClock, MissionState
+from verifly.discovery import mission_world
 from verifly.engines.storm import StormEngine
 from verifly.scenario import load_scenario
 from verifly.scenarios import resolve
 from verifly.sim.scene import Scene
 from verifly.sim.server import Simulator
+from verifly.simclient import AirSimClient
 from verifly.world import Box
 
 pytestmark = pytest.mark.timeout(120)

@@ -25,11 +25,11 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from verifly.controller.world_build import world_for
 from verifly.engines.resolve import make_engine
 from verifly.scenario import load_scenario
 from verifly.scenarios import bundled_names, resolve
 from verifly.testing.worlds import ROUTES, fly_builtin, load_safety_world
+from verifly.worldbuild import world_for
 
 
 def scene_clearance(trajectory: Path) -> tuple[float, str | None]:

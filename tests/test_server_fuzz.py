@@ -13,8 +13,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from sim_helpers import running, scene
-from verifly.controller.client import AirSimClient
 from verifly.sim.api import API_METHODS
+from verifly.simclient import AirSimClient
 
 pytestmark = pytest.mark.timeout(120)
 

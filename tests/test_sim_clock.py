@@ -25,12 +25,12 @@ import pytest
 
 from sim_helpers import position_at
 from verifly.controller import MissionOptions, MissionResult, client_factory, run_mission
-from verifly.controller.client import AirSimClient
 from verifly.engines.resolve import make_engine
 from verifly.scenario import Scenario, load_scenario, scenario_from_dict
 from verifly.scenarios import resolve
 from verifly.sim import Scene, Simulator, read_trajectory
 from verifly.sim.faults import Faults
+from verifly.simclient import AirSimClient
 from verifly.world import unreal_to_ned
 
 pytestmark = pytest.mark.timeout(120)

@@ -18,10 +18,10 @@ from pathlib import Path
 import pytest
 
 from verifly import planning
-from verifly.controller.world_build import world_for
 from verifly.engines.storm import StormEngine
 from verifly.planning import Mission
 from verifly.scenario import load_scenario
+from verifly.worldbuild import world_for
 
 WORLD_506 = """\
 name = "safety_wind_506"

@@ -128,10 +128,10 @@ def plan(
     `Plan.to_json()`. An unreachable goal is a plan too: `reachable` false, `message` why.
     """
     from verifly import planning
-    from verifly.controller.discovery import SOURCES
-    from verifly.controller.world_build import world_summary
+    from verifly.discovery import SOURCES
     from verifly.engines.resolve import mission_needs, resolve_engine
     from verifly.model import ENCODINGS
+    from verifly.worldbuild import world_summary
 
     address = _address(airsim)
     _choose("encoding", encoding, ("auto", *ENCODINGS, "explicit"))
@@ -160,9 +160,9 @@ def plan(
 def _first_world(
     scenario: Scenario, discovery: str | None, address: tuple[str, int] | None, folder: Path
 ) -> World:
-    """The world `verifly fly` plans its first path in (`controller.world_build`)."""
-    from verifly.controller.client import client_factory
-    from verifly.controller.world_build import world_for
+    """The world `verifly fly` plans its first path in (`worldbuild`)."""
+    from verifly.simclient import client_factory
+    from verifly.worldbuild import world_for
 
     if address is None:
         return world_for(scenario, discovery, out_dir=folder)
@@ -228,7 +228,7 @@ def fly(
     with, `report_dir` and `summary` where and what the report is.
     """
     from verifly import planning
-    from verifly.controller.discovery import SOURCES
+    from verifly.discovery import SOURCES
     from verifly.engines.resolve import mission_needs, resolve_engine
 
     address = _address(airsim)
@@ -372,7 +372,7 @@ class CheckReport:
     objects: int  # obstacles discovered
     events: int  # scripted world changes
     vehicles: tuple[str, ...]
-    world: dict[str, Any]  # `world_build.world_summary`: fingerprint, blocked, objects
+    world: dict[str, Any]  # `worldbuild.world_summary`: fingerprint, blocked, objects
     model: tuple[str, ...]  # what the model contains, one line per feature, then objective
     cross_check: CrossCheck | None = None  # with `cross_check=True`
 
@@ -404,7 +404,7 @@ def check(
     with Storm's sound and exact methods and PRISM where it runs (`verifly.crosscheck`).
     Raises `ScenarioError` (every problem, with its line) for a scenario that is unusable.
     """
-    from verifly.controller.world_build import discover_world, world_summary
+    from verifly.worldbuild import discover_world, world_summary
 
     sc = load(scenario, max_states=max_states)
     found = discover_world(sc)  # the world `verifly plan` and `verifly fly` plan in

@@ -74,8 +74,8 @@ class CrossCheck:
 
 def scenario_model(scenario: Scenario) -> PrismModel:
     """The model `verifly plan` would check for this scenario (from its start)."""
-    from verifly.controller.world_build import world_for
     from verifly.planning import Mission, model_of
+    from verifly.worldbuild import world_for
 
     # The world plan and fly plan in.
     return model_of(world_for(scenario), Mission.from_scenario(scenario))

@@ -197,8 +197,7 @@ class World:
         """The scenario's own objects as given, with its own margin: a planning fixture.
 
         Not the world `verifly plan` and `verifly fly` plan in (no discovery filter, no
-        merging, no drone-radius margin, no ground): that is
-        `controller.world_build.world_for`.
+        merging, no drone-radius margin, no ground): that is `worldbuild.world_for`.
         """
         grid = Grid.from_bounds(scenario.discretization_factor, scenario.origin, scenario.upper)
         world = cls(

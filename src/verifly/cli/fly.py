@@ -27,8 +27,8 @@ from verifly import api
 from verifly.cli import options
 from verifly.cli.signals import StopSignals
 from verifly.controller import MissionResult
-from verifly.controller.discovery import SOURCES
 from verifly.controller.state import Event, MissionState
+from verifly.discovery import SOURCES
 from verifly.errors import ExitCode
 from verifly.options import address, duration
 

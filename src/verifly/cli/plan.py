@@ -19,7 +19,7 @@ from typing import Any
 
 from verifly import api
 from verifly.cli import options
-from verifly.controller.discovery import SOURCES
+from verifly.discovery import SOURCES
 from verifly.errors import ExitCode
 from verifly.model import ENCODINGS
 from verifly.options import address

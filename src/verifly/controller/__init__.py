@@ -10,10 +10,10 @@ See `watcher`, `checker` and `pilot` for the three loops (`loop` for their contr
 from, `report` for what a mission leaves behind.
 """
 
-from verifly.controller.client import AirSimClient, Telemetry, client_factory, parse_address
 from verifly.controller.mission import MissionOptions, run_mission
 from verifly.controller.result import MissionResult
 from verifly.controller.state import Event, MissionState
+from verifly.simclient import AirSimClient, Telemetry, client_factory, parse_address
 
 __all__ = [
     "AirSimClient",

@@ -26,10 +26,10 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-from verifly.controller.client import NS, to_ns
 from verifly.controller.context import MissionContext
 from verifly.controller.flight import dist, stop_distance
 from verifly.controller.loop import Loop
+from verifly.simclient import NS, to_ns
 from verifly.world import Index3, World
 
 

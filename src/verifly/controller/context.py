@@ -14,11 +14,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from verifly.controller.client import AirSimClient, ClientFactory, to_ns
 from verifly.controller.state import MissionState
 from verifly.controller.strategies.base import FlightStrategy
 from verifly.controller.strategies.path import PathStrategy
 from verifly.errors import ConnectionLost
+from verifly.simclient import AirSimClient, ClientFactory, to_ns
 from verifly.world import Box
 
 if TYPE_CHECKING:

@@ -66,19 +66,19 @@ import logging
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, cast
 
-from verifly.controller.client import NS, to_ns
 from verifly.controller.strategies.base import FlightStrategy
 from verifly.controller.strategies.path import PathStrategy
 from verifly.errors import ConnectionLost, EngineError, VeriflyError
+from verifly.simclient import NS, to_ns
 from verifly.triples import index3
 from verifly.trust import verify_path
 
 if TYPE_CHECKING:
     from verifly.controller.checker import Checker
-    from verifly.controller.client import ClientFactory, Telemetry
     from verifly.controller.loop import Loop
     from verifly.controller.state import MissionState
     from verifly.scenario import FailsafeSettings
+    from verifly.simclient import ClientFactory, Telemetry
     from verifly.world import Index3, World
 
 log = logging.getLogger("verifly.controller")

@@ -14,7 +14,6 @@ from __future__ import annotations
 import logging
 from collections.abc import Callable
 
-from verifly.controller.client import AirSimClient, Telemetry
 from verifly.controller.context import MissionContext
 from verifly.controller.state import MissionState
 from verifly.errors import (
@@ -24,6 +23,7 @@ from verifly.errors import (
     UnreachableGoal,
     VeriflyError,
 )
+from verifly.simclient import AirSimClient, Telemetry
 
 log = logging.getLogger("verifly.controller")
 

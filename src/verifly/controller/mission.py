@@ -38,14 +38,7 @@ from typing import TYPE_CHECKING, Any
 
 from verifly import planning
 from verifly.controller.checker import Checker
-from verifly.controller.client import ClientFactory, to_ns
 from verifly.controller.context import MissionContext
-from verifly.controller.discovery import (
-    box_dicts,
-    mission_margin,
-    mission_world,
-    scene_listing,
-)
 from verifly.controller.failsafe import Failsafe
 from verifly.controller.loop import Loop, reason_for
 from verifly.controller.pilot import Pilot
@@ -56,9 +49,16 @@ from verifly.controller.sync import run_sync
 from verifly.controller.timing import default_step_duration
 from verifly.controller.traffic import Traffic
 from verifly.controller.watcher import Watcher
-from verifly.controller.world_build import discover_world, world_summary
+from verifly.discovery import (
+    box_dicts,
+    mission_margin,
+    mission_world,
+    scene_listing,
+)
 from verifly.errors import VeriflyError
 from verifly.objectfile import write_object_file
+from verifly.simclient import ClientFactory, to_ns
+from verifly.worldbuild import discover_world, world_summary
 
 if TYPE_CHECKING:
     from verifly.engines.base import Engine

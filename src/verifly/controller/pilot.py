@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import math
 
-from verifly.controller.client import NS, Telemetry, to_ns
 from verifly.controller.context import MissionContext
 from verifly.controller.failsafe import safe_landing
 from verifly.controller.flight import ARRIVE_TOLERANCE, dist
@@ -23,6 +22,7 @@ from verifly.controller.loop import Loop, check_collision
 from verifly.controller.strategies.base import Decision
 from verifly.controller.timing import StepClock
 from verifly.errors import ConnectionLost, SimulatorError
+from verifly.simclient import NS, Telemetry, to_ns
 from verifly.trust import verify_path
 from verifly.world import Index3, Vec3
 

@@ -23,8 +23,6 @@ from verifly.controller.audit import (
     read_simulator_record,
     telemetry_record,
 )
-from verifly.controller.client import NS
-from verifly.controller.discovery import tracking_tolerance_cm
 from verifly.controller.figure import draw_figure
 from verifly.controller.flight import flight_figures
 from verifly.controller.report import (
@@ -32,7 +30,9 @@ from verifly.controller.report import (
     story_from_events,
     write_trajectory,
 )
+from verifly.discovery import tracking_tolerance_cm
 from verifly.errors import ExitCode
+from verifly.simclient import NS
 
 if TYPE_CHECKING:
     from verifly.controller.checker import Checker

@@ -37,7 +37,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
 
-from verifly.controller.client import NS, Telemetry, to_ns
+from verifly.simclient import NS, Telemetry, to_ns
 from verifly.world import Index3, World
 
 # Why a mission stopped, and the exit code each maps to (see verifly.errors.ExitCode).

@@ -17,10 +17,10 @@ import random
 from collections.abc import Callable, Sequence
 from typing import Any
 
-from verifly.controller.client import NS
 from verifly.controller.context import MissionContext
 from verifly.controller.loop import Loop
 from verifly.moves import MOVES
+from verifly.simclient import NS
 from verifly.triples import index3
 from verifly.world import Index3, Vec3
 

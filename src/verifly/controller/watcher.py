@@ -8,10 +8,10 @@ collision. It is the only writer of the world and its version.
 
 from __future__ import annotations
 
-from verifly.controller.client import Telemetry
 from verifly.controller.context import MissionContext
-from verifly.controller.discovery import Change, box_dicts, diff, scene_listing
 from verifly.controller.loop import Loop, check_collision
+from verifly.discovery import Change, box_dicts, diff, scene_listing
+from verifly.simclient import Telemetry
 from verifly.world import Box
 
 MIN_POLL_WALL = 0.005  # s: never poll the scene faster than this, whatever the clock speed

@@ -137,7 +137,7 @@ def run_task(task: Task) -> dict[str, Any]:
 
 def _plan(task: Task, sc: Scenario, engine: Engine, folder: Path, row: dict[str, Any]) -> None:
     from verifly import planning
-    from verifly.controller.world_build import world_for
+    from verifly.worldbuild import world_for
 
     plan = planning.plan(
         world_for(sc, out_dir=folder),  # the world the flight would plan in
@@ -165,9 +165,9 @@ def _plan(task: Task, sc: Scenario, engine: Engine, folder: Path, row: dict[str,
 
 def _fly(task: Task, sc: Scenario, engine: Engine, folder: Path, row: dict[str, Any]) -> None:
     from verifly.controller import MissionOptions, client_factory, run_mission
-    from verifly.controller.client import ClientFactory
-    from verifly.controller.discovery import mission_world
+    from verifly.discovery import mission_world
     from verifly.sim import Scene, Simulator
+    from verifly.simclient import ClientFactory
     from verifly.testing.gusts import Gusts, gusty_factory
 
     gusts = None

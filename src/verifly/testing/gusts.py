@@ -21,8 +21,8 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
-from verifly.controller.client import AirSimClient
 from verifly.moves import MOVES
+from verifly.simclient import AirSimClient
 from verifly.world import Index3, Vec3, World
 
 if TYPE_CHECKING:

@@ -152,7 +152,7 @@ def safety_world(seed: int, route: str = "plain") -> dict[str, Any]:
 def load_safety_world(seed: int, route: str = "plain") -> Scenario | None:
     """The scenario of `safety_world`, with obstacles over the start, the goal or the
     other drone left out; None when the world is not a valid scenario at all."""
-    from verifly.controller.discovery import mission_world
+    from verifly.discovery import mission_world
     from verifly.scenario import scenario_from_dict
     from verifly.world import Box
 
@@ -194,9 +194,9 @@ def fly_builtin(
     cannot see a box that appears during a move it flies un-paced.
     """
     from verifly.controller import MissionOptions, client_factory, run_mission
-    from verifly.controller.client import ClientFactory
-    from verifly.controller.discovery import mission_world
+    from verifly.discovery import mission_world
     from verifly.sim import Scene, Simulator
+    from verifly.simclient import ClientFactory
     from verifly.testing.gusts import Gusts, gusty_factory
 
     speed = clock_speed or scenario.sim.clock_speed

@@ -35,10 +35,10 @@ from verifly.trust import verify_path
 
 if TYPE_CHECKING:
     from verifly.controller.checker import Checker
-    from verifly.controller.client import Telemetry
     from verifly.controller.context import MissionContext
     from verifly.controller.pilot import Pilot
     from verifly.controller.state import MissionState
+    from verifly.simclient import Telemetry
     from verifly.world import Index3, World
 
 Decision = tuple["Index3", str]  # (grid point to fly to, how: step | rejoin | return)

@@ -45,10 +45,10 @@ from verifly.trust import verify_path
 
 if TYPE_CHECKING:
     from verifly.controller.checker import Checker
-    from verifly.controller.client import Telemetry
     from verifly.controller.context import MissionContext
     from verifly.controller.pilot import Pilot
     from verifly.controller.state import MissionState
+    from verifly.simclient import Telemetry
     from verifly.world import Index3, World
 
 SHIFTS: dict[str, tuple[int, int, int]] = {m.action: m.vector for m in MOVES}

@@ -1,4 +1,8 @@
-"""The only code in the controller that speaks AirSim: a thin wrapper over cosysairsim.
+"""The only code that speaks AirSim: a thin wrapper over cosysairsim.
+
+Below both the controller, which flies through it, and the world construction
+(`verifly.worldbuild`), which reads a simulator's scene through it for `plan --airsim`
+as for `fly`.
 
 Why a wrapper. `cosysairsim.MultirotorClient` waits up to its `timeout_value` (3600 s by
 default, counted by a once-a-second tick) for every answer, and a `Future.join()` on a

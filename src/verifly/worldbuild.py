@@ -7,8 +7,8 @@ here, the same way and in the same order:
    asked for): `scene` (simulator objects whose names match `fly.object_pattern`),
    `voxel` (the simulator's voxel grid) or `file` (the scenario's own objects); then,
    for every source, drop what misses the box of operation and merge boxes closer than
-   `fly.merging_distance` (`controller.discovery`);
-2. put them in the controller's World: the scenario's `box_safety_scaling` and the
+   `fly.merging_distance` (`discovery`);
+2. put them in the mission's World: the scenario's `box_safety_scaling` and the
    margin that covers the drone's radius (`discovery.mission_margin`);
 3. add the **ground**: the grid layers below the start (`discovery.ground_box`).
 
@@ -25,6 +25,10 @@ AirSim the scene is only known by asking it, hence `plan --airsim`.
 `world_summary` is the world's fingerprint (blocked points, start, goal, grid) that
 `plan --json` and fly's `discovered` event both carry, so a test can tell they planned
 in the same world.
+
+It sits below the controller and the planner's callers (`api`, the CLI, `sweep`), with
+`discovery` and `simclient`, because plan and fly share it: the controller imports it,
+it imports no controller code.
 """
 
 from __future__ import annotations
@@ -39,8 +43,7 @@ from typing import TYPE_CHECKING, Any
 
 import msgpack
 
-from verifly.controller.client import AirSimClient
-from verifly.controller.discovery import (
+from verifly.discovery import (
     GROUND_NAME,
     SceneSource,
     VoxelSource,
@@ -50,6 +53,7 @@ from verifly.controller.discovery import (
     populate,
 )
 from verifly.errors import InputError, SimulatorError
+from verifly.simclient import AirSimClient
 from verifly.world import Box, World
 
 if TYPE_CHECKING:

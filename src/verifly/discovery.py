@@ -1,6 +1,6 @@
 """Obstacle discovery (the seed's object_finder): scene objects, voxels, files.
 
-Three sources give the controller its boxes, all as raw (not inflated) boxes in Unreal
+Three sources give the world its boxes, all as raw (not inflated) boxes in Unreal
 centimetres keyed by a stable name, so the world updater can diff one reading against the
 next by name:
 
@@ -23,10 +23,10 @@ the order AirSim lists objects in, unlike merging pairwise and re-measuring from
 grown box.
 
 Inflation is the World's job (`box_safety_scaling`, then a constant margin), and the
-controller's world adds whatever margin the grid's own clearance lacks to cover the drone's
+mission's world adds whatever margin the grid's own clearance lacks to cover the drone's
 radius (`mission_margin`). Boxes
 written out with `--write-objects` are the raw ones, so reading that file back with the
-same scenario gives the same world. `world_build.discover_world` puts these pieces
+same scenario gives the same world. `worldbuild.discover_world` puts these pieces
 together (source, world, ground) for `plan`, `check`, sweeps and `fly` alike.
 """
 
@@ -47,8 +47,8 @@ from verifly.triples import index3, vec3
 from verifly.world import Box, Vec3, World, ned_to_unreal, obstacle_matters
 
 if TYPE_CHECKING:
-    from verifly.controller.client import AirSimClient
     from verifly.scenario import Scenario
+    from verifly.simclient import AirSimClient
 
 log = logging.getLogger("verifly.discovery")
 
@@ -98,7 +98,7 @@ def mission_margin(scenario: Scenario) -> float:
 
 
 def mission_world(scenario: Scenario) -> World:
-    """The controller's world: the scenario's box of operation, no objects yet, radius covered."""
+    """The mission's world: the scenario's box of operation, no objects yet, radius covered."""
     grid = scenario.grid
     return World(
         grid,
@@ -150,7 +150,7 @@ def box_from_pose(
 
 
 def matters(box: Box, scenario: Scenario, margin: float | None = None) -> bool:
-    """Whether the box, inflated as the controller's world will, blocks any grid point.
+    """Whether the box, inflated as the mission's world will, blocks any grid point.
 
     `verifly.world.obstacle_matters` is the rule; this applies the mission's scaling and
     margin. A box wholly outside the box of operation still matters when it blocks the
