@@ -3,7 +3,7 @@
 `verifly/__init__.py` re-exports these; the `verifly` command is one client of them:
 each command parses its flags, calls the function here and prints what it returns.
 Keyword options are the command's flags (`clock_speed` for `--clock-speed`) and are
-checked by the same functions (`verifly.cli.options`: `clock_speed` as the scenario's
+checked by the same functions (`verifly.options`: `clock_speed` as the scenario's
 `sim.clock_speed`, `max_states` as `planning.max_states`, `airsim` as `HOST:PORT`), so a
 value the command refuses is refused here, as an `InputError` naming the keyword.
 
@@ -37,7 +37,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, TypeVar
 
-from verifly.cli import options
+from verifly import options
 from verifly.errors import ExitCode, InputError
 from verifly.scenario import Scenario, load_scenario
 from verifly.scenarios import resolve
@@ -66,7 +66,7 @@ T = TypeVar("T")
 
 
 def _flag(keyword: str, convert: Callable[[Any], T], value: object) -> T:
-    """`value` through the flag's own check (`cli.options`); its refusal as an InputError."""
+    """`value` through the flag's own check (`verifly.options`); its refusal as an InputError."""
     try:
         return convert(value)
     except argparse.ArgumentTypeError as exc:
@@ -128,10 +128,10 @@ def plan(
     `Plan.to_json()`. An unreachable goal is a plan too: `reachable` false, `message` why.
     """
     from verifly import planning
-    from verifly.controller.discovery import SOURCES
-    from verifly.controller.world_build import world_summary
+    from verifly.discovery import SOURCES
     from verifly.engines.resolve import mission_needs, resolve_engine
     from verifly.model import ENCODINGS
+    from verifly.worldbuild import world_summary
 
     address = _address(airsim)
     _choose("encoding", encoding, ("auto", *ENCODINGS, "explicit"))
@@ -160,9 +160,9 @@ def plan(
 def _first_world(
     scenario: Scenario, discovery: str | None, address: tuple[str, int] | None, folder: Path
 ) -> World:
-    """The world `verifly fly` plans its first path in (`controller.world_build`)."""
-    from verifly.controller.client import client_factory
-    from verifly.controller.world_build import world_for
+    """The world `verifly fly` plans its first path in (`worldbuild`)."""
+    from verifly.simclient import client_factory
+    from verifly.worldbuild import world_for
 
     if address is None:
         return world_for(scenario, discovery, out_dir=folder)
@@ -228,7 +228,7 @@ def fly(
     with, `report_dir` and `summary` where and what the report is.
     """
     from verifly import planning
-    from verifly.controller.discovery import SOURCES
+    from verifly.discovery import SOURCES
     from verifly.engines.resolve import mission_needs, resolve_engine
 
     address = _address(airsim)
@@ -372,7 +372,7 @@ class CheckReport:
     objects: int  # obstacles discovered
     events: int  # scripted world changes
     vehicles: tuple[str, ...]
-    world: dict[str, Any]  # `world_build.world_summary`: fingerprint, blocked, objects
+    world: dict[str, Any]  # `worldbuild.world_summary`: fingerprint, blocked, objects
     model: tuple[str, ...]  # what the model contains, one line per feature, then objective
     cross_check: CrossCheck | None = None  # with `cross_check=True`
 
@@ -404,7 +404,7 @@ def check(
     with Storm's sound and exact methods and PRISM where it runs (`verifly.crosscheck`).
     Raises `ScenarioError` (every problem, with its line) for a scenario that is unusable.
     """
-    from verifly.controller.world_build import discover_world, world_summary
+    from verifly.worldbuild import discover_world, world_summary
 
     sc = load(scenario, max_states=max_states)
     found = discover_world(sc)  # the world `verifly plan` and `verifly fly` plan in
@@ -433,12 +433,13 @@ def check(
 
 def _model_lines(scenario: Scenario, world: World) -> tuple[str, ...]:
     """What the model contains, one line per feature, then the objective."""
-    from verifly.model.composition import Composition
+    from verifly.model.composed import describe
     from verifly.planning import Mission
 
-    if Mission.from_scenario(scenario).empty:
+    mission = Mission.from_scenario(scenario)
+    if mission.empty:
         return ("objective: the fewest moves (no battery, cost areas, other drones or wind)",)
-    return tuple(Composition.from_scenario(scenario).describe(world))
+    return tuple(describe(mission, world))
 
 
 # -- sweep --------------------------------------------------------------------------------
