@@ -48,6 +48,9 @@ import os
 import tarfile
 import tempfile
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -115,6 +118,51 @@ def _valuation(model: Any, state: int) -> dict[str, int]:
     return {k: int(v) for k, v in raw.items()}
 
 
+@dataclass(frozen=True)
+class TextPolicy:
+    """What `solve_policy_file` found: the policy, its own values and the model's size."""
+
+    pmax: float  # Storm's Pmax at the initial state
+    probability: float  # the policy's own probability of the goal (sound, induced chain)
+    expected_moves: float  # the policy's expected moves to goal, crash or stuck
+    rmin: float  # Rmin on the sub-MDP the policy was chosen from
+    policy: list[tuple[dict[str, int], str]]  # (state valuation, action) where reachable
+    run: list[dict[str, int]]  # the likeliest run under the policy
+    run_reaches_goal: bool
+    states: int
+    transitions: int
+    choices: int
+    kept_choices: int  # choices left in the sub-MDP of maximal probability
+    timings: dict[str, float]
+    precision: str  # the solver settings, as `_environment` describes them
+    tie: float  # the tie tolerance of the pass that kept the promise
+    tie_kind: str  # "relative" or "absolute"
+    pmax_precision: float  # the promise: pmax - probability at most this
+    objective: str
+
+    def as_dict(self) -> dict[str, Any]:
+        """The engine interface's plain data (`Engine.solve_policy`)."""
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+
+@dataclass(frozen=True)
+class _MaxProbRows:
+    """Step 2's inputs, per row of Storm's matrix, shared by every tie pass."""
+
+    counts: np.ndarray  # choices per state
+    row_state: np.ndarray  # the state each row belongs to
+    row_value: np.ndarray  # v(s) of that state
+    one_step: np.ndarray  # sum_t P(row, t) v(t)
+    pmax_rows: np.ndarray  # the rows Storm's Pmax scheduler chose
+
+
+@contextmanager
+def _timed(timings: dict[str, float], name: str) -> Iterator[None]:
+    t0 = time.perf_counter()
+    yield
+    timings[name] = time.perf_counter() - t0
+
+
 def solve_policy_file(
     model_path: str,
     *,
@@ -122,7 +170,7 @@ def solve_policy_file(
     tie: float = TIE_TOLERANCE,
     promise: float = PMAX_PRECISION,
     progress: Any = None,
-) -> dict[str, Any]:
+) -> TextPolicy:
     """The lexicographic policy of a PRISM file (see the module doc); plain data out."""
     import stormpy
 
@@ -131,7 +179,7 @@ def solve_policy_file(
             progress(name)
 
     timings: dict[str, float] = {}
-    program, props, model = parse_and_build(
+    _, props, model = parse_and_build(
         model_path,
         f'Pmax=? [ F "{GOAL}" ]; R{{"{REWARD}"}}min=? [ F "{GOAL}" ]',
         (GOAL, CRASH),
@@ -139,66 +187,105 @@ def solve_policy_file(
         phase,
         all_labels=True,
     )
-
     phase("check")
-    t2 = time.perf_counter()
-    env, desc = _environment(precision)
+    with _timed(timings, "check"):
+        env, desc = _environment(precision)
+        v, pmax_sched = _check_pmax(model, props[0], env)
+        init = int(model.initial_states[0])
+    phase("sub-MDP")
+    with _timed(timings, "sub_mdp"):
+        goal = model.labeling.get_states(GOAL)
+        crash = model.labeling.get_states(CRASH)
+        values = np.asarray(v, dtype=np.float64)
+        rows = _max_prob_rows(model, values, pmax_sched)
+        everything = stormpy.datastructures.BitVector(model.nr_states, True)
+    phase("expected moves")
+    with _timed(timings, "expected_moves"):
+
+        def one_pass(tol: np.ndarray) -> dict[str, Any]:
+            # Single-choice and v = 0 states keep everything; elsewhere the near-optimal rows.
+            keep_rows = (rows.counts[rows.row_state] == 1) | (rows.row_value == 0.0)
+            keep_rows |= rows.one_step >= rows.row_value - tol[rows.row_state]
+            keep_rows |= rows.pmax_rows
+            out = _lexicographic(model, keep_rows, everything, goal, crash, v, init, env)
+            out["kept"] = int(keep_rows.sum())
+            return out
+
+        passes = tie_schedule(values, tie, 4.0 * precision)
+        chosen = attain(passes, one_pass, float(v[init]), promise)
+        smodel, sinit = chosen["smodel"], chosen["sinit"]
+        moves = _policy_moves(chosen["induced"], sinit, env)
+    phase("policy")
+    with _timed(timings, "policy"):
+        policy, succ = _walk_policy(smodel, chosen["sched"], sinit)
+        sgoal = smodel.labeling.get_states(GOAL)
+        run = _likeliest_run(succ, sinit, sgoal, smodel.labeling.get_states(CRASH))
+    return TextPolicy(
+        pmax=float(v[init]),
+        probability=float(chosen["probability"]),
+        expected_moves=float(moves) if math.isfinite(moves) else math.inf,
+        rmin=float(chosen["rvals"][sinit]),
+        policy=policy,
+        run=[_valuation(smodel, s) for s in run],
+        run_reaches_goal=bool(sgoal.get(run[-1])),
+        states=int(model.nr_states),
+        transitions=int(model.nr_transitions),
+        choices=int(model.nr_choices),
+        kept_choices=int(chosen["kept"]),
+        timings=timings,
+        precision=desc,
+        tie=chosen["tie"],
+        tie_kind=chosen["tie_kind"],
+        pmax_precision=float(promise),
+        objective=OBJECTIVE,
+    )
+
+
+def _check_pmax(model: Any, prop: Any, env: Any) -> tuple[list[float], Any]:
+    """Step 1: `Pmax=? [ F "goal" ]` in every state, and Storm's scheduler for it."""
+    import stormpy
+
     try:
-        pres = stormpy.model_checking(model, props[0], extract_scheduler=True, environment=env)
+        pres = stormpy.model_checking(model, prop, extract_scheduler=True, environment=env)
     except RuntimeError as exc:
         raise EngineError(f"Storm could not check Pmax: {_storm_message(exc)}") from None
-    v = list(pres.get_value_vector())
-    pmax_sched = pres.get_scheduler()
-    init = int(model.initial_states[0])
-    timings["check"] = time.perf_counter() - t2
+    return list(pres.get_value_vector()), pres.get_scheduler()
 
-    phase("sub-MDP")
-    t3 = time.perf_counter()
-    goal = model.labeling.get_states(GOAL)
-    crash = model.labeling.get_states(CRASH)
-    vv = np.asarray(v, dtype=np.float64)
-    group, q = _one_step_values(model, vv)
+
+def _max_prob_rows(model: Any, values: np.ndarray, pmax_sched: Any) -> _MaxProbRows:
+    """Step 2's per-row data: one-step values against v, and Storm's own Pmax rows."""
+    group, one_step = _one_step_values(model, values)
     counts = np.diff(group)
     row_state = np.repeat(np.arange(model.nr_states), counts)
-    vs = vv[row_state]
     # Storm's own Pmax choice is always kept, so no state loses all of them.
     pmax_rows = np.zeros(model.nr_choices, dtype=bool)
-    for st in np.flatnonzero((counts > 1) & (vv != 0.0)).tolist():
+    for st in np.flatnonzero((counts > 1) & (values != 0.0)).tolist():
         pmax_rows[group[st] + pmax_sched.get_choice(st).get_deterministic_choice()] = True
-    everything = stormpy.datastructures.BitVector(model.nr_states, True)
-    timings["sub_mdp"] = time.perf_counter() - t3
+    return _MaxProbRows(counts, row_state, values[row_state], one_step, pmax_rows)
 
-    phase("expected moves")
-    t4 = time.perf_counter()
 
-    def one_pass(tol: np.ndarray) -> dict[str, Any]:
-        # Single-choice and v = 0 states keep everything; elsewhere the near-optimal rows.
-        keep_rows = (counts[row_state] == 1) | (vs == 0.0) | (q >= vs - tol[row_state])
-        keep_rows |= pmax_rows
-        out = _lexicographic(model, keep_rows, everything, goal, crash, v, init, env)
-        out["kept"] = int(keep_rows.sum())
-        return out
+def _policy_moves(induced: Any, sinit: int, env: Any) -> float:
+    """The chosen policy's own expected moves to `stop`, on its induced chain."""
+    import stormpy
 
-    chosen_pass = attain(tie_schedule(vv, tie, 4.0 * precision), one_pass, float(v[init]), promise)
-    cp = chosen_pass
-    smodel, sched, rvals, induced = cp["smodel"], cp["sched"], cp["rvals"], cp["induced"]
-    sinit, kept = cp["sinit"], cp["kept"]
     ev_r = stormpy.parse_properties(f'R{{"{REWARD}"}}max=? [ F "{STOP}" ]')[0]
     try:
         r_pol = stormpy.model_checking(induced, ev_r, environment=env).get_value_vector()
     except RuntimeError as exc:
         raise EngineError(f"Storm could not evaluate the policy: {_storm_message(exc)}") from None
-    dinit = sinit
-    timings["expected_moves"] = time.perf_counter() - t4
+    return float(r_pol[sinit])
 
-    phase("policy")
-    t5 = time.perf_counter()
+
+def _walk_policy(
+    smodel: Any, sched: Any, sinit: int
+) -> tuple[list[tuple[dict[str, int], str]], dict[int, list[tuple[float, int]]]]:
+    """(valuation, action) in every state the policy reaches, and each one's successors.
+
+    The whole reachable policy, not one run: it is what the controller follows.
+    """
     smatrix = smodel.transition_matrix
     clab = smodel.choice_labeling
-    sgoal = smodel.labeling.get_states(GOAL)
-    scrash = smodel.labeling.get_states(CRASH)
     stop = smodel.labeling.get_states(STOP)
-    # Walk every state the policy can reach: the policy is what the controller follows.
     policy: list[tuple[dict[str, int], str]] = []
     succ: dict[int, list[tuple[float, int]]] = {}
     seen, todo = {sinit}, [sinit]
@@ -215,8 +302,17 @@ def solve_policy_file(
             if t not in seen:
                 seen.add(t)
                 todo.append(t)
-    # The likeliest run to the goal under the policy (Dijkstra on -log p); for wind it is
-    # every move succeeding, unless the policy counts on a drift somewhere.
+    return policy, succ
+
+
+def _likeliest_run(
+    succ: dict[int, list[tuple[float, int]]], sinit: int, sgoal: Any, scrash: Any
+) -> list[int]:
+    """The likeliest run to the goal under the policy (Dijkstra on -log p).
+
+    For wind it is every move succeeding, unless the policy counts on a drift somewhere;
+    with no run to the goal it is just the initial state.
+    """
     best = {sinit: 0.0}
     prev: dict[int, int] = {}
     heap = [(0.0, sinit)]
@@ -239,26 +335,7 @@ def solve_policy_file(
     while run[-1] != sinit:
         run.append(prev[run[-1]])
     run.reverse()
-    timings["policy"] = time.perf_counter() - t5
-    return {
-        "pmax": float(v[init]),
-        "probability": float(cp["probability"]),
-        "expected_moves": float(r_pol[dinit]) if math.isfinite(r_pol[dinit]) else math.inf,
-        "rmin": float(rvals[sinit]),
-        "policy": policy,
-        "run": [_valuation(smodel, s) for s in run],
-        "run_reaches_goal": bool(sgoal.get(run[-1])),
-        "states": int(model.nr_states),
-        "transitions": int(model.nr_transitions),
-        "choices": int(model.nr_choices),
-        "kept_choices": int(kept),
-        "timings": timings,
-        "precision": desc,
-        "tie": cp["tie"],
-        "tie_kind": cp["tie_kind"],
-        "pmax_precision": float(promise),
-        "objective": OBJECTIVE,
-    }
+    return run
 
 
 def _lexicographic(
@@ -332,5 +409,5 @@ def solve_policy_text(
         solve_policy_file, str(model_path), precision=precision, tie=tie, promise=promise,
         isolate=isolate, on=str(model_path), timeout=timeout,
     )  # fmt: skip
-    out["timings"]["total"] = time.perf_counter() - t0
-    return out
+    total = time.perf_counter() - t0
+    return replace(out, timings={**out.timings, "total": total}).as_dict()
