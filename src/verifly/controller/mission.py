@@ -32,13 +32,13 @@ import contextlib
 import logging
 import threading
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from verifly import planning
 from verifly.controller.checker import Checker
-from verifly.controller.client import ClientFactory, to_ns
+from verifly.controller.client import ClientFactory, Telemetry, to_ns
 from verifly.controller.context import MissionContext
 from verifly.controller.discovery import (
     box_dicts,
@@ -56,7 +56,7 @@ from verifly.controller.sync import run_sync
 from verifly.controller.timing import default_step_duration
 from verifly.controller.traffic import Traffic
 from verifly.controller.watcher import Watcher
-from verifly.controller.world_build import discover_world, world_summary
+from verifly.controller.world_build import DiscoveredWorld, discover_world, world_summary
 from verifly.errors import VeriflyError
 from verifly.objectfile import write_object_file
 
@@ -125,57 +125,123 @@ def run_mission(
     Ctrl-C): the `MissionResult` says how it ended and which exit code that means. The
     report folder is written in every case.
     """
-    opts = options or MissionOptions()
-    fly = scenario.fly
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    clock = MissionClock(opts.clock_speed)
-    state = MissionState(
-        mission_world(scenario), (), clock=clock, log=EventLog(out / "events.jsonl")
-    )
-    rpc_timeout = opts.rpc_timeout if opts.rpc_timeout is not None else fly.rpc_timeout
-    mission_timeout = (
-        opts.mission_timeout if opts.mission_timeout is not None else fly.mission_timeout
-    )
-    source_name = opts.discovery or fly.discovery
-    loops: list[Loop] = []
-    threads: list[threading.Thread] = []
-    seen = 0
-    client = None
-    error_code: int | None = None
-
-    def show_new() -> None:
-        nonlocal seen
-        with state.cond:
-            new = state.events[seen:]
-            seen = len(state.events)
-        if on_event is not None:
-            for e in new:
-                on_event(e, state)
-
+    run = _Run.begin(scenario, client_factory, engine, Path(out_dir), options, on_event)
+    state = run.state
     try:
-        client = client_factory()
+        tel = run.connect()
+        found = run.discover()
+        ctx = run.context(found, tel.collision_stamp)
+        plan = run.plan_first(ctx)
+        if not plan.reachable:
+            state.stop(
+                "unreachable", plan.message or f"no path from {plan.start} to the goal {plan.goal}"
+            )
+        else:
+            run.fly(ctx, plan)
+    except KeyboardInterrupt:
+        state.stop("interrupted", "interrupted by the user (Ctrl-C)")
+    except VeriflyError as exc:
+        if state.stop(reason_for(exc), str(exc)) and reason_for(exc) == "error":
+            run.error_code = int(exc.exit_code)  # e.g. bad input found after connecting
+    finally:
+        if not state.stopped:
+            state.stop("error", "the mission ended without a reason")
+        threads_left = _shutdown(state, run.client, run.loops, run.threads, run.opts)
+        run.show_new()
+    return run.wrap_up(threads_left)
+
+
+@dataclass
+class _Run:
+    """One mission's parts that its steps share: `run_mission` calls them in order."""
+
+    scenario: Scenario
+    opts: MissionOptions
+    client_factory: ClientFactory
+    engine: Engine
+    out: Path
+    state: MissionState
+    on_event: Callable[[Event, MissionState], None] | None
+    client: Any = None
+    loops: list[Loop] = field(default_factory=list)
+    threads: list[threading.Thread] = field(default_factory=list)
+    seen: int = 0  # events already shown to `on_event`
+    error_code: int | None = None
+    scene_names: set[str] | None = None  # the audit's scene, when the controller lists it
+
+    @classmethod
+    def begin(
+        cls,
+        scenario: Scenario,
+        client_factory: ClientFactory,
+        engine: Engine,
+        out: Path,
+        options: MissionOptions | None,
+        on_event: Callable[[Event, MissionState], None] | None,
+    ) -> _Run:
+        """The report folder, the clock and the state, before anything is connected."""
+        opts = options or MissionOptions()
+        out.mkdir(parents=True, exist_ok=True)
+        clock = MissionClock(opts.clock_speed)
+        state = MissionState(
+            mission_world(scenario), (), clock=clock, log=EventLog(out / "events.jsonl")
+        )
+        return cls(scenario, opts, client_factory, engine, out, state, on_event)
+
+    @property
+    def source_name(self) -> str:
+        return self.opts.discovery or self.scenario.fly.discovery
+
+    @property
+    def rpc_timeout(self) -> float:
+        fly = self.scenario.fly
+        return self.opts.rpc_timeout if self.opts.rpc_timeout is not None else fly.rpc_timeout
+
+    @property
+    def mission_timeout(self) -> float:
+        fly = self.scenario.fly
+        timeout = self.opts.mission_timeout
+        return timeout if timeout is not None else fly.mission_timeout
+
+    def show_new(self) -> None:
+        """Show `on_event` the events it has not seen yet."""
+        state = self.state
+        with state.cond:
+            new = state.events[self.seen :]
+            self.seen = len(state.events)
+        if self.on_event is not None:
+            for e in new:
+                self.on_event(e, state)
+
+    def connect(self) -> Telemetry:
+        """Connect, read the first telemetry and say so; returns that telemetry."""
+        self.client = client = self.client_factory()
         client.connect()
         tel = client.telemetry()
-        state.record_telemetry(tel)
-        state.emit(
+        self.state.record_telemetry(tel)
+        self.state.emit(
             "connect",
             host=client.host,
             port=client.port,
             sim_stamp=tel.sim_time,
-            scenario=scenario.name,
-            clock_speed=opts.clock_speed,
-            margin_cm=mission_margin(scenario),
-            discovery=source_name,
+            scenario=self.scenario.name,
+            clock_speed=self.opts.clock_speed,
+            margin_cm=mission_margin(self.scenario),
+            discovery=self.source_name,
         )
+        return tel
+
+    def discover(self) -> DiscoveredWorld:
+        """Find the obstacles, make them the state's world, list the audit's scene."""
+        scenario, state, opts, client = self.scenario, self.state, self.opts, self.client
         found = discover_world(  # the one world construction `verifly plan` uses too
-            scenario, source_name, client=client, out_dir=out, voxel_res=opts.voxel_res,
-            ground=opts.ground,
+            scenario, self.source_name, client=client, out_dir=self.out,
+            voxel_res=opts.voxel_res, ground=opts.ground,
         )  # fmt: skip
         with state.cond:
             state.world = found.world
             state.world_version = state.checked_version = state.world.version
-        source, boxes, ids = found.watcher, found.boxes, found.ids
+        boxes = found.boxes
         if found.ground is not None:
             state.emit(
                 "ground",
@@ -184,47 +250,49 @@ def run_mission(
             )
         state.emit(
             "discovered",
-            source=source_name,
+            source=self.source_name,
             count=len(boxes),
             objects=box_dicts(boxes),
             skipped=found.skipped,
             world=world_summary(state.world),
         )
-        names: set[str] | None = None
         if not opts.trajectory_from_sim:
             # The audit's scene: the built-in simulator records its own; AirSim is asked.
-            names = set(client.list_objects(".*"))
-            listed = scene_listing(client, scenario.start, sorted(names))
+            self.scene_names = set(client.list_objects(".*"))
+            listed = scene_listing(client, scenario.start, sorted(self.scene_names))
             state.emit("scene", action="listed", objects=box_dicts(listed))
         if opts.write_objects is not None:
             written = write_object_file(opts.write_objects, boxes.values())
             state.emit("objects_written", file=str(written), count=len(boxes))
-        show_new()
+        self.show_new()
+        return found
 
+    def context(self, found: DiscoveredWorld, collision_stamp: int) -> MissionContext:
+        """What every loop reads: the options resolved against the scenario's `[fly]`."""
+        scenario, opts, state, fly = self.scenario, self.opts, self.state, self.scenario.fly
         ctx = MissionContext(
             state=state,
-            engine=engine,
-            factory=client_factory,
-            out_dir=out,
+            engine=self.engine,
+            factory=self.client_factory,
+            out_dir=self.out,
             velocity=opts.velocity or fly.velocity,
             poll_interval=opts.poll_interval or fly.poll_interval,
             hold_timeout=opts.hold_timeout,
-            rpc_timeout=rpc_timeout,
+            rpc_timeout=self.rpc_timeout,
             engine_timeout=scenario.planning.timeout,
             encoding=scenario.planning.encoding,
-            collision_stamp=tel.collision_stamp,
-            source=source,
+            collision_stamp=collision_stamp,
+            source=found.watcher,
             known=found.first_reading,
-            ids=ids,
+            ids=found.ids,
             takeoff=opts.takeoff,
-            scene_names=names,
+            scene_names=self.scene_names,
         )
         if opts.failsafe:
             ctx.failsafe = Failsafe(
-                state, scenario.failsafe, client_factory, hold_timeout=opts.hold_timeout
+                state, scenario.failsafe, self.client_factory, hold_timeout=opts.hold_timeout
             )
-        features = planning.Mission.from_scenario(scenario)
-        ctx.features = features
+        ctx.features = planning.Mission.from_scenario(scenario)
         ctx.battery_capacity = scenario.battery.capacity if scenario.battery else None
         ctx.step_duration = step_duration(scenario, opts, ctx.velocity)
         ctx.max_acceleration = scenario.sim.max_acceleration
@@ -238,13 +306,18 @@ def run_mission(
 
             gusts = Gusts(state.world, scenario.wind, opts.gust_seed)
             ctx.pilot_factory = gusty_factory(
-                client.host, client.port, gusts, rpc_timeout=client.rpc_timeout
+                self.client.host, self.client.port, gusts, rpc_timeout=self.client.rpc_timeout
             )
+        return ctx
+
+    def plan_first(self, ctx: MissionContext) -> Any:
+        """Plan with the world as discovered and pick the strategy from that plan, once."""
+        state, clock, features = self.state, self.state.clock, ctx.features
         t_plan = clock.wall()
         plan = planning.plan(
             state.world.copy(),
             features,
-            engine,
+            self.engine,
             encoding=ctx.encoding,
             workdir=ctx.model_dir("plan"),
             timeout=ctx.engine_timeout,
@@ -272,89 +345,80 @@ def run_mission(
             plan=plan.to_dict(policy=False),
             **ctx.strategy.figures(plan),
         )
-        show_new()
-        if not plan.reachable:
-            state.stop(
-                "unreachable", plan.message or f"no path from {plan.start} to the goal {plan.goal}"
-            )
+        self.show_new()
+        return plan
+
+    def fly(self, ctx: MissionContext, plan: Any) -> None:
+        """Start the loops on the first plan and wait for the first stop reason."""
+        state, opts = self.state, self.opts
+        with state.cond:
+            state.path, state.blocked = tuple(plan.path) or (plan.start,), False
+            state.plan = plan
+        if ctx.failsafe is not None:
+            ctx.failsafe.admit_first(plan)  # raises for an untrusted plan
+        self.loops = [Watcher(ctx), Checker(ctx), Pilot(ctx)]
+        if opts.fly_others and ctx.strategy.clocked:
+            self.loops += [
+                Traffic(ctx, d, seed=opts.traffic_seed + i)
+                for i, d in enumerate(self.scenario.other_drones)
+            ]
+        # The mission's time-out is simulated time, read from the simulator's stamps:
+        # a slow simulator gets longer in wall time, a paused one holds the mission.
+        with state.cond:
+            deadline = (state.clock.sim_ns() or 0) + to_ns(self.mission_timeout)
+        if opts.threaded:
+            self._wait_threaded(deadline)
         else:
+            run_sync(self.loops, state, lambda: self._on_round(deadline))
+
+    def _on_round(self, deadline: int) -> None:
+        """Show the new events; stop the mission at its deadline."""
+        self.show_new()
+        state = self.state
+        with state.cond:
+            timed_out = state.clock.reached(deadline)
+        if timed_out:
+            state.stop(
+                "timeout", f"mission did not end within {self.mission_timeout:g} s (simulated)"
+            )
+
+    def _wait_threaded(self, deadline: int) -> None:
+        """Each loop on its own thread; this one shows events until the first stop."""
+        state, clock = self.state, self.state.clock
+        self.threads = [
+            threading.Thread(target=lp.run, name=f"verifly-{lp.name}", daemon=True)
+            for lp in self.loops
+        ]
+        for t in self.threads:
+            t.start()
+        while True:
             with state.cond:
-                state.path, state.blocked = tuple(plan.path) or (plan.start,), False
-                state.plan = plan
-            if ctx.failsafe is not None:
-                ctx.failsafe.admit_first(plan)  # raises for an untrusted plan
-            watcher, checker, pilot = Watcher(ctx), Checker(ctx), Pilot(ctx)
-            loops = [watcher, checker, pilot]
-            if opts.fly_others and ctx.strategy.clocked:
-                loops += [
-                    Traffic(ctx, d, seed=opts.traffic_seed + i)
-                    for i, d in enumerate(scenario.other_drones)
-                ]
-            # The mission's time-out is simulated time, read from the simulator's stamps:
-            # a slow simulator gets longer in wall time, a paused one holds the mission.
-            with state.cond:
-                deadline = (clock.sim_ns() or 0) + to_ns(mission_timeout)
+                state.cond.wait_for(
+                    lambda: state.stopped or len(state.events) > self.seen,
+                    timeout=min(0.5, clock.wall_until(deadline)),
+                )
+                done = state.stopped
+            if done:
+                self.show_new()
+                break
+            self._on_round(deadline)
 
-            def timed_out() -> bool:
-                with state.cond:
-                    return clock.reached(deadline)
-
-            if opts.threaded:
-                threads = [
-                    threading.Thread(target=lp.run, name=f"verifly-{lp.name}", daemon=True)
-                    for lp in loops
-                ]
-                for t in threads:
-                    t.start()
-                while True:
-                    with state.cond:
-                        state.cond.wait_for(
-                            lambda: state.stopped or len(state.events) > seen,
-                            timeout=min(0.5, clock.wall_until(deadline)),
-                        )
-                        done = state.stopped
-                    show_new()
-                    if done:
-                        break
-                    if timed_out():
-                        state.stop(
-                            "timeout",
-                            f"mission did not end within {mission_timeout:g} s (simulated)",
-                        )
-            else:
-
-                def on_round() -> None:
-                    show_new()
-                    if timed_out():
-                        state.stop(
-                            "timeout",
-                            f"mission did not end within {mission_timeout:g} s (simulated)",
-                        )
-
-                run_sync(loops, state, on_round)
-    except KeyboardInterrupt:
-        state.stop("interrupted", "interrupted by the user (Ctrl-C)")
-    except VeriflyError as exc:
-        if state.stop(reason_for(exc), str(exc)) and reason_for(exc) == "error":
-            error_code = int(exc.exit_code)  # e.g. bad input found after connecting
-    finally:
-        if not state.stopped:
-            state.stop("error", "the mission ended without a reason")
-        threads_left = _shutdown(state, client, loops, threads, opts)
-        show_new()
-    result = write_result(
-        scenario,
-        state,
-        next((lp for lp in loops if isinstance(lp, Checker)), None),
-        next((lp for lp in loops if isinstance(lp, Pilot)), None),
-        out,
-        threads_left,
-        error_code,
-        trajectory_from_sim=opts.trajectory_from_sim,
-        figure=opts.figure,
-    )
-    state.close()
-    return result
+    def wrap_up(self, threads_left: list[str]) -> MissionResult:
+        """Write the report folder and close the event log."""
+        loops = self.loops
+        result = write_result(
+            self.scenario,
+            self.state,
+            next((lp for lp in loops if isinstance(lp, Checker)), None),
+            next((lp for lp in loops if isinstance(lp, Pilot)), None),
+            self.out,
+            threads_left,
+            self.error_code,
+            trajectory_from_sim=self.opts.trajectory_from_sim,
+            figure=self.opts.figure,
+        )
+        self.state.close()
+        return result
 
 
 def _shutdown(
