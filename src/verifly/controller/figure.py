@@ -9,6 +9,7 @@ Drawn from what `report.py` read back; never influences the flight.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -56,6 +57,27 @@ def _speed_timeline(
     ax.grid(True, lw=0.3, alpha=0.5)
 
 
+@dataclass(frozen=True)
+class _Views:
+    """The figure's axes and the box of operation (metres) every drawing step shares."""
+
+    ax3: Any  # 3D view
+    top: Any  # x-y
+    side: Any  # x-z
+    lo: np.ndarray  # the box of operation's lower corner
+    hi: np.ndarray  # and its upper one
+    alpha_cm: float  # grid spacing
+
+    @property
+    def flat(self) -> tuple[tuple[Any, tuple[int, int]], ...]:
+        """The two 2D views with the axes (x-y, x-z) each shows."""
+        return ((self.top, (0, 1)), (self.side, (0, 2)))
+
+    def grid_m(self, p: Sequence[int]) -> np.ndarray:
+        """A grid point in metres."""
+        return self.lo + np.array(p, dtype=float) * self.alpha_cm / 100.0
+
+
 def draw_figure(
     path: Path,
     *,
@@ -77,135 +99,179 @@ def draw_figure(
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from matplotlib.lines import Line2D
-    from matplotlib.patches import Patch, Rectangle
-    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
-
-    o = np.array(origin_cm) / 100.0
-    u = np.array(upper_cm) / 100.0
-    grid_m = lambda p: o + np.array(p, dtype=float) * alpha_cm / 100.0  # noqa: E731
-    traj = (
-        np.array([ned_to_unreal(p, start_cm) for _, p, _ in samples]) / 100.0
-        if samples
-        else np.zeros((0, 3))
-    )
-    start, goal = np.array(start_cm) / 100.0, np.array(goal_cm) / 100.0
 
     fig = plt.figure(figsize=(17, 8.5), dpi=110)
     gs = fig.add_gridspec(
         3, 2, width_ratios=(1.0, 1.1), height_ratios=(1.0, 1.0, 0.45), hspace=0.45, wspace=0.08
     )
-    ax3 = fig.add_subplot(gs[:, 0], projection="3d")
-    top = fig.add_subplot(gs[0, 1])
-    side = fig.add_subplot(gs[1, 1])
-    timeline = fig.add_subplot(gs[2, 1])
-    _speed_timeline(timeline, samples, zero_s, velocity)
+    views = _Views(
+        ax3=fig.add_subplot(gs[:, 0], projection="3d"),
+        top=fig.add_subplot(gs[0, 1]),
+        side=fig.add_subplot(gs[1, 1]),
+        lo=np.array(origin_cm) / 100.0,
+        hi=np.array(upper_cm) / 100.0,
+        alpha_cm=alpha_cm,
+    )
+    _speed_timeline(fig.add_subplot(gs[2, 1]), samples, zero_s, velocity)
+    _draw_box_of_operation(views)
+    for ob in picture.obstacles:
+        _draw_obstacle(views, ob)
+    handles = _draw_paths(views, picture.paths)
+    handles += _draw_trajectory(views, samples, start_cm)
+    _draw_marks(views, picture, start_cm, goal_cm)
+    handles += _mark_handles(picture)
+    _set_axes(views)
+    fig.legend(
+        handles=handles, loc="lower center", ncol=min(5, len(handles)), fontsize=9, frameon=False
+    )
+    _captions(fig, title, subtitle, story)
+    fig.savefig(path)
+    plt.close(fig)
+    return path
 
-    def style(ob: ObstacleTrack) -> dict[str, Any]:
-        if ob.appeared is not None:
-            return {"face": "#d62728", "edge": "#8b0000", "alpha": 0.35}
-        return {"face": "#7f7f7f", "edge": "#404040", "alpha": 0.25}
 
-    # Box of operation.
+def _draw_box_of_operation(views: _Views) -> None:
+    """The box of operation's edges, dotted, in every view."""
+    from matplotlib.patches import Rectangle
+
+    o, u = views.lo, views.hi
     for f in _faces(o, u):
         xs, ys, zs = zip(*(f + [f[0]]), strict=True)
-        ax3.plot(xs, ys, zs, color="#999999", lw=0.6, ls=":")
-    for ax, (a, b) in ((top, (0, 1)), (side, (0, 2))):
+        views.ax3.plot(xs, ys, zs, color="#999999", lw=0.6, ls=":")
+    for ax, (a, b) in views.flat:
         ax.add_patch(
             Rectangle(
                 (o[a], o[b]), u[a] - o[a], u[b] - o[b], fill=False, ec="#999999", ls=":", lw=1.0
             )
         )
 
-    # Obstacles, clipped to the box of operation for drawing.
-    for ob in picture.obstacles:
-        lo = np.clip(np.array(ob.box.min) / 100.0, o, u)
-        hi = np.clip(np.array(ob.box.max) / 100.0, o, u)
-        if np.any(hi <= lo):
-            continue
-        st = style(ob)
-        ls = "--" if ob.removed is not None else "-"
-        poly = Poly3DCollection(
-            _faces(lo, hi),
-            facecolor=st["face"],
-            edgecolor=st["edge"],
-            alpha=st["alpha"],
-            linewidths=0.5,
-        )
-        ax3.add_collection3d(poly)
-        for ax, (a, b) in ((top, (0, 1)), (side, (0, 2))):
-            ax.add_patch(
-                Rectangle(
-                    (lo[a], lo[b]),
-                    hi[a] - lo[a],
-                    hi[b] - lo[b],
-                    fc=st["face"],
-                    ec=st["edge"],
-                    alpha=st["alpha"] + 0.15,
-                    ls=ls,
-                    lw=1.0,
-                )
-            )
-        if ob.appeared is not None:
-            when = ob.appeared_rel
-            label = f"{ob.name}\nappeared t={when:.1f} s" if when is not None else ob.name
-            top.annotate(
-                label,
-                (hi[0], (lo[1] + hi[1]) / 2),
-                xytext=(4, 0),
-                textcoords="offset points",
-                ha="left",
-                va="center",
-                fontsize=8,
-                color="#8b0000",
-                zorder=6,
-                bbox={"fc": "white", "ec": "none", "alpha": 0.8, "pad": 1},
-            )
-        else:
-            top.annotate(
-                ob.name,
-                ((lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2),
-                ha="center",
-                va="center",
-                fontsize=7,
-                color="#303030",
-            )
 
-    # Planned paths.
+def _obstacle_style(ob: ObstacleTrack) -> dict[str, Any]:
+    """Red for an obstacle that appeared in flight, grey for one known at take-off."""
+    if ob.appeared is not None:
+        return {"face": "#d62728", "edge": "#8b0000", "alpha": 0.35}
+    return {"face": "#7f7f7f", "edge": "#404040", "alpha": 0.25}
+
+
+def _draw_obstacle(views: _Views, ob: ObstacleTrack) -> None:
+    """One obstacle, clipped to the box of operation (none if outside it), and its name."""
+    from matplotlib.patches import Rectangle
+    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+
+    lo = np.clip(np.array(ob.box.min) / 100.0, views.lo, views.hi)
+    hi = np.clip(np.array(ob.box.max) / 100.0, views.lo, views.hi)
+    if np.any(hi <= lo):
+        return
+    st = _obstacle_style(ob)
+    ls = "--" if ob.removed is not None else "-"
+    poly = Poly3DCollection(
+        _faces(lo, hi),
+        facecolor=st["face"],
+        edgecolor=st["edge"],
+        alpha=st["alpha"],
+        linewidths=0.5,
+    )
+    views.ax3.add_collection3d(poly)
+    for ax, (a, b) in views.flat:
+        ax.add_patch(
+            Rectangle(
+                (lo[a], lo[b]),
+                hi[a] - lo[a],
+                hi[b] - lo[b],
+                fc=st["face"],
+                ec=st["edge"],
+                alpha=st["alpha"] + 0.15,
+                ls=ls,
+                lw=1.0,
+            )
+        )
+    _label_obstacle(views.top, ob, lo, hi)
+
+
+def _label_obstacle(top: Any, ob: ObstacleTrack, lo: np.ndarray, hi: np.ndarray) -> None:
+    """Its name in the top view: beside it with the time it appeared, or in its middle."""
+    if ob.appeared is not None:
+        when = ob.appeared_rel
+        label = f"{ob.name}\nappeared t={when:.1f} s" if when is not None else ob.name
+        top.annotate(
+            label,
+            (hi[0], (lo[1] + hi[1]) / 2),
+            xytext=(4, 0),
+            textcoords="offset points",
+            ha="left",
+            va="center",
+            fontsize=8,
+            color="#8b0000",
+            zorder=6,
+            bbox={"fc": "white", "ec": "none", "alpha": 0.8, "pad": 1},
+        )
+    else:
+        top.annotate(
+            ob.name,
+            ((lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2),
+            ha="center",
+            va="center",
+            fontsize=7,
+            color="#303030",
+        )
+
+
+def _draw_paths(views: _Views, paths: Sequence[tuple[str, Sequence[Any]]]) -> list[Any]:
+    """Every planned path, dashed, one colour each; their legend entries."""
+    from matplotlib.lines import Line2D
+
     handles: list[Any] = []
-    for n, (label, pts) in enumerate(picture.paths):
+    for n, (label, pts) in enumerate(paths):
         colour = PATH_COLOURS[n % len(PATH_COLOURS)]
-        p = np.array([grid_m(q) for q in pts])
-        ax3.plot(p[:, 0], p[:, 1], p[:, 2], color=colour, ls="--", lw=1.6, zorder=4)
-        top.plot(p[:, 0], p[:, 1], color=colour, ls="--", lw=1.6, zorder=4)
-        side.plot(p[:, 0], p[:, 2], color=colour, ls="--", lw=1.6, zorder=4)
-        top.plot(p[0, 0], p[0, 1], "o", color=colour, ms=4)
+        p = np.array([views.grid_m(q) for q in pts])
+        views.ax3.plot(p[:, 0], p[:, 1], p[:, 2], color=colour, ls="--", lw=1.6, zorder=4)
+        views.top.plot(p[:, 0], p[:, 1], color=colour, ls="--", lw=1.6, zorder=4)
+        views.side.plot(p[:, 0], p[:, 2], color=colour, ls="--", lw=1.6, zorder=4)
+        views.top.plot(p[0, 0], p[0, 1], "o", color=colour, ms=4)
         handles.append(
             Line2D([], [], color=colour, ls="--", lw=1.6, label=f"{label}: {len(pts) - 1} moves")
         )
+    return handles
 
-    # Flown trajectory.
-    if len(traj):
-        ax3.plot(traj[:, 0], traj[:, 1], traj[:, 2], color="black", lw=3.0, alpha=0.8, zorder=2)
-        top.plot(traj[:, 0], traj[:, 1], color="black", lw=3.0, alpha=0.8, zorder=2)
-        side.plot(traj[:, 0], traj[:, 2], color="black", lw=3.0, alpha=0.8, zorder=2)
-        handles.append(Line2D([], [], color="black", lw=3.0, label="flown trajectory"))
 
-    # Start, goal, stops, collisions.
-    for ax, (a, b) in ((top, (0, 1)), (side, (0, 2))):
+def _draw_trajectory(views: _Views, samples: Sequence[Sample], start_cm: Vec3) -> list[Any]:
+    """The flown trajectory, thick and black; its legend entry (none if nothing flew)."""
+    from matplotlib.lines import Line2D
+
+    if not samples:
+        return []
+    traj = np.array([ned_to_unreal(p, start_cm) for _, p, _ in samples]) / 100.0
+    views.ax3.plot(traj[:, 0], traj[:, 1], traj[:, 2], color="black", lw=3.0, alpha=0.8, zorder=2)
+    views.top.plot(traj[:, 0], traj[:, 1], color="black", lw=3.0, alpha=0.8, zorder=2)
+    views.side.plot(traj[:, 0], traj[:, 2], color="black", lw=3.0, alpha=0.8, zorder=2)
+    return [Line2D([], [], color="black", lw=3.0, label="flown trajectory")]
+
+
+def _draw_marks(views: _Views, picture: MissionPicture, start_cm: Vec3, goal_cm: Vec3) -> None:
+    """Start, goal, where the drone stopped for a blocked path, and collisions."""
+    start, goal = np.array(start_cm) / 100.0, np.array(goal_cm) / 100.0
+    ax3, top, side = views.ax3, views.top, views.side
+    for ax, (a, b) in views.flat:
         ax.plot(start[a], start[b], "^", color="#2ca02c", ms=11, mec="black")
         ax.plot(goal[a], goal[b], "*", color="gold", ms=16, mec="black")
     ax3.scatter(*start, marker="^", s=90, color="#2ca02c", edgecolor="black", depthshade=False)
     ax3.scatter(*goal, marker="*", s=180, color="gold", edgecolor="black", depthshade=False)
     for point, _label in picture.stops:
-        q = grid_m(point)
+        q = views.grid_m(point)
         top.plot(q[0], q[1], "X", color="magenta", ms=11, mec="black")
         side.plot(q[0], q[2], "X", color="magenta", ms=11, mec="black")
         ax3.scatter(*q, marker="X", s=110, color="magenta", edgecolor="black", depthshade=False)
     for c in picture.collisions:
         q = np.array(ned_to_unreal(c, start_cm)) / 100.0
         top.plot(q[0], q[1], "x", color="red", ms=14, mew=3)
-    handles += [
+
+
+def _mark_handles(picture: MissionPicture) -> list[Any]:
+    """Legend entries for the marks and the obstacles' colours (stops, removals if any)."""
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
+
+    handles: list[Any] = [
         Line2D([], [], marker="^", color="#2ca02c", mec="black", ls="", ms=10, label="start"),
         Line2D([], [], marker="*", color="gold", mec="black", ls="", ms=14, label="goal"),
         Patch(fc="#7f7f7f", ec="#404040", alpha=0.4, label="obstacle known at take-off"),
@@ -226,7 +292,12 @@ def draw_figure(
         )
     if any(ob.removed is not None for ob in picture.obstacles):
         handles.append(Patch(fc="none", ec="#404040", ls="--", label="removed / moved away"))
+    return handles
 
+
+def _set_axes(views: _Views) -> None:
+    """Limits, labels, titles and the 3D view's angle."""
+    o, u, ax3, top, side = views.lo, views.hi, views.ax3, views.top, views.side
     ax3.set_xlim(o[0], u[0])
     ax3.set_ylim(o[1], u[1])
     ax3.set_zlim(o[2], u[2])
@@ -250,9 +321,10 @@ def draw_figure(
     side.set_title("side view (x-z): how high it flew", fontsize=11)
     for ax in (top, side):
         ax.grid(True, lw=0.3, alpha=0.5)
-    fig.legend(
-        handles=handles, loc="lower center", ncol=min(5, len(handles)), fontsize=9, frameon=False
-    )
+
+
+def _captions(fig: Any, title: str, subtitle: str, story: Sequence[str]) -> None:
+    """Title, subtitle and the story box (what happened, when)."""
     if story:
         fig.text(
             0.015,
@@ -267,6 +339,3 @@ def draw_figure(
     fig.suptitle(title, fontsize=14, fontweight="bold", y=0.985)
     fig.text(0.5, 0.935, subtitle, ha="center", fontsize=10)
     fig.subplots_adjust(left=0.02, right=0.98, top=0.9, bottom=0.12)
-    fig.savefig(path)
-    plt.close(fig)
-    return path
