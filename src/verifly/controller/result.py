@@ -28,6 +28,7 @@ from verifly.controller.discovery import tracking_tolerance_cm
 from verifly.controller.figure import draw_figure
 from verifly.controller.flight import flight_figures
 from verifly.controller.report import (
+    MissionPicture,
     picture_from_events,
     story_from_events,
     write_trajectory,
@@ -36,6 +37,7 @@ from verifly.errors import ExitCode
 
 if TYPE_CHECKING:
     from verifly.controller.checker import Checker
+    from verifly.controller.context import MissionContext
     from verifly.controller.pilot import Pilot
     from verifly.controller.state import MissionState
     from verifly.scenario import Scenario
@@ -144,25 +146,71 @@ def write_result(
     reason = state.stop_reason or "error"
     code = error_code if error_code is not None else int(EXIT_CODES[reason])
     events = [e.to_dict() for e in state.events]
+    with state.cond:
+        flown = _Flown(
+            samples=list(state.samples),
+            objects=sorted(state.world.names.values()),
+            world_version=state.world.version,
+        )
+    files = _write_trajectory_files(out, flown.samples, trajectory_from_sim)
+    pic = picture_from_events(events)
+    ctx = pilot.ctx if pilot is not None else None
+    audit = audit_mission(
+        scenario, state, events, flown.samples, out if trajectory_from_sim else None,
+        ctx.strategy.name if ctx is not None else "path",
+    )  # fmt: skip
+    reason, code = _judge_audit(state, audit, reason, code)
+    events = [e.to_dict() for e in state.events]  # now with the audit's
+    result = _mission_result(
+        state, events, flown, audit, reason, code, checker, ctx, out, threads_left, files
+    )
+    if ctx is not None:
+        result = _with_speed(result, scenario, state, events, flown.samples, ctx)
+    if figure:
+        try:
+            story = story_from_events(events)
+            files["figure"] = str(
+                _draw(scenario, state, result, pic, story, flown.samples, ctx, out)
+            )
+        except Exception as exc:  # a failed figure must not hide the mission's outcome
+            log.exception("figure failed")
+            files["figure_error"] = f"{type(exc).__name__}: {exc}"
+    (out / "summary.json").write_text(
+        json.dumps(result.to_dict(), indent=2) + "\n", encoding="utf-8"
+    )
+    files["summary"] = str(out / "summary.json")
+    return result
+
+
+@dataclass(frozen=True)
+class _Flown:
+    """What the mission's state held when it ended, read once under its lock."""
+
+    samples: list[Any]
+    objects: list[str]
+    world_version: int
+
+
+def _write_trajectory_files(
+    out: Path, samples: list[Any], trajectory_from_sim: bool
+) -> dict[str, str]:
+    """The controller's telemetry on disk; the report's files so far, by role.
+
+    It is trajectory.jsonl, unless the simulator writes that itself: then telemetry.jsonl.
+    """
     files: dict[str, str] = {"events": str(out / "events.jsonl")}
     tel_name = "telemetry.jsonl" if trajectory_from_sim else "trajectory.jsonl"
-    with state.cond:
-        samples = list(state.samples)
-        objects = sorted(state.world.names.values())
-        world_version = state.world.version
     files["telemetry" if trajectory_from_sim else "trajectory"] = str(
         write_trajectory(out / tel_name, samples)
     )
     if trajectory_from_sim:
         files["trajectory"] = str(out / "trajectory.jsonl")
     files["models"] = str(out / "models")
-    pic = picture_from_events(events)
-    ctx = pilot.ctx if pilot is not None else None
-    audit = audit_mission(
-        scenario, state, events, samples, out if trajectory_from_sim else None,
-        ctx.strategy.name if ctx is not None else "path",
-    )  # fmt: skip
-    clearance = audit.min_clearance_m
+    return files
+
+
+def _judge_audit(state: MissionState, audit: Audit, reason: str, code: int) -> tuple[str, int]:
+    """Record the audit; an unsafe flight that claimed success ends as "unsafe"."""
     if audit.unsafe and reason not in ("collision",):
         state.emit("unsafe", reasons=audit.reasons)
         if reason in ("goal", "error") or code == 0:
@@ -174,16 +222,33 @@ def write_result(
             note="the drone strayed from its certified segments by more than the tolerance",
         )  # fmt: skip
     state.emit("audit", **audit.to_dict())
-    events = [e.to_dict() for e in state.events]
+    return reason, code
+
+
+def _mission_result(
+    state: MissionState,
+    events: list[dict[str, Any]],
+    flown: _Flown,
+    audit: Audit,
+    reason: str,
+    code: int,
+    checker: Checker | None,
+    ctx: MissionContext | None,
+    out: Path,
+    threads_left: list[str],
+    files: dict[str, str],
+) -> MissionResult:
+    """The result's figures, from the final event log, the audit and the loops' counts."""
     first = next((e for e in events if e["kind"] == "plan"), {})
     cap = ctx.battery_capacity if ctx is not None else None
     gusts = getattr(ctx.pilot_factory, "gusts", None) if ctx is not None else None
     zero_ns = state.clock.zero_ns
+    samples = flown.samples
     sim_time = samples[-1][0] - zero_ns / NS if samples and zero_ns is not None else None
     message = state.stop_message
     if reason == "unsafe":
         message = f"unsafe: {'; '.join(audit.reasons)} (the simulator flagged no collision)"
-    result = MissionResult(
+    return MissionResult(
         outcome=reason,
         message=message,
         exit_code=code,
@@ -197,7 +262,7 @@ def write_result(
         world_changes=sum(1 for e in events if e["kind"] == "world"),
         sim_time=sim_time,
         wall_time=state.clock.wall(),
-        min_clearance_m=clearance,
+        min_clearance_m=audit.min_clearance_m,
         min_clearance_object=audit.min_clearance_object,
         min_clearance_t=audit.min_clearance_t,
         min_separation_m=audit.min_separation_m,
@@ -207,8 +272,8 @@ def write_result(
         max_tracking_error_t=audit.max_tracking_error_t,
         tracking_tolerance_m=audit.tracking_tolerance_m,
         audit=audit.to_dict(),
-        world_version=world_version,
-        objects=objects,
+        world_version=flown.world_version,
+        objects=flown.objects,
         threads_left=threads_left,
         files=files,
         **(ctx.strategy.summary(state, ctx) if ctx is not None else {}),
@@ -221,66 +286,88 @@ def write_result(
         drifts=len(gusts.drifts) if gusts is not None else 0,
         off_policy=sum(1 for e in events if e["kind"] == "off_policy"),
     )
-    if ctx is not None:
-        speed = flight_figures(
-            events, samples, None if zero_ns is None else zero_ns / NS,
-            state.world.grid_to_ned, min(ctx.velocity, scenario.sim.max_speed),
-            ctx.max_acceleration,
-        )  # fmt: skip
-        result = replace(
-            result,
-            mission_time_s=speed["mission_time_s"],
-            average_speed=speed["average_speed"],
-            min_time_bound_s=speed["min_time_bound_s"],
-            time_ratio=speed["time_ratio"],
-        )
-    if figure:
-        try:
-            outcome = {"goal": "goal reached", "collision": "COLLISION", "unsafe": "UNSAFE"}.get(
-                reason, reason
-            )
-            title = (
-                f"verifly fly {scenario.name}: {outcome}, {state.replans} "
-                f"replan{'s' if state.replans != 1 else ''}, {state.steps_flown} moves"
-            )
-            sub = (
-                f"{scenario.description or ''}  |  flight {sim_time:.1f} s simulated"
-                if sim_time is not None
-                else scenario.description or ""
-            )
-            if clearance is not None:
-                sub += f", closest approach to an obstacle {clearance:.2f} m"
-            if result.time_ratio is not None:
-                sub += (
-                    f"\nmission {result.mission_time_s:.1f} s, average {result.average_speed:.2f}"
-                    f" m/s, minimum-time bound {result.min_time_bound_s:.1f} s"
-                    f" ({result.time_ratio:.2f}x)"
-                )
-            files["figure"] = str(
-                draw_figure(
-                    out / "figure.png",
-                    title=title,
-                    subtitle=sub,
-                    origin_cm=scenario.origin,
-                    upper_cm=scenario.upper,
-                    start_cm=scenario.start,
-                    goal_cm=scenario.goal,
-                    alpha_cm=scenario.discretization_factor,
-                    picture=pic,
-                    samples=samples,
-                    story=story_from_events(events),
-                    zero_s=None if zero_ns is None else zero_ns / NS,
-                    velocity=ctx.velocity if ctx is not None else None,
-                )
-            )
-        except Exception as exc:  # a failed figure must not hide the mission's outcome
-            log.exception("figure failed")
-            files["figure_error"] = f"{type(exc).__name__}: {exc}"
-    (out / "summary.json").write_text(
-        json.dumps(result.to_dict(), indent=2) + "\n", encoding="utf-8"
+
+
+def _with_speed(
+    result: MissionResult,
+    scenario: Scenario,
+    state: MissionState,
+    events: list[dict[str, Any]],
+    samples: list[Any],
+    ctx: MissionContext,
+) -> MissionResult:
+    """`result` with the flight's time and speed against the minimum-time bound."""
+    zero_ns = state.clock.zero_ns
+    speed = flight_figures(
+        events, samples,
+        None if zero_ns is None else zero_ns / NS, state.world.grid_to_ned,
+        min(ctx.velocity, scenario.sim.max_speed), ctx.max_acceleration,
+    )  # fmt: skip
+    return replace(
+        result,
+        mission_time_s=speed["mission_time_s"],
+        average_speed=speed["average_speed"],
+        min_time_bound_s=speed["min_time_bound_s"],
+        time_ratio=speed["time_ratio"],
     )
-    files["summary"] = str(out / "summary.json")
-    return result
+
+
+def _draw(
+    scenario: Scenario,
+    state: MissionState,
+    result: MissionResult,
+    pic: MissionPicture,
+    story: list[str],
+    samples: list[Any],
+    ctx: MissionContext | None,
+    out: Path,
+) -> Path:
+    """figure.png, titled with the outcome, the flight's figures and what happened."""
+    zero_ns = state.clock.zero_ns
+    title, sub = _figure_titles(scenario, state, result)
+    return draw_figure(
+        out / "figure.png",
+        title=title,
+        subtitle=sub,
+        origin_cm=scenario.origin,
+        upper_cm=scenario.upper,
+        start_cm=scenario.start,
+        goal_cm=scenario.goal,
+        alpha_cm=scenario.discretization_factor,
+        picture=pic,
+        samples=samples,
+        story=story,
+        zero_s=None if zero_ns is None else zero_ns / NS,
+        velocity=ctx.velocity if ctx is not None else None,
+    )
+
+
+def _figure_titles(
+    scenario: Scenario, state: MissionState, result: MissionResult
+) -> tuple[str, str]:
+    """The figure's title (outcome, replans, moves) and subtitle (times, clearance)."""
+    reason, sim_time, clearance = result.outcome, result.sim_time, result.min_clearance_m
+    outcome = {"goal": "goal reached", "collision": "COLLISION", "unsafe": "UNSAFE"}.get(
+        reason, reason
+    )
+    title = (
+        f"verifly fly {scenario.name}: {outcome}, {state.replans} "
+        f"replan{'s' if state.replans != 1 else ''}, {state.steps_flown} moves"
+    )
+    sub = (
+        f"{scenario.description or ''}  |  flight {sim_time:.1f} s simulated"
+        if sim_time is not None
+        else scenario.description or ""
+    )
+    if clearance is not None:
+        sub += f", closest approach to an obstacle {clearance:.2f} m"
+    if result.time_ratio is not None:
+        sub += (
+            f"\nmission {result.mission_time_s:.1f} s, average {result.average_speed:.2f}"
+            f" m/s, minimum-time bound {result.min_time_bound_s:.1f} s"
+            f" ({result.time_ratio:.2f}x)"
+        )
+    return title, sub
 
 
 def audit_mission(
