@@ -278,15 +278,36 @@ def audit_flight(
     track = record.tracks.get(main)
     if track is None or len(track.ns) == 0:
         return out
-    times, pos = densify(track)
+    flight = _Dense(*densify(track), zero=0 if zero_ns is None else zero_ns)
     out.samples = len(track.ns)
-    zero = 0 if zero_ns is None else zero_ns
+    _measure_clearance(out, record.objects, flight, radius)
+    others = {n: t for n, t in record.tracks.items() if n != main and len(t.ns) > 0}
+    _measure_separation(out, others, flight)
+    first = start_ns if start_ns is not None else zero_ns
+    _measure_tracking(out, flight, first, end_ns, certified, lattice, tolerance)
+    return out
 
-    def rel(ns: float) -> float:
-        return round((ns - zero) / NS, 3)
 
+@dataclass(frozen=True)
+class _Dense:
+    """The main vehicle's densified track (`densify`) and the take-off time."""
+
+    times: np.ndarray  # ns, float
+    pos: np.ndarray  # world NED, metres
+    zero: int  # take-off, ns
+
+    def rel(self, ns: float) -> float:
+        """Simulated seconds after take-off, rounded to the millisecond."""
+        return round((ns - self.zero) / NS, 3)
+
+
+def _measure_clearance(
+    out: Audit, objects: Sequence[SceneObject], flight: _Dense, radius: float
+) -> None:
+    """The closest approach to any object while it was in the scene; unsafe below `radius`."""
+    times, pos = flight.times, flight.pos
     best = math.inf
-    for ob in record.objects:
+    for ob in objects:
         mask = np.ones(len(times), dtype=bool)
         if ob.appeared_ns is not None:
             mask &= times >= ob.appeared_ns
@@ -299,7 +320,7 @@ def audit_flight(
         if d[i] < best:
             best = float(d[i])
             out.min_clearance_m, out.min_clearance_object = _down(best), ob.name
-            out.min_clearance_t = rel(times[mask][i])
+            out.min_clearance_t = flight.rel(times[mask][i])
     if out.min_clearance_m is not None and best < radius - 1e-6:
         out.unsafe = True
         out.reasons.append(
@@ -307,10 +328,12 @@ def audit_flight(
             f"{out.min_clearance_t:.2f} s, less than the drone's radius {radius:.3f} m"
         )
 
+
+def _measure_separation(out: Audit, others: dict[str, VehicleTrack], flight: _Dense) -> None:
+    """The closest approach to another vehicle (its track interpolated at our times)."""
+    times, pos = flight.times, flight.pos
     sep = math.inf
-    for name, other in record.tracks.items():
-        if name == main or len(other.ns) == 0:
-            continue
+    for name, other in others.items():
         at = np.stack([np.interp(times, other.ns.astype(float), other.pos[:, k]) for k in range(3)],
                       axis=1)  # fmt: skip
         d = np.linalg.norm(pos - at, axis=1)
@@ -318,7 +341,7 @@ def audit_flight(
         if d[i] < sep:
             sep = float(d[i])
             out.min_separation_m, out.min_separation_vehicle = _down(sep), name
-            out.min_separation_t = rel(times[i])
+            out.min_separation_t = flight.rel(times[i])
     if out.min_separation_m is not None and sep < out.required_separation_m - 1e-6:
         out.unsafe = True
         out.reasons.append(
@@ -326,29 +349,41 @@ def audit_flight(
             f"{out.min_separation_t:.2f} s, less than the required {out.required_separation_m:.3f} m"
         )
 
+
+def _measure_tracking(
+    out: Audit,
+    flight: _Dense,
+    first: int | None,
+    end_ns: int | None,
+    certified: Sequence[CertifiedPath],
+    lattice: tuple[Callable[[np.ndarray], np.ndarray], float] | None,
+    tolerance: float,
+) -> None:
+    """The largest distance, from `first` to `end_ns`, to the certified segments
+    published so far (or to the grid lines, for a policy)."""
+    times, pos = flight.times, flight.pos
     window = np.ones(len(times), dtype=bool)
-    first = start_ns if start_ns is not None else zero_ns
     if first is not None:
         window &= times >= first
     if end_ns is not None:
         window &= times <= end_ns
-    if window.any() and (certified or lattice is not None):
-        pts, tw = pos[window], times[window]
-        if lattice is not None:
-            err = lattice_distance(pts, *lattice)
-        else:
-            err = np.full(len(pts), np.inf)
-            for cp in certified:
-                a, b = straight_runs(cp.points)
-                seen = tw >= cp.published_ns
-                if seen.any():
-                    err[seen] = np.minimum(err[seen], segment_distance(pts[seen], a, b))
-        i = int(np.argmax(np.where(np.isfinite(err), err, -1.0)))
-        if np.isfinite(err[i]):
-            out.max_tracking_error_m = math.ceil(float(err[i]) * 1e4) / 1e4
-            out.max_tracking_error_t = rel(tw[i])
-            out.tracking_exceeded = float(err[i]) > tolerance + 1e-6
-    return out
+    if not window.any() or not (certified or lattice is not None):
+        return
+    pts, tw = pos[window], times[window]
+    if lattice is not None:
+        err = lattice_distance(pts, *lattice)
+    else:
+        err = np.full(len(pts), np.inf)
+        for cp in certified:
+            a, b = straight_runs(cp.points)
+            seen = tw >= cp.published_ns
+            if seen.any():
+                err[seen] = np.minimum(err[seen], segment_distance(pts[seen], a, b))
+    i = int(np.argmax(np.where(np.isfinite(err), err, -1.0)))
+    if np.isfinite(err[i]):
+        out.max_tracking_error_m = math.ceil(float(err[i]) * 1e4) / 1e4
+        out.max_tracking_error_t = flight.rel(tw[i])
+        out.tracking_exceeded = float(err[i]) > tolerance + 1e-6
 
 
 def _down(metres: float) -> float:
