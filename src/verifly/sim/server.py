@@ -284,6 +284,105 @@ class VehicleState:
     collision: Collision | None
 
 
+class _Ticker:
+    """The physics on the simulator's IO loop: paced ticks, or un-paced lockstep.
+
+    Paced, each tick steps the world by the simulated time the `Pacer` says is due at
+    `clock_speed`; un-paced, a running command is flown as fast as the CPU allows.
+    """
+
+    def __init__(self, sim: Simulator, world: SimWorld, io: tornado.ioloop.IOLoop) -> None:
+        self.sim = sim
+        self.world = world
+        self.io = io
+        self.pacer = Pacer(world.config.clock_speed, world.clock.step)
+        self.last_flush = time.monotonic()
+
+    def busy(self) -> bool:
+        """Some vehicle runs a command other than a take-off.
+
+        A take-off is not waited for (the controller supersedes it with its first move at
+        once), so it runs paced like idle time: flown un-paced, it would climb its full
+        3 m before that move arrived.
+        """
+        commands = self.sim._commands
+        return any(
+            v.command is not None and commands.get(v.name) != "takeoff"
+            for v in self.world.vehicles.values()
+        )
+
+    def tick(self) -> None:
+        """One tick: the simulated time due, or (un-paced and busy) the running command."""
+        world = self.world
+        if self.sim.unpaced and not world.clock.paused and self.busy():
+            self.run_unpaced()
+            return
+        with world.lock:
+            again = self._paced()
+        if again:
+            self.io.add_callback(self.tick)  # serve what came in, then the next chunk
+
+    def _paced(self) -> bool:
+        """Step the world by what is due, at most a chunk; whether a backlog is left."""
+        world, pacer, faults = self.world, self.pacer, self.sim.faults
+        pacer.clock_speed = world.config.clock_speed * faults.sim_speed
+        due = pacer.due()
+        if world.clock.paused:
+            pacer.hold()
+            return False
+        n = world.clock.allowed(due)
+        if n < due:
+            pacer.hold()
+        # Behind (a starved thread): the backlog runs in chunks of two ticks' nominal
+        # time, with the requests that came meanwhile served between them, as AirSim
+        # serves its API beside its physics. In one batch, a stop sent meanwhile would wait
+        # for the whole backlog: seconds of simulated flight, enough to reach the wall it
+        # was meant to avoid.
+        chunk = max(1, int(CHUNK_TICKS * self.sim._tick * pacer.clock_speed / pacer.step))
+        again = n > chunk
+        if again:
+            pacer.refund(n - chunk)
+            n = chunk
+        limit = time.perf_counter() + 0.05
+        done_before = world.completions
+        for i in range(n):
+            world.step()
+            if world.completions != done_before:
+                # A command finished: reply at this simulated instant, so the client's
+                # next command is not late by the rest of the batch.
+                pacer.refund(n - i - 1)
+                break
+            if (i & 63) == 63 and time.perf_counter() > limit:
+                pacer.hold()  # falling behind: run slower than asked
+                break
+        faults.watchdog(world)
+        now = time.monotonic()
+        if now - self.last_flush > 0.5:
+            world.recorder.flush()
+            self.last_flush = now
+        return again
+
+    def run_unpaced(self) -> None:
+        """Lockstep: fly the running command to its end, answered at that instant.
+
+        The controller's next request finds the clock where the move left it.
+        """
+        world = self.world
+        with world.lock:
+            limit = time.perf_counter() + 0.05
+            done_before = world.completions
+            n = world.clock.allowed(1 << 30)
+            for i in range(n):
+                world.step()
+                if world.completions != done_before or not self.busy():
+                    break
+                if (i & 63) == 63 and time.perf_counter() > limit:
+                    self.io.add_callback(self.tick)  # serve requests, then carry on
+                    break
+            self.pacer.hold()  # the wall time spent here is not owed to idle time
+            self.sim.faults.watchdog(world)
+
+
 class Simulator:
     """verifly's built-in AirSim: `with Simulator(scene, port=0) as sim: ... sim.port`.
 
@@ -390,115 +489,17 @@ class Simulator:
         return self
 
     def _run(self, sockets: list[socket.socket]) -> None:
+        """The simulator's thread: its own IO loop serving the API and stepping physics."""
         try:
             asyncio.set_event_loop(asyncio.new_event_loop())
             io = tornado.ioloop.IOLoop()
             self._io = io
             world = self.world
             assert world is not None
-            pacer = Pacer(world.config.clock_speed, world.clock.step)
-            api = AirSimApi(
-                world,
-                self._schedule,
-                voxel_dir=self.out_dir,
-                voxel_anywhere=self.voxel_anywhere,
-            )
-            table = {n: getattr(api, n) for n in API_METHODS}
-            self._listener = _Listener(sockets, self.faults)
-            builder = types.SimpleNamespace(ServerTransport=lambda address: self._listener)
-            server = _RpcServer(
-                table,
-                world.lock,
-                msgpackrpc.Loop(io),
-                builder,
-                faults=self.faults,
-                now=lambda: world.clock.now,
-            )
-            last_flush = [time.monotonic()]
-
-            def busy() -> bool:
-                # A take-off is not waited for (the controller supersedes it with its
-                # first move at once), so it runs paced like idle time: flown un-paced,
-                # it would climb its full 3 m before that move arrived.
-                return any(
-                    v.command is not None and self._commands.get(v.name) != "takeoff"
-                    for v in world.vehicles.values()
-                )
-
-            def tick() -> None:
-                if self.unpaced and not world.clock.paused and busy():
-                    run_unpaced()
-                    return
-                with world.lock:
-                    pacer.clock_speed = world.config.clock_speed * self.faults.sim_speed
-                    due = pacer.due()
-                    if world.clock.paused:
-                        pacer.hold()
-                        return
-                    n = world.clock.allowed(due)
-                    if n < due:
-                        pacer.hold()
-                    # Behind (a starved thread): the backlog runs in chunks of two ticks'
-                    # nominal time, with the requests that came meanwhile served between
-                    # them, as AirSim serves its API beside its physics. In one batch, a
-                    # stop sent meanwhile would wait for the whole backlog: seconds of
-                    # simulated flight, enough to reach the wall it was meant to avoid.
-                    chunk = max(1, int(CHUNK_TICKS * self._tick * pacer.clock_speed / pacer.step))
-                    again = n > chunk
-                    if again:
-                        pacer.refund(n - chunk)
-                        n = chunk
-                    limit = time.perf_counter() + 0.05
-                    done_before = world.completions
-                    for i in range(n):
-                        world.step()
-                        if world.completions != done_before:
-                            # A command finished: reply at this simulated instant, so the
-                            # client's next command is not late by the rest of the batch.
-                            pacer.refund(n - i - 1)
-                            break
-                        if (i & 63) == 63 and time.perf_counter() > limit:
-                            pacer.hold()  # falling behind: run slower than asked
-                            break
-                    self.faults.watchdog(world)
-                    now = time.monotonic()
-                    if now - last_flush[0] > 0.5:
-                        world.recorder.flush()
-                        last_flush[0] = now
-                if again:
-                    io.add_callback(tick)  # serve what came in, then the next chunk
-
-            def run_unpaced() -> None:
-                # Lockstep: a running command is flown as fast as the CPU allows and
-                # answered at the simulated instant it ends; the controller's next
-                # request finds the clock where the move left it.
-                with world.lock:
-                    limit = time.perf_counter() + 0.05
-                    done_before = world.completions
-                    n = world.clock.allowed(1 << 30)
-                    for i in range(n):
-                        world.step()
-                        if world.completions != done_before or not busy():
-                            break
-                        if (i & 63) == 63 and time.perf_counter() > limit:
-                            io.add_callback(tick)  # serve requests, then carry on
-                            break
-                    pacer.hold()  # the wall time spent here is not owed to idle time
-                    self.faults.watchdog(world)
-
-            self._kick = lambda: io.add_callback(tick)
-
-            def setup() -> None:
-                server.listen(msgpackrpc.Address(self.host, self.port))
-                self._periodic = tornado.ioloop.PeriodicCallback(tick, self._tick * 1000.0)
-                self._periodic.start()
-                listener = self._listener
-                assert listener is not None
-                self.faults._schedule = io.add_callback
-                self.faults._close_streams = listener.drop_streams
-                self._ready.set()
-
-            io.add_callback(setup)
+            server = self._rpc_server(world, io, sockets)
+            ticker = _Ticker(self, world, io)
+            self._kick = lambda: io.add_callback(ticker.tick)
+            io.add_callback(lambda: self._listen(server, ticker))
             io.start()
             io.close(all_fds=True)
         except BaseException as exc:  # reported to start()
@@ -507,6 +508,40 @@ class Simulator:
             self._ready.set()
         finally:
             self._stopped.set()
+
+    def _rpc_server(
+        self, world: SimWorld, io: tornado.ioloop.IOLoop, sockets: list[socket.socket]
+    ) -> _RpcServer:
+        """The msgpack-rpc server of `API_METHODS` on the bound `sockets`."""
+        api = AirSimApi(
+            world,
+            self._schedule,
+            voxel_dir=self.out_dir,
+            voxel_anywhere=self.voxel_anywhere,
+        )
+        table = {n: getattr(api, n) for n in API_METHODS}
+        self._listener = _Listener(sockets, self.faults)
+        builder = types.SimpleNamespace(ServerTransport=lambda address: self._listener)
+        return _RpcServer(
+            table,
+            world.lock,
+            msgpackrpc.Loop(io),
+            builder,
+            faults=self.faults,
+            now=lambda: world.clock.now,
+        )
+
+    def _listen(self, server: _RpcServer, ticker: _Ticker) -> None:
+        """On the IO loop: accept clients, start the ticks, then tell `start` it is up."""
+        io = ticker.io
+        server.listen(msgpackrpc.Address(self.host, self.port))
+        self._periodic = tornado.ioloop.PeriodicCallback(ticker.tick, self._tick * 1000.0)
+        self._periodic.start()
+        listener = self._listener
+        assert listener is not None
+        self.faults._schedule = io.add_callback
+        self.faults._close_streams = listener.drop_streams
+        self._ready.set()
 
     def _on_note(self, kind: str, data: dict) -> None:
         """Un-paced: a new command starts flying at once, not at the next tick."""
