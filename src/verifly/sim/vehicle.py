@@ -173,7 +173,33 @@ class Vehicle:
     def step(
         self, dt: float, step: int, objects: ObjectStore, wind: Vec3, now_ns: int
     ) -> Collision | None:
-        """Advance one physics step; returns a new collision if one happened."""
+        """Advance one physics step; returns a new collision if one happened.
+
+        In order: expire timed-out commands, the controller's desired velocity, the
+        motion it gets through the wind, the collision test, then the command's end.
+        """
+        cmd = self._expire(dt, step)
+        idle = (
+            cmd is None
+            and self.hold_velocity is None
+            and self.landed
+            and (self.hold is None or self.hold[2] >= self.ground_z - 0.02)
+        )
+        desired = self._desired(cmd, dt)
+        new, vel = self._move(desired, idle, cmd is None, wind, dt)
+        touching = set(objects.touching(new, self.params.radius))
+        fresh = touching - self.contacts
+        if fresh:
+            return self._collide(new, fresh, objects, dt, step, now_ns)
+        self.accel = _mul(_sub(vel, self.vel), 1.0 / dt)
+        self.pos, self.vel = new, vel
+        self.contacts = touching
+        self._complete(step)
+        return None
+
+    def _expire(self, dt: float, step: int) -> Command | None:
+        """End a command past its deadline, and a velocity setpoint past `command_timeout`;
+        the command still running."""
         p = self.params
         cmd = self.command
         if cmd is not None and cmd.deadline_step is not None and step >= cmd.deadline_step:
@@ -187,28 +213,31 @@ class Vehicle:
             and (step - self.last_command_step) * dt >= p.command_timeout
         ):
             self._settle(step)  # SimpleFlight: no API goal for a while -> hover
+        return cmd
 
-        idle = (
-            cmd is None
-            and self.hold_velocity is None
-            and self.landed
-            and (self.hold is None or self.hold[2] >= self.ground_z - 0.02)
-        )
+    def _desired(self, cmd: Command | None, dt: float) -> Vec3:
+        """The ground velocity the controller wants: the command's, else the setpoint's."""
+        p = self.params
         if cmd is not None and cmd.landing:
-            desired = (0.0, 0.0, cmd.speed)  # straight down until touch-down
-        elif cmd is not None and cmd.kind == "path":
-            desired = self._path_velocity(cmd, dt)
-        elif cmd is not None and cmd.kind == "velocity":
-            desired = _clip(cmd.velocity, p.max_speed)
-        elif cmd is not None and cmd.kind == "hover":
-            desired = (0.0, 0.0, 0.0)
-        elif self.hold_velocity is not None:
-            desired = _clip(self.hold_velocity, p.max_speed)
-        elif self.hold is not None:
-            desired = self._toward(self.hold, p.max_speed)
-        else:
-            desired = (0.0, 0.0, 0.0)
+            return (0.0, 0.0, cmd.speed)  # straight down until touch-down
+        if cmd is not None and cmd.kind == "path":
+            return self._path_velocity(cmd, dt)
+        if cmd is not None and cmd.kind == "velocity":
+            return _clip(cmd.velocity, p.max_speed)
+        if cmd is not None and cmd.kind == "hover":
+            return (0.0, 0.0, 0.0)
+        if self.hold_velocity is not None:
+            return _clip(self.hold_velocity, p.max_speed)
+        if self.hold is not None:
+            return self._toward(self.hold, p.max_speed)
+        return (0.0, 0.0, 0.0)
 
+    def _move(
+        self, desired: Vec3, idle: bool, holding: bool, wind: Vec3, dt: float
+    ) -> tuple[Vec3, Vec3]:
+        """(position, velocity) after `dt`: the air velocity turned toward `desired` less
+        the wind estimate, at most `max_acceleration`; never below the ground."""
+        p = self.params
         # The controller's wind estimate lags the real wind (time constant 1 s).
         self.wind_estimate = _add(
             self.wind_estimate, _mul(_sub(wind, self.wind_estimate), min(1.0, dt))
@@ -224,65 +253,72 @@ class Vehicle:
         if new[2] > self.ground_z:
             new = (new[0], new[1], self.ground_z)
             vel = (vel[0], vel[1], min(0.0, vel[2]))
-        if self.hold is not None and cmd is None:
+        if self.hold is not None and holding:
             err = _norm(_sub(self.hold, new))
             if err < 1e-3 and _norm(vel) < p.max_acceleration * dt and _norm(wind) == 0:
                 new, vel = self.hold, (0.0, 0.0, 0.0)
+        return new, vel
 
-        touching = set(objects.touching(new, p.radius))
-        fresh = touching - self.contacts
-        if fresh:
-            contact = max(
-                (objects.contact(n, new, p.radius) for n in fresh),
-                key=lambda c: c.penetration_depth,
-            )
-            if not (set(objects.touching(self.pos, p.radius)) & fresh):
-                new = self.pos  # stop just outside the box it ran into
-            self.collision = Collision(
-                object_name=contact.name,
-                object_id=contact.object_id,
-                position=new,
-                impact_point=contact.impact_point,
-                normal=contact.normal,
-                penetration_depth=contact.penetration_depth,
-                time_stamp=now_ns,
-            )
-            self.accel = _mul(_sub((0.0, 0.0, 0.0), self.vel), 1.0 / dt)
-            self.pos, self.vel = new, (0.0, 0.0, 0.0)
-            self.contacts = set(objects.touching(new, p.radius))
-            if self.command is not None:
-                self.command.finish(False)
-            self._settle(step)
-            return self.collision
+    def _collide(
+        self,
+        new: Vec3,
+        fresh: set[str],
+        objects: ObjectStore,
+        dt: float,
+        step: int,
+        now_ns: int,
+    ) -> Collision:
+        """A new contact: record the deepest, stop dead, fail the running command."""
+        radius = self.params.radius
+        contact = max(
+            (objects.contact(n, new, radius) for n in fresh),
+            key=lambda c: c.penetration_depth,
+        )
+        if not (set(objects.touching(self.pos, radius)) & fresh):
+            new = self.pos  # stop just outside the box it ran into
+        self.collision = Collision(
+            object_name=contact.name,
+            object_id=contact.object_id,
+            position=new,
+            impact_point=contact.impact_point,
+            normal=contact.normal,
+            penetration_depth=contact.penetration_depth,
+            time_stamp=now_ns,
+        )
+        self.accel = _mul(_sub((0.0, 0.0, 0.0), self.vel), 1.0 / dt)
+        self.pos, self.vel = new, (0.0, 0.0, 0.0)
+        self.contacts = set(objects.touching(new, radius))
+        if self.command is not None:
+            self.command.finish(False)
+        self._settle(step)
+        return self.collision
 
-        self.accel = _mul(_sub(vel, self.vel), 1.0 / dt)
-        self.pos, self.vel = new, vel
-        self.contacts = touching
-
+    def _complete(self, step: int) -> None:
+        """Answer the running command if this step ended it (landed, arrived, ran out)."""
         cmd = self.command
-        if cmd is not None:
-            if cmd.landing:
-                if self.pos[2] >= self.ground_z - 1e-9:
-                    # Touch-down: on the ground and at rest before the answer goes out, so
-                    # a state read right after it says Landed (not whether the last step
-                    # happened to end exactly on the ground, still descending).
-                    self.pos = (self.pos[0], self.pos[1], self.ground_z)
-                    self.vel = self.accel = (0.0, 0.0, 0.0)
-                    cmd.finish(True)
-                    self._settle(step)
-                    self.hold = None
-            elif cmd.kind == "path" and cmd.index == len(cmd.waypoints) - 1:
-                if _norm(_sub(cmd.waypoints[-1], self.pos)) <= p.arrive_tolerance:
-                    target = cmd.waypoints[-1]
-                    cmd.finish(True)
-                    self._settle(step)
-                    self.hold = target
-            elif cmd.kind == "velocity" and cmd.end_step is not None and step >= cmd.end_step:
-                cmd.finish(True)
-                self.command = None
-                self.hold_velocity = cmd.velocity
-                self.last_command_step = step
-            elif cmd.kind == "hover" and _norm(self.vel) < 0.05:
+        if cmd is None:
+            return
+        if cmd.landing:
+            if self.pos[2] >= self.ground_z - 1e-9:
+                # Touch-down: on the ground and at rest before the answer goes out, so a
+                # state read right after it says Landed (not whether the last step
+                # happened to end exactly on the ground, still descending).
+                self.pos = (self.pos[0], self.pos[1], self.ground_z)
+                self.vel = self.accel = (0.0, 0.0, 0.0)
                 cmd.finish(True)
                 self._settle(step)
-        return None
+                self.hold = None
+        elif cmd.kind == "path" and cmd.index == len(cmd.waypoints) - 1:
+            if _norm(_sub(cmd.waypoints[-1], self.pos)) <= self.params.arrive_tolerance:
+                target = cmd.waypoints[-1]
+                cmd.finish(True)
+                self._settle(step)
+                self.hold = target
+        elif cmd.kind == "velocity" and cmd.end_step is not None and step >= cmd.end_step:
+            cmd.finish(True)
+            self.command = None
+            self.hold_velocity = cmd.velocity
+            self.last_command_step = step
+        elif cmd.kind == "hover" and _norm(self.vel) < 0.05:
+            cmd.finish(True)
+            self._settle(step)
