@@ -270,86 +270,26 @@ class ExplicitStormEngine(Engine):
     def _corridor(
         self, space: FreeSpace, s: Index3, g: Index3, ph: _Phases, extra: dict[str, Any]
     ) -> ExplicitResult:
+        """A path on the corridor of shortest paths, then a proof that none is shorter;
+        the full route when either fails (it also certifies unreachability)."""
         sf, gf = space.flat(s), space.flat(g)
         dg = bfs(space, gf, stop=sf)
         if dg[sf] == UNREACHED:
             ph.done("bfs")
             return self._full(space, s, g, ph, extra)  # certifies unreachability
-        d = int(dg[sf])
-        ds = bfs(space, sf, stop=gf)
+        dist = _Distances(sf, gf, bfs(space, sf, stop=gf), dg, int(dg[sf]))
         ph.done("bfs")
-        on_shortest = (ds != UNREACHED) & (dg != UNREACHED) & (ds + dg == d)
-        scope = "the corridor sub-MDP (points on shortest paths)"
-        if np.count_nonzero(on_shortest) > self.corridor_cap:
-            # Many shortest paths (open space): keep those near one of them.
-            on_shortest = tube(space, descend(space, dg, sf), on_shortest, self.tube_radius)
-            scope = (
-                "the corridor sub-MDP (points on shortest paths within "
-                f"{self.tube_radius} moves of one BFS path)"
-            )
-        corridor = build(space, on_shortest, s, g)
-        ph.done("build")
-        out = self._plan_on(corridor, d, ph, extra, scope=scope)
+        out = self._plan_corridor(space, s, g, dist, ph, extra)
+        d = dist.d
         if not out.certificate.get("value_ok"):
             full = self._full(space, s, g, ph, extra)
             full.message = f"corridor value {out.value} is not {d}; solved in full"
             return full
-        l1 = sum(abs(a - b) for a, b in zip(s, g, strict=True))
-        lower = self.lower
-        region = ball = None
-        if d > l1 and lower in ("auto", "storm"):
-            # Short paths (<= d-1 moves) stay in the L1 ellipse E; the ball B bounds what
-            # the BFS says is reachable in d-1 moves; Storm gets B & E.
-            region = l1_ellipse(space, s, g, d - 1)
-            ball_mask = (ds != UNREACHED) & (ds < d) & region
-            # ~6 choices a point; Storm's bounded search costs about d sweeps of it
-            work = 6 * int(np.count_nonzero(ball_mask)) * d
-            if lower == "auto":
-                lower = "storm" if work <= self.storm_lower_budget else "potential"
-        cert: dict[str, Any]
-        if d == l1:
-            cert = {
-                "lower_bound": d,
-                "lower_method": "geometric",
-                "lower_result": f"d equals the L1 distance {l1}: every move changes the L1 "
-                "distance to the goal by 1",
-            }
-        elif lower == "storm":
-            ball = build(space, ball_mask, s, g, leak=True, exits=region)
-            ph.done("build")
-            ball_model = to_storm(ball, rewards=False)
-            ph.done("load")
-            formula = f'Pmax>0 [ F<={d - 1} "{EXIT_LABEL}" ]'
-            result = _check(ball_model, formula, only_initial_states=True)
-            shorter = bool(result[ball.start])
-            ph.done("check_lower")
-            if shorter:
-                full = self._full(space, s, g, ph, extra)
-                full.message = f"lower-bound check failed ({formula} holds); solved in full"
-                return full
-            cert = {
-                "lower_bound": d,
-                "lower_method": "storm",
-                "lower_model": f"ball ds<={d - 1} within the L1 ellipse, with exit: "
-                f"{ball.states} states, {ball.choices} choices",
-                "lower_property": formula,
-                "lower_result": "false at the start (Storm, exact)",
-            }
-            out.states += ball.states
-            out.transitions += ball.choices
-        else:
-            ok = potential_ok(space, dg, sf, gf, d)
-            ph.done("check_lower")
-            if not ok:
-                full = self._full(space, s, g, ph, extra)
-                full.message = "potential check of the lower bound failed; solved in full"
-                return full
-            cert = {
-                "lower_bound": d,
-                "lower_method": "potential",
-                "lower_result": "phi=min(dg,d) is 1-Lipschitz over all free neighbours "
-                "(numpy check, not Storm)",
-            }
+        cert, failed = self._lower_bound(space, s, g, dist, ph, out)
+        if failed is not None:
+            full = self._full(space, s, g, ph, extra)
+            full.message = failed
+            return full
         out.certificate.update(cert)
         out.precision += f"; lower bound {d}: " + (
             cert.get("lower_property", "") + " false (Storm)"
@@ -357,6 +297,77 @@ class ExplicitStormEngine(Engine):
             else f"{cert['lower_method']} ({cert['lower_result']})"
         )
         return out
+
+    def _plan_corridor(
+        self,
+        space: FreeSpace,
+        s: Index3,
+        g: Index3,
+        dist: _Distances,
+        ph: _Phases,
+        extra: dict[str, Any],
+    ) -> ExplicitResult:
+        """Storm's fewest moves on the points of shortest paths (a tube round one of them
+        when there are too many)."""
+        ds, dg, d = dist.ds, dist.dg, dist.d
+        on_shortest = (ds != UNREACHED) & (dg != UNREACHED) & (ds + dg == d)
+        scope = "the corridor sub-MDP (points on shortest paths)"
+        if np.count_nonzero(on_shortest) > self.corridor_cap:
+            # Many shortest paths (open space): keep those near one of them.
+            on_shortest = tube(space, descend(space, dg, dist.sf), on_shortest, self.tube_radius)
+            scope = (
+                "the corridor sub-MDP (points on shortest paths within "
+                f"{self.tube_radius} moves of one BFS path)"
+            )
+        corridor = build(space, on_shortest, s, g)
+        ph.done("build")
+        return self._plan_on(corridor, d, ph, extra, scope=scope)
+
+    def _lower_bound(
+        self,
+        space: FreeSpace,
+        s: Index3,
+        g: Index3,
+        dist: _Distances,
+        ph: _Phases,
+        out: ExplicitResult,
+    ) -> tuple[dict[str, Any], str | None]:
+        """(certificate that no path is shorter than d, None) or ({}, why it failed).
+
+        Geometric when d is the L1 distance; else Storm on a ball of the points within
+        d-1 moves, or the potential check when that ball is too big (`lower="auto"`).
+        """
+        d = dist.d
+        l1 = sum(abs(a - b) for a, b in zip(s, g, strict=True))
+        if d == l1:
+            return {
+                "lower_bound": d,
+                "lower_method": "geometric",
+                "lower_result": f"d equals the L1 distance {l1}: every move changes the L1 "
+                "distance to the goal by 1",
+            }, None
+        lower = self.lower
+        if lower in ("auto", "storm"):
+            # Short paths (<= d-1 moves) stay in the L1 ellipse E; the ball B bounds what
+            # the BFS says is reachable in d-1 moves; Storm gets B & E.
+            region = l1_ellipse(space, s, g, d - 1)
+            ball_mask = (dist.ds != UNREACHED) & (dist.ds < d) & region
+            # ~6 choices a point; Storm's bounded search costs about d sweeps of it
+            work = 6 * int(np.count_nonzero(ball_mask)) * d
+            if lower == "auto":
+                lower = "storm" if work <= self.storm_lower_budget else "potential"
+            if lower == "storm":
+                return _storm_lower(space, s, g, d, ball_mask, region, ph, out)
+        ok = potential_ok(space, dist.dg, dist.sf, dist.gf, d)
+        ph.done("check_lower")
+        if not ok:
+            return {}, "potential check of the lower bound failed; solved in full"
+        return {
+            "lower_bound": d,
+            "lower_method": "potential",
+            "lower_result": "phi=min(dg,d) is 1-Lipschitz over all free neighbours "
+            "(numpy check, not Storm)",
+        }, None
 
     def _full(
         self, space: FreeSpace, s: Index3, g: Index3, ph: _Phases, extra: dict[str, Any]
@@ -457,3 +468,48 @@ class ExplicitStormEngine(Engine):
                               f"on the {mdp.states - 1} points reachable from {s}",
                               choices=mdp.choices, certificate=certificate,
                               message=f"goal {g} is not reachable from {s}", **extra)  # fmt: skip
+
+
+@dataclass(frozen=True)
+class _Distances:
+    """The corridor route's BFS: moves from the start (`ds`) and to the goal (`dg`)."""
+
+    sf: int  # the start's flat index
+    gf: int  # the goal's
+    ds: np.ndarray
+    dg: np.ndarray
+    d: int  # the fewest moves, start to goal
+
+
+def _storm_lower(
+    space: FreeSpace,
+    s: Index3,
+    g: Index3,
+    d: int,
+    ball_mask: np.ndarray,
+    region: np.ndarray,
+    ph: _Phases,
+    out: ExplicitResult,
+) -> tuple[dict[str, Any], str | None]:
+    """Storm's proof that no run of d-1 moves leaves the ball `B & E` toward the goal;
+    the ball's size is added to `out`'s."""
+    ball = build(space, ball_mask, s, g, leak=True, exits=region)
+    ph.done("build")
+    ball_model = to_storm(ball, rewards=False)
+    ph.done("load")
+    formula = f'Pmax>0 [ F<={d - 1} "{EXIT_LABEL}" ]'
+    result = _check(ball_model, formula, only_initial_states=True)
+    shorter = bool(result[ball.start])
+    ph.done("check_lower")
+    if shorter:
+        return {}, f"lower-bound check failed ({formula} holds); solved in full"
+    out.states += ball.states
+    out.transitions += ball.choices
+    return {
+        "lower_bound": d,
+        "lower_method": "storm",
+        "lower_model": f"ball ds<={d - 1} within the L1 ellipse, with exit: "
+        f"{ball.states} states, {ball.choices} choices",
+        "lower_property": formula,
+        "lower_result": "false at the start (Storm, exact)",
+    }, None
