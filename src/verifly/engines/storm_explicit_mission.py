@@ -30,7 +30,7 @@ certificate says so (`battery`).
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -47,6 +47,9 @@ from verifly.model.explicit_costs import weighted_distances, weighted_potential_
 from verifly.model.known_drone import KnownDrone
 from verifly.wavefront import UNREACHED, FreeSpace, bfs
 from verifly.world import Index3
+
+if TYPE_CHECKING:
+    from verifly.model.explicit_sparse import SparseMdp
 
 
 def with_weights(mdp: ExplicitMdp, cost: np.ndarray) -> ExplicitMdp:
@@ -141,9 +144,7 @@ def solve_known_drones(
     the restricted model's optimum V is <= U (then V is the optimum), or until the
     restriction keeps every state (then V is the optimum, infinite included).
     """
-    from verifly.engines.storm_explicit_policy import _values
-    from verifly.model.explicit_sparse import one_step, sparse_to_storm
-    from verifly.model.explicit_timed import GOAL, WAIT_CODE, build_timed_mdp, distances_ok
+    from verifly.model.explicit_timed import GOAL, distances_ok
 
     ph = _Phases(timeout)
     sf, gf = space.flat(s), space.flat(g)
@@ -159,20 +160,11 @@ def solve_known_drones(
     if dg[sf] == UNREACHED:
         return dict(steps=None, positions=[], states=0, transitions=0, timings=ph.timings,
                     precision="exact: the goal is not connected to the start", bound=None)  # fmt: skip
-    extra = slack
-    while True:
-        bound = int(dg[sf]) + extra
-        mdp, layers = build_timed_mdp(space, ds, dg, sf, gf, drones, start_step, bound)
-        ph.done("build")
-        model = sparse_to_storm(mdp)
-        ph.done("load")
-        r = _values(model, f'R{{"moves"}}min=? [ F "{GOAL}" ]', env)
-        ph.done("check")
-        v = float(r[mdp.init])
-        whole = bound >= widest
-        if (math.isfinite(v) and v <= bound + 0.5) or whole:
-            break
-        extra *= 2
+    mdp, layers, r, bound = _bounded_values(
+        space, drones, ds, dg, sf, gf, start_step, slack, widest, env, ph
+    )
+    v = float(r[mdp.init])
+    whole = bound >= widest
     scope = (
         f"every state (bound {bound} >= horizon + farthest distance)"
         if whole
@@ -182,20 +174,9 @@ def solve_known_drones(
         return dict(steps=None, positions=[], states=mdp.states, transitions=mdp.branches,
                     timings=ph.timings, bound=bound,
                     precision=f"{desc}; Rmin infinite on {scope}")  # fmt: skip
-    # Follow the greedy choice on Storm's values from the start (one step per loop).
-    q = mdp.reward + one_step(mdp, np.where(np.isfinite(r), r, 1e300))
-    # The values are integers: round, and on a tie hover rather than fly back and forth.
-    key = np.round(q) * 16 + np.where(mdp.action == WAIT_CODE, 0, 1 + mdp.action)
-    cells = np.concatenate(layers)
-    goal_mask = mdp.mask(GOAL)
-    state, positions = mdp.init, [space.index(int(cells[mdp.init]))]
-    while not goal_mask[state] and len(positions) <= bound + 1:
-        lo, hi = int(mdp.choice_start[state]), int(mdp.choice_start[state + 1])
-        c = lo + int(np.argmin(key[lo:hi]))
-        state = int(mdp.target[c])
-        positions.append(space.index(int(cells[state])))
+    state, positions = _greedy_run(space, mdp, layers, r, bound)
     steps = len(positions) - 1
-    if not goal_mask[state] or abs(steps - v) > 0.5:
+    if not mdp.mask(GOAL)[state] or abs(steps - v) > 0.5:
         raise EngineError(f"the scheduler's run takes {steps} steps, Storm's value is {v:g}")
     ph.done("run")
     return dict(
@@ -208,3 +189,59 @@ def solve_known_drones(
         precision=f"{desc}; Rmin {v:.9g} on {scope}; exact optimum {steps} (an integer, "
         f"<= U, so no run left out is shorter; ds and dg checked as lower bounds)",
     )
+
+
+def _bounded_values(
+    space: FreeSpace,
+    drones: list[KnownDrone],
+    ds: np.ndarray,
+    dg: np.ndarray,
+    sf: int,
+    gf: int,
+    start_step: int,
+    slack: int,
+    widest: int,
+    env: Any,
+    ph: _Phases,
+) -> tuple[SparseMdp, list[np.ndarray], np.ndarray, int]:
+    """(timed MDP, its layers, Storm's Rmin values, bound U) for the first U that holds
+    the optimum: U = distance + slack, the slack doubling until V <= U or U >= `widest`."""
+    from verifly.engines.storm_explicit_policy import _values
+    from verifly.model.explicit_sparse import sparse_to_storm
+    from verifly.model.explicit_timed import GOAL, build_timed_mdp
+
+    extra = slack
+    while True:
+        bound = int(dg[sf]) + extra
+        mdp, layers = build_timed_mdp(space, ds, dg, sf, gf, drones, start_step, bound)
+        ph.done("build")
+        model = sparse_to_storm(mdp)
+        ph.done("load")
+        r = _values(model, f'R{{"moves"}}min=? [ F "{GOAL}" ]', env)
+        ph.done("check")
+        v = float(r[mdp.init])
+        if (math.isfinite(v) and v <= bound + 0.5) or bound >= widest:
+            return mdp, layers, r, bound
+        extra *= 2
+
+
+def _greedy_run(
+    space: FreeSpace, mdp: SparseMdp, layers: list[np.ndarray], r: np.ndarray, bound: int
+) -> tuple[int, list[Index3]]:
+    """(last state, positions) of the greedy choice on Storm's values from the start,
+    one time step a state, at most `bound` + 1 of them."""
+    from verifly.model.explicit_sparse import one_step
+    from verifly.model.explicit_timed import GOAL, WAIT_CODE
+
+    q = mdp.reward + one_step(mdp, np.where(np.isfinite(r), r, 1e300))
+    # The values are integers: round, and on a tie hover rather than fly back and forth.
+    key = np.round(q) * 16 + np.where(mdp.action == WAIT_CODE, 0, 1 + mdp.action)
+    cells = np.concatenate(layers)
+    goal_mask = mdp.mask(GOAL)
+    state, positions = mdp.init, [space.index(int(cells[mdp.init]))]
+    while not goal_mask[state] and len(positions) <= bound + 1:
+        lo, hi = int(mdp.choice_start[state]), int(mdp.choice_start[state + 1])
+        c = lo + int(np.argmin(key[lo:hi]))
+        state = int(mdp.target[c])
+        positions.append(space.index(int(cells[state])))
+    return state, positions
