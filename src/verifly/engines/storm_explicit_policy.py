@@ -36,6 +36,7 @@ moves and the likeliest run (the most probable branch at every step) are numpy.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -192,6 +193,85 @@ def solve_region(
                     "leads there)", **common)  # fmt: skip
     path = descend(space, dg, sf)
     ph.done("bfs")
+    envs = _Environments(env, desc, coarse, precision, choose_precision)
+    br = _bracket(space, sf, path, build, radius, gap, envs, ph)
+    mdp = br.mdp
+    pol = _policy(mdp, br.v, br.hi, tie, promise, br.v_error, coarse, env)
+    ph.done("expected_moves")
+    p_pol, e_pol = pol["probability"], pol["expected_moves"]
+    n_points = br.cells.size
+    scope = (
+        f"every point reachable from the start ({n_points} points, {mdp.states} states)"
+        if br.whole
+        else f"the points within {br.radius} moves of one shortest path ({n_points} of "
+        f"{int(np.count_nonzero(space.free))} free points, {mdp.states} states); a branch "
+        'leaving them goes to "out"'
+    )
+    policy = _controller_policy(space, br, pol, progress)
+    run = _likeliest_run(pol["chain"], mdp.init, pol["stop"], limit=4 * mdp.states)
+    on_grid = np.asarray([s for s in run if s < n_points * br.kk], dtype=np.int64)
+    path_points = [tuple(p) for p in space.indices(br.cells[on_grid // br.kk]).tolist()]
+    ph.done("policy")
+    return dict(
+        pmax=br.hi,
+        pmax_lower=p_pol,
+        probability=p_pol,
+        pmax_shortfall=max(0.0, br.hi - p_pol),
+        expected_moves=e_pol,
+        rmin=pol["rmin"],
+        policy=policy,
+        run=path_points,
+        run_reaches_goal=bool(mdp.mask(GOAL)[run[-1]]),
+        states=mdp.states,
+        transitions=mdp.branches,
+        choices=mdp.choices,
+        kept_choices=pol["kept"],
+        timings=ph.timings,
+        scope=scope,
+        **{**common, "precision": br.desc, "tie": pol["tie"], "tie_kind": pol["tie_kind"]},
+    )
+
+
+@dataclass(frozen=True)
+class _Bracket:
+    """The region whose model holds what matters, its model and Pmax bracket there."""
+
+    mdp: SparseMdp
+    cells: np.ndarray  # the region's padded flat points
+    kk: int  # states a point (the other drone's progress; 1 without one)
+    v: np.ndarray  # Pmax values to choose by
+    v_error: float  # their error, relative
+    hi: float  # a sound upper bound on Pmax at the start
+    whole: bool  # the region is every point reachable from the start
+    radius: int | None  # the tube's radius (None: no tube)
+    desc: str  # the precision the bound was checked at
+
+
+@dataclass(frozen=True)
+class _Environments:
+    """Storm's two solver settings: sound (`env`, described by `desc`), and plain value
+    iteration for values that only choose (`coarse`)."""
+
+    env: Any
+    desc: str
+    coarse: Any
+    precision: float
+    choose_precision: float
+
+
+def _bracket(
+    space: FreeSpace,
+    sf: int,
+    path: list[int],
+    build: Any,
+    radius: int,
+    gap: float,
+    envs: _Environments,
+    ph: _Phases,
+) -> _Bracket:
+    """Tubes round `path`, the radius doubling until Pmax's bracket is within `gap` or
+    the tube is the whole reachable space."""
+    env, desc, coarse = envs.env, envs.desc, envs.coarse
     r: int | None = radius
     while True:
         around = tube(space, path, space.free, r) if r is not None else None
@@ -204,41 +284,36 @@ def solve_region(
         if whole and mdp.states <= WHOLE_FINE_STATES:
             # Storm's sound Pmax both bounds and chooses: one check, not two.
             v = _values(model, f'Pmax=? [ F "{GOAL}" ]', env)
-            v_error, hi = precision, float(v[mdp.init])
+            v_error, hi = envs.precision, float(v[mdp.init])
         else:
             # Values to choose by (plain value iteration: they only pick choices) and
             # the sound upper bound. On a whole big model it converges too slowly (a
             # drone that keeps correcting loses probability very slowly), so it is
             # checked coarser there.
             v = _values(model, f'Pmax=? [ F "{GOAL}" ]', coarse)
-            v_error, bound_env = choose_precision, env
+            v_error, bound_env = envs.choose_precision, env
             if whole:
                 bound_env, desc = _topological_environment(WHOLE_PRECISION)
             target = f'"{GOAL}"' if whole else f'("{GOAL}" | "{OUT}")'
             hi = float(_values(model, f"Pmax=? [ F {target} ]", bound_env)[mdp.init])
         ph.done("check")
         if whole or hi - float(v[mdp.init]) <= gap:  # the region holds what matters
-            break
+            return _Bracket(mdp, cells, kk, v, v_error, hi, whole, r, desc)
         r = r * 2 if r is not None and r * 2 < 3 * max(space.shape) else None
-    pol = _policy(mdp, v, hi, tie, promise, v_error, coarse, env)
-    ph.done("expected_moves")
-    p_pol, e_pol = pol["probability"], pol["expected_moves"]
-    shortfall = max(0.0, hi - p_pol)
-    n_points = cells.size
-    scope = (
-        f"every point reachable from the start ({n_points} points, {mdp.states} states)"
-        if whole
-        else f"the points within {r} moves of one shortest path ({n_points} of "
-        f"{int(np.count_nonzero(space.free))} free points, {mdp.states} states); a branch "
-        'leaving them goes to "out"'
-    )
+
+
+def _controller_policy(
+    space: FreeSpace, br: _Bracket, pol: dict[str, Any], progress: bool
+) -> dict[Any, Any]:
+    """What the controller needs: a move (the next point) for every state the policy can
+    reach, keyed by point, or by (point, progress) past another drone."""
     sub, chain, chosen, stop = pol["sub"], pol["chain"], pol["chosen"], pol["stop"]
-    # What the controller needs: a move for every state the policy can reach.
-    seen = reachable(chain, mdp.init, stop)
+    kk = br.kk
+    seen = reachable(chain, br.mdp.init, stop)
     states = np.flatnonzero(seen & ~stop)
     moves = sub.action[chosen[states]].astype(np.int64)
     states, moves = states[moves <= STAY], moves[moves <= STAY]
-    points = space.indices(cells[states // kk])
+    points = space.indices(br.cells[states // kk])
     deltas = np.asarray([*MOVE_DELTAS, (0, 0, 0)], dtype=np.int64)
     nxt = points + deltas[moves]
     at = map(tuple, points.tolist())
@@ -246,29 +321,7 @@ def solve_region(
         keys: Any = zip(at, (states % kk).tolist(), strict=True)
     else:
         keys = at
-    policy = dict(zip(keys, map(tuple, nxt.tolist()), strict=True))
-    run = _likeliest_run(chain, mdp.init, stop, limit=4 * mdp.states)
-    on_grid = np.asarray([s for s in run if s < n_points * kk], dtype=np.int64)
-    path_points = [tuple(p) for p in space.indices(cells[on_grid // kk]).tolist()]
-    ph.done("policy")
-    return dict(
-        pmax=hi,
-        pmax_lower=p_pol,
-        probability=p_pol,
-        pmax_shortfall=shortfall,
-        expected_moves=e_pol,
-        rmin=pol["rmin"],
-        policy=policy,
-        run=path_points,
-        run_reaches_goal=bool(mdp.mask(GOAL)[run[-1]]),
-        states=mdp.states,
-        transitions=mdp.branches,
-        choices=mdp.choices,
-        kept_choices=pol["kept"],
-        timings=ph.timings,
-        scope=scope,
-        **{**common, "precision": desc, "tie": pol["tie"], "tie_kind": pol["tie_kind"]},
-    )
+    return dict(zip(keys, map(tuple, nxt.tolist()), strict=True))
 
 
 def _policy(
