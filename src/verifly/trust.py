@@ -25,6 +25,7 @@ in `verifly.crosscheck`.
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -142,6 +143,37 @@ def policy_bounds(
     has no move for (other than the goal) ends the run without reaching the goal.
     """
     problems: list[str] = []
+    chain = _induced_chain(policy, start, goal, rule, problems)
+    if tuple(start) == tuple(goal):
+        return 1.0, 1.0, problems
+    reach, crash = _absorption(chain, max_iterations, epsilon)
+    never = _never_reached(chain, policy, goal, max_iterations, epsilon)
+    lower = float(reach[0])
+    upper = float(min(1.0, 1.0 - crash[0] - never[0]))
+    return lower, max(lower, upper), _cap(problems)
+
+
+@dataclass(frozen=True)
+class _InducedChain:
+    """The policy's chain: transitions among non-absorbing states (state 0 the start)
+    and each state's one-step probability of the goal and of a crash."""
+
+    order: list[Index3]  # state i is point order[i]
+    r: np.ndarray  # transition sources
+    c: np.ndarray  # their targets
+    w: np.ndarray  # their probabilities
+    b_goal: np.ndarray
+    b_crash: np.ndarray
+
+
+def _induced_chain(
+    policy: Mapping[Index3, Index3],
+    start: Index3,
+    goal: Index3,
+    rule: Callable[[Index3, Index3], Dist],
+    problems: list[str],
+) -> _InducedChain:
+    """Follow the policy from `start` with `rule`'s outcomes; bad moves go to `problems`."""
     index: dict[Index3, int] = {}
     order: list[Index3] = []
 
@@ -186,18 +218,31 @@ def policy_bounds(
                 cols.append(sid(nxt))
                 probs.append(pr)
     n = len(order)
-    r, c, w = np.array(rows, dtype=np.int64), np.array(cols, dtype=np.int64), np.array(probs)
     b_goal, b_crash = np.zeros(n), np.zeros(n)
     for i, v in goal_b.items():
         b_goal[i] = v
     for i, v in crash_b.items():
         b_crash[i] = v
-    if tuple(start) == tuple(goal):
-        return 1.0, 1.0, problems
+    return _InducedChain(
+        order,
+        np.array(rows, dtype=np.int64),
+        np.array(cols, dtype=np.int64),
+        np.array(probs),
+        b_goal,
+        b_crash,
+    )
+
+
+def _absorption(
+    chain: _InducedChain, max_iterations: int, epsilon: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Each state's probability of the goal and of a crash (value iteration from below)."""
+    r, c, w = chain.r, chain.c, chain.w
+    n = len(chain.order)
     reach, crash = np.zeros(n), np.zeros(n)
     for _ in range(max_iterations):
-        new_reach = b_goal.copy()
-        new_crash = b_crash.copy()
+        new_reach = chain.b_goal.copy()
+        new_crash = chain.b_crash.copy()
         if len(r):
             np.add.at(new_reach, r, w * reach[c])
             np.add.at(new_crash, r, w * crash[c])
@@ -208,10 +253,24 @@ def policy_bounds(
         reach, crash = new_reach, new_crash
         if done < epsilon:
             break
-    # Stuck states (no move) never reach the goal: they count as "not reaching" for the
-    # upper bound through a third absorbing outcome, computed the same way.
-    stuck = np.zeros(n)
-    for i, p in enumerate(order):
+    return reach, crash
+
+
+def _never_reached(
+    chain: _InducedChain,
+    policy: Mapping[Index3, Index3],
+    goal: Index3,
+    max_iterations: int,
+    epsilon: float,
+) -> np.ndarray:
+    """Each state's probability of getting stuck (no move, or a hover).
+
+    Stuck states never reach the goal: they count as "not reaching" for the upper bound
+    through a third absorbing outcome, computed the same way.
+    """
+    r, c, w = chain.r, chain.c, chain.w
+    stuck = np.zeros(len(chain.order))
+    for i, p in enumerate(chain.order):
         if p != tuple(goal) and (policy.get(p) is None or tuple(policy[p]) == p):
             stuck[i] = 1.0
     never = stuck.copy()
@@ -224,9 +283,7 @@ def policy_bounds(
                 never = new
                 break
             never = new
-    lower = float(reach[0])
-    upper = float(min(1.0, 1.0 - crash[0] - never[0]))
-    return lower, max(lower, upper), _cap(problems)
+    return never
 
 
 def verify_policy(
