@@ -492,110 +492,156 @@ def scenario_from_dict(
         raw = ScenarioFile.model_validate(data)
     except ValidationError as exc:
         raise ScenarioError(source, _problems(exc, text)) from None
+    ck = _Checks(text, [])
+    limit = max_states if max_states is not None else raw.planning.max_states
+    _check_axes(ck, raw, limit)
+    objects = _read_objects(ck, raw, Path(base_dir))
+    if not ck.problems:
+        grid = Grid.from_bounds(raw.discretization_factor, _origin(raw), _upper(raw))
+        _check_grid(ck, raw, grid, objects, limit)
+        if not ck.problems:
+            _check_other_drones(ck, raw, grid)
+    names = [MAIN_VEHICLE, *(v.name for v in raw.vehicles), *(d.name for d in raw.other_drones)]
+    if len(set(names)) != len(names):
+        ck.problems.append(
+            f"{ck.line('vehicles')}vehicles: vehicle names must be unique and not {MAIN_VEHICLE!r}"
+        )
+    if ck.problems:
+        raise ScenarioError(source, ck.problems)
+    return _resolve(raw, source, objects)
 
-    def line(*loc: int | str) -> str:
-        n = _line_of(text, loc)
+
+@dataclass
+class _Checks:
+    """The problems found so far, and the line of the scenario's text a key is on."""
+
+    text: str
+    problems: list[str]
+
+    def line(self, *loc: int | str) -> str:
+        """ "line N: " for the key at `loc`, or "" when the text does not say."""
+        n = _line_of(self.text, loc)
         return f"line {n}: " if n else ""
 
-    problems: list[str] = []
-    origin = (raw.x_0, raw.y_0, raw.z_0)
-    upper = (raw.x_max, raw.y_max, raw.z_max)
-    start = (raw.start_x, raw.start_y, raw.start_z)
-    goal = (raw.goal_x, raw.goal_y, raw.goal_z)
-    alpha = raw.discretization_factor
 
-    limit = max_states if max_states is not None else raw.planning.max_states
-    for axis, o, u in zip("xyz", origin, upper, strict=True):
+def _origin(raw: ScenarioFile) -> Vec3:
+    return (raw.x_0, raw.y_0, raw.z_0)
+
+
+def _upper(raw: ScenarioFile) -> Vec3:
+    return (raw.x_max, raw.y_max, raw.z_max)
+
+
+def _start(raw: ScenarioFile) -> Vec3:
+    return (raw.start_x, raw.start_y, raw.start_z)
+
+
+def _goal(raw: ScenarioFile) -> Vec3:
+    return (raw.goal_x, raw.goal_y, raw.goal_z)
+
+
+def _check_axes(ck: _Checks, raw: ScenarioFile, limit: int) -> None:
+    """Each axis of the box of operation has between 1 and `limit` grid points."""
+    alpha, line = raw.discretization_factor, ck.line
+    for axis, o, u in zip("xyz", _origin(raw), _upper(raw), strict=True):
         points = (u - o) / alpha
         if u <= o:
-            problems.append(
+            ck.problems.append(
                 f"{line(f'{axis}_max')}{axis}_max ({u:g}) must be greater than {axis}_0 ({o:g})"
             )
         elif not math.isfinite(points) or points > limit:
-            problems.append(
+            ck.problems.append(
                 f"{line(f'{axis}_max')}{axis}: ({axis}_max - {axis}_0) / discretization_factor is "
                 f"{points:.3g} grid points, more than planning.max_states = {limit:,}"
             )
         elif math.floor(points) < 1:
-            problems.append(
+            ck.problems.append(
                 f"{line(f'{axis}_max')}{axis}_max - {axis}_0 ({u - o:g}) is smaller than "
                 f"discretization_factor ({alpha:g}): no grid points on {axis}"
             )
 
+
+def _read_objects(ck: _Checks, raw: ScenarioFile, base_dir: Path) -> list[NamedBox]:
+    """The objects file's boxes, then the scenario's own; names made up where missing
+    must not repeat."""
     objects: list[NamedBox] = []
     if raw.objects_file is not None:
-        obj_path = Path(base_dir) / raw.objects_file
+        obj_path = base_dir / raw.objects_file
         try:
             for box in read_object_file(obj_path):
                 objects.append(NamedBox(f"{DEFAULT_OBJECT_PREFIX}{len(objects)}", box.min, box.max))
         except ObjectFileError as exc:
-            problems.append(f"{line('objects_file')}objects_file: {exc}")
+            ck.problems.append(f"{ck.line('objects_file')}objects_file: {exc}")
     for spec in raw.objects:
         name = spec.name or f"{DEFAULT_OBJECT_PREFIX}{len(objects)}"
         objects.append(NamedBox(name, spec.min, spec.max))
     seen: set[str] = set()
     for i, obj in enumerate(objects):
         if obj.name in seen:
-            problems.append(
-                f"{line('objects', i, 'name')}objects: duplicate object name {obj.name!r}"
+            ck.problems.append(
+                f"{ck.line('objects', i, 'name')}objects: duplicate object name {obj.name!r}"
             )
         seen.add(obj.name)
+    return objects
 
-    if not problems:
-        grid = Grid.from_bounds(alpha, origin, upper)
-        if grid.size > limit:
-            problems.append(
-                f"the grid has {grid.size:,} points ({grid.shape[0]} x {grid.shape[1]} x "
-                f"{grid.shape[2]}), more than planning.max_states = {limit:,}; raise the limit "
-                "or coarsen discretization_factor"
-            )
-        elif (memory := grid_memory_problem(grid.size)) is not None:
-            problems.append(memory)
-        for label, point, key in (("start", start, "start_x"), ("goal", goal, "goal_x")):
-            index = grid.nearest_index(point)
-            if not grid.contains(index):
-                problems.append(
-                    f"{line(key)}{label} ({point[0]:g}, {point[1]:g}, {point[2]:g}) is outside the "
-                    f"box of operation (grid point {index}, grid is {grid.shape})"
-                )
-                continue
-            for obj in objects:
-                rng = grid.box_range(obj.box.inflated(raw.box_safety_scaling, raw.safety_margin))
-                if rng and all(lo <= i <= hi for i, lo, hi in zip(index, *rng, strict=True)):
-                    problems.append(
-                        f"{line(key)}{label} grid point {index} is inside obstacle {obj.name!r} "
-                        "(after inflation)"
-                    )
-                    break
-    if not problems:
-        for i, drone in enumerate(raw.other_drones):
-            for j, point in enumerate(drone.grid_path):
-                if not grid.contains(point):
-                    problems.append(
-                        f"{line('other_drones', i, 'grid_path')}other_drones[{i}].grid_path[{j}] "
-                        f"{tuple(point)} is outside the grid {grid.shape}"
-                    )
-                    break
-    names = [MAIN_VEHICLE, *(v.name for v in raw.vehicles), *(d.name for d in raw.other_drones)]
-    if len(set(names)) != len(names):
-        problems.append(
-            f"{line('vehicles')}vehicles: vehicle names must be unique and not {MAIN_VEHICLE!r}"
+
+def _check_grid(
+    ck: _Checks, raw: ScenarioFile, grid: Grid, objects: list[NamedBox], limit: int
+) -> None:
+    """The grid fits the limit and memory; start and goal are on it and not in an obstacle."""
+    if grid.size > limit:
+        ck.problems.append(
+            f"the grid has {grid.size:,} points ({grid.shape[0]} x {grid.shape[1]} x "
+            f"{grid.shape[2]}), more than planning.max_states = {limit:,}; raise the limit "
+            "or coarsen discretization_factor"
         )
-    if problems:
-        raise ScenarioError(source, problems)
+    elif (memory := grid_memory_problem(grid.size)) is not None:
+        ck.problems.append(memory)
+    for label, point, key in (("start", _start(raw), "start_x"), ("goal", _goal(raw), "goal_x")):
+        index = grid.nearest_index(point)
+        if not grid.contains(index):
+            ck.problems.append(
+                f"{ck.line(key)}{label} ({point[0]:g}, {point[1]:g}, {point[2]:g}) is outside "
+                f"the box of operation (grid point {index}, grid is {grid.shape})"
+            )
+            continue
+        for obj in objects:
+            rng = grid.box_range(obj.box.inflated(raw.box_safety_scaling, raw.safety_margin))
+            if rng and all(lo <= i <= hi for i, lo, hi in zip(index, *rng, strict=True)):
+                ck.problems.append(
+                    f"{ck.line(key)}{label} grid point {index} is inside obstacle {obj.name!r} "
+                    "(after inflation)"
+                )
+                break
 
-    grid = Grid.from_bounds(alpha, origin, upper)
+
+def _check_other_drones(ck: _Checks, raw: ScenarioFile, grid: Grid) -> None:
+    """Every other drone's route stays on the grid (the first point off it is named)."""
+    for i, drone in enumerate(raw.other_drones):
+        for j, point in enumerate(drone.grid_path):
+            if not grid.contains(point):
+                ck.problems.append(
+                    f"{ck.line('other_drones', i, 'grid_path')}other_drones[{i}].grid_path[{j}] "
+                    f"{tuple(point)} is outside the grid {grid.shape}"
+                )
+                break
+
+
+def _resolve(raw: ScenarioFile, source: str, objects: list[NamedBox]) -> Scenario:
+    """The checked file as a `Scenario`: vehicles with the main one first, a name."""
+    start = _start(raw)
+    grid = Grid.from_bounds(raw.discretization_factor, _origin(raw), _upper(raw))
     others = tuple(
         VehicleSpec(name=d.name, start=grid.point(d.grid_path[0])) for d in raw.other_drones
     )
     vehicles = (VehicleSpec(name=MAIN_VEHICLE, start=start), *raw.vehicles, *others)
     return Scenario(
         source=source,
-        discretization_factor=alpha,
-        origin=origin,
-        upper=upper,
+        discretization_factor=raw.discretization_factor,
+        origin=_origin(raw),
+        upper=_upper(raw),
         start=start,
-        goal=goal,
+        goal=_goal(raw),
         objects=tuple(objects),
         box_safety_scaling=raw.box_safety_scaling,
         safety_margin=raw.safety_margin,
