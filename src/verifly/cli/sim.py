@@ -60,6 +60,13 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
         help="let clients write simCreateVoxelGrid files to any path, replacing existing "
         "files (default: only new files inside --out)",
     )
+    _add_fault_options(p)
+    p.set_defaults(run=run)
+    return p
+
+
+def _add_fault_options(p: argparse.ArgumentParser) -> None:
+    """The fault-injection options (`verifly.sim.faults`), in a group of their own."""
     faults = p.add_argument_group("fault injection (for testing failsafes)")
     faults.add_argument(
         "--fault-reply-drop",
@@ -104,8 +111,6 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
         metavar="SECONDS",
         help="vehicles land when no request arrives for this long (simulated seconds)",
     )
-    p.set_defaults(run=run)
-    return p
 
 
 def run(args: argparse.Namespace) -> int:
