@@ -18,6 +18,7 @@ from __future__ import annotations
 import heapq
 import math
 from collections.abc import Collection, Mapping
+from typing import Any
 
 import numpy as np
 
@@ -65,19 +66,24 @@ def chain_values(
 ) -> tuple[float, float]:
     """The strategy's own probability of the goal and its expected moves until `stop`.
 
-    Solved as linear systems on the induced chain (numpy; it has only the states the
-    strategy reaches). Moves are steps with an action that are not PRISM's deadlock
-    loops; states that cannot reach `stop` get infinite expected moves.
+    Solved as sparse linear systems on the induced chain (it has only the states the
+    strategy reaches, and a few successors each). Moves are steps with an action that are
+    not PRISM's deadlock loops; states that cannot reach `stop` get infinite expected moves.
     """
+    from scipy import sparse
+
     ids = sorted(chain.states)
     pos = {i: k for k, i in enumerate(ids)}
     n = len(ids)
-    p = np.zeros((n, n))
+    rows, cols, probs = [], [], []
     move = np.zeros(n)
     for i, edges in chain.edges.items():
         for j, prob, _ in edges:
-            p[pos[i], pos[j]] += prob
+            rows.append(pos[i])
+            cols.append(pos[j])
+            probs.append(prob)
         move[pos[i]] = 1.0 if any(a for _, _, a in edges) else 0.0
+    p = sparse.csr_matrix((probs, (rows, cols)), shape=(n, n))  # duplicates are summed
     is_goal = np.array([chain.states[i] in goal for i in ids])
     is_stop = np.array([chain.states[i] in stop for i in ids]) | is_goal
     start = pos[chain.index_of()[initial]]
@@ -93,31 +99,37 @@ def chain_values(
     return float(prob), float(moves)
 
 
-def _reaches(p: np.ndarray, target: np.ndarray) -> np.ndarray:
+def _reaches(p: Any, target: np.ndarray) -> np.ndarray:
+    """The states with a path of positive probability into `target` (backwards BFS)."""
     hit = target.copy()
-    while True:
-        more = hit | ((p[:, hit].sum(axis=1) > 0) & ~hit)
-        if (more == hit).all():
-            return hit
-        hit = more
+    frontier = target.astype(float)
+    while frontier.any():
+        new = (p @ frontier > 0) & ~hit
+        hit |= new
+        frontier = new.astype(float)
+    return hit
 
 
 def _absorbing(
-    p: np.ndarray,
+    p: Any,
     absorbing: np.ndarray,
     value_one: np.ndarray,
     reward: np.ndarray,
     keep: np.ndarray | None = None,
 ) -> np.ndarray:
     """x = reward + P x on transient states, x = value_one on absorbing ones (x = 0 where
-    the target is out of reach, or outside `keep`)."""
+    the target is out of reach, or outside `keep`). `p` is a scipy sparse matrix."""
+    from scipy import sparse
+    from scipy.sparse.linalg import spsolve
+
     live = ~absorbing & (_reaches(p, absorbing) if keep is None else keep & ~absorbing)
     x = np.where(value_one, 1.0, 0.0)
     if not live.any():
         return x
-    a = np.eye(int(live.sum())) - p[np.ix_(live, live)]
-    b = reward[live] + p[np.ix_(live, ~live)] @ x[~live]
-    x[live] = np.linalg.solve(a, b)
+    inner = p[live][:, live]
+    a = sparse.identity(inner.shape[0], format="csc") - inner.tocsc()
+    b = reward[live] + p[live][:, ~live] @ x[~live]
+    x[live] = np.atleast_1d(spsolve(a, b))
     return x
 
 
