@@ -1,7 +1,7 @@
 """Benchmark the probabilistic-drone encodings: `explicit` and `progress` vs `product` (seed).
 
 `explicit` is the numpy-built progress model handed to Storm
-(`verifly.engines.storm_explicit_policy`); `progress` and `product` are PRISM text.
+(`verifly.engines.storm.explicit_policy`); `progress` and `product` are PRISM text.
 
     python bench/bench_stochastic.py [--sizes 6,10,16,24,32,48] [--limit SECONDS]
                                      [--max-states N] [--json FILE]
@@ -28,7 +28,7 @@ from types import SimpleNamespace
 from typing import Any
 
 from verifly import planning
-from verifly.engines.storm import StormPolicyEngine
+from verifly.engines.storm.engine import StormPolicyEngine
 from verifly.errors import EngineError
 from verifly.planning import Mission
 from verifly.scenario import OtherDroneSpec

@@ -116,7 +116,7 @@ def spawn_case(
 def make_engine(name: str) -> Any:
     """A fresh engine by its command-line name."""
     if name == "storm":
-        from verifly.engines.storm import StormEngine
+        from verifly.engines.storm.engine import StormEngine
 
         return StormEngine()
     if name == "prism":

@@ -49,7 +49,7 @@ def make(spec: str) -> tuple[Any, Any]:
 def run_mission_case(spec: str, method: str, repeat: int, limit: float) -> dict[str, Any]:
     """One (mission world, route): medians and what the plan says."""
     from verifly import planning
-    from verifly.engines.storm import StormEngine
+    from verifly.engines.storm.engine import StormEngine
 
     world, scenario = make(spec)
     features = planning.Mission.from_scenario(scenario)

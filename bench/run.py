@@ -9,7 +9,7 @@ seeded random boxes; ``demo0`` is the scenario alone; ``WxDxH`` (with
 options like ``:boxes=120:seed=3``) is a seeded random world from `bench/worlds.py`.
 ``:wall=1`` adds a wall across the middle that the drone must climb over, so the
 shortest path is longer than the L1 distance (the random worlds alone all have straight-line
-optima, where the explicit route's lower bound is free; see `storm_explicit`).
+optima, where the explicit route's lower bound is free; see `verifly.engines.storm.explicit`).
 
 Methods, each timed from a World to a certified path (nothing cached between runs):
 
@@ -173,7 +173,7 @@ def run_case(spec: str, method: str, repeat: int, limit: float) -> dict[str, Any
         from mission_bench import run_mission_case
 
         return run_mission_case(spec, method, repeat, limit)
-    from verifly.engines.storm_explicit import ExplicitStormEngine, free_space
+    from verifly.engines.storm.explicit import ExplicitStormEngine, free_space
     from verifly.wavefront import FreeSpace, bfs, descend, wavefront_path
 
     world = make_world(spec)

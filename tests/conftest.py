@@ -40,7 +40,7 @@ runs, starting a process (`subprocess.Popen`, `os.system`, `os.posix_spawn`, `os
 `UnitTierLeak`, and a leak the code under test swallowed still fails the test at
 teardown. A test that fails so needs a new entry in `STARTS` (or `CLI_WORDS`), not a
 hand-written marker. One child is allowed: Storm's solver child
-(`verifly.engines.storm_child`), forked in milliseconds from a forkserver that has stormpy
+(`verifly.engines.storm.child`), forked in milliseconds from a forkserver that has stormpy
 loaded. Every Storm solve with a time-out runs in one, so a unit tier without it would
 hold no planning test.
 """
@@ -439,7 +439,7 @@ class UnitTierLeak(BaseException):
 
 def _storm_child(process: multiprocessing.process.BaseProcess) -> bool:
     target = getattr(process, "_target", None)
-    return getattr(target, "__module__", None) == "verifly.engines.storm_child"
+    return getattr(target, "__module__", None) == "verifly.engines.storm.child"
 
 
 @pytest.fixture(autouse=True)

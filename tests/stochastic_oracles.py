@@ -4,7 +4,7 @@ Written from the models' definitions (the docstring of `verifly.model.stochastic
 from verifly's code: the states, transitions and collisions are enumerated here, then
 max probability and, over the max-probability choices, min expected moves until the run
 stops (goal, crash, or a state of probability 0). "Max-probability" means within `tie`
-(relative) of the best in each state, the definition `verifly.engines.storm_policy`
+(relative) of the best in each state, the definition `verifly.engines.storm.policy`
 documents; `tie=0` is the strict order (up to 1e-12 here).
 """
 

@@ -119,7 +119,7 @@ def test_bad_engine_flag(engine: str, capsys) -> None:
 
 
 def test_auto_encoding_is_explicit_for_storm_and_for_its_wrappers(capsys, tmp_path):
-    from verifly.engines.storm import StormEngine
+    from verifly.engines.storm.engine import StormEngine
     from verifly.planning import auto_encoding
     from verifly.testing.faulty import FaultyEngine
 

@@ -36,7 +36,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from verifly.engines.storm import StormEngine
+from verifly.engines.storm.engine import StormEngine
 from verifly.planning.composed import ComposedPlan, plan_composed
 from verifly.scenario import scenario_from_dict
 from verifly.world import World

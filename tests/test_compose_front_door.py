@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 from verifly.cli.main import main
-from verifly.engines.storm import StormEngine
+from verifly.engines.storm.engine import StormEngine
 from verifly.planning.composed import plan_composed
 from verifly.planning.schema import validate
 from verifly.scenario import load_scenario

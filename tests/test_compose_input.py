@@ -9,7 +9,7 @@ from typing import Any
 
 import pytest
 
-from verifly.engines.storm import StormEngine
+from verifly.engines.storm.engine import StormEngine
 from verifly.errors import ExitCode, ScenarioError, UnreachableGoal
 from verifly.model.composition import Composition
 from verifly.planning.composed import plan_composed

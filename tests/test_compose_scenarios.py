@@ -19,7 +19,7 @@ import pytest
 
 from test_mission_oracle import Mission, optimum
 from verifly import planning
-from verifly.engines.storm import StormEngine
+from verifly.engines.storm.engine import StormEngine
 from verifly.model.composition import Composition
 from verifly.planning.composed import ComposedPlan, plan_composed
 from verifly.scenario import Scenario, load_scenario

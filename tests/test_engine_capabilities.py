@@ -19,8 +19,8 @@ from verifly.cli.main import main
 from verifly.engines.base import Capabilities, Engine, Needs
 from verifly.engines.prism import PrismEngine
 from verifly.engines.resolve import mission_needs, resolve_engine
-from verifly.engines.storm import StormEngine, StormPolicyEngine
-from verifly.engines.storm_explicit import ExplicitStormEngine
+from verifly.engines.storm.engine import StormEngine, StormPolicyEngine
+from verifly.engines.storm.explicit import ExplicitStormEngine
 from verifly.errors import EngineError, InputError
 from verifly.planning import Mission
 from verifly.scenario import load_scenario

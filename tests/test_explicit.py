@@ -10,8 +10,8 @@ from hypothesis import event, given, settings
 from hypothesis import strategies as st
 
 from oracles import ALPHA, bfs, blocked_mask, path_problems, world_cases
-from verifly.engines.storm import StormEngine
-from verifly.engines.storm_explicit import ExplicitStormEngine, free_space, potential_ok
+from verifly.engines.storm.engine import StormEngine
+from verifly.engines.storm.explicit import ExplicitStormEngine, free_space, potential_ok
 from verifly.model.explicit import (
     EXIT_LABEL,
     GOAL_LABEL,
@@ -214,7 +214,7 @@ def test_geometric_lower_bound_when_the_path_is_straight() -> None:
 
 def test_a_too_small_region_makes_storm_refuse_the_bound() -> None:
     """The exit state keeps the check sound whatever region the BFS picked."""
-    from verifly.engines.storm_explicit import _check
+    from verifly.engines.storm.explicit import _check
     from verifly.model.explicit import l1_ellipse
 
     case = {"shape": (8, 6, 3), "boxes": [((150.0, -50.0, -50.0), (250.0, 450.0, 50.0))],

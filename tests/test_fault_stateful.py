@@ -54,7 +54,7 @@ from verifly.controller.failsafe import Failsafe
 from verifly.controller.pilot import Pilot
 from verifly.controller.state import MissionClock, MissionState
 from verifly.controller.watcher import Watcher
-from verifly.engines.storm import StormEngine
+from verifly.engines.storm.engine import StormEngine
 from verifly.errors import ConnectionLost
 from verifly.scenario import FailsafeSettings, scenario_from_dict
 from verifly.testing.faulty import FaultyEngine

@@ -18,7 +18,7 @@ from fly_helpers import fly_to_goal, small_scenario
 from oracles import STEPS
 from test_mission_oracle import Mission, schedule_problems, to_verifly
 from verifly import planning
-from verifly.engines.storm import StormEngine
+from verifly.engines.storm.engine import StormEngine
 
 Point = tuple[int, int, int]
 

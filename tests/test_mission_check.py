@@ -14,7 +14,7 @@ import pytest
 
 from test_mission_oracle import Mission, optimum, schedule_problems, to_verifly
 from verifly import planning
-from verifly.engines.storm import StormEngine
+from verifly.engines.storm.engine import StormEngine
 from verifly.model.missions import flight_actions
 from verifly.world import Box
 

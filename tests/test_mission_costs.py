@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 from oracles import world_cases
 from test_mission_oracle import Mission, optimum, schedule_problems, to_verifly
 from verifly import planning
-from verifly.engines.storm import StormEngine
+from verifly.engines.storm.engine import StormEngine
 from verifly.model.costs import area_points
 from verifly.model.missions import build_mission_model
 from verifly.world import Box, Grid

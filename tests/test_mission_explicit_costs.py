@@ -20,7 +20,7 @@ from fly_helpers import fly_to_goal, small_scenario
 from oracles import ALPHA, STEPS
 from test_mission_oracle import Mission, schedule_problems, to_verifly
 from verifly import planning
-from verifly.engines.storm import StormEngine
+from verifly.engines.storm.engine import StormEngine
 from verifly.model.explicit_costs import entry_costs, weighted_distances, weighted_potential_ok
 from verifly.wavefront import UNREACHED, FreeSpace
 

@@ -13,7 +13,7 @@ from hypothesis import event, given, settings
 
 from oracles import ALPHA, bfs, bfs_distances, blocked_mask, path_problems, world_cases
 from verifly import planning
-from verifly.engines.storm import StormEngine
+from verifly.engines.storm.engine import StormEngine
 from verifly.world import Box, Grid, World
 
 ENGINE = StormEngine()

@@ -23,8 +23,8 @@ from test_wind_explicit import numpy_oracle as wind_oracle
 from test_wind_explicit import scenario as wind_scenario
 from test_wind_explicit import world_of
 from verifly import planning
-from verifly.engines.policy_ties import attain, tie_schedule
-from verifly.engines.storm import StormEngine, StormPolicyEngine
+from verifly.engines.storm.engine import StormEngine, StormPolicyEngine
+from verifly.engines.storm.ties import attain, tie_schedule
 from verifly.scenario import load_scenario
 from verifly.scenarios import bundled_names, resolve
 from verifly.world import World

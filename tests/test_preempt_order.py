@@ -31,7 +31,7 @@ from verifly.controller.context import MissionContext
 from verifly.controller.discovery import mission_world
 from verifly.controller.pilot import Pilot
 from verifly.controller.state import MissionClock, MissionState
-from verifly.engines.storm import StormEngine
+from verifly.engines.storm.engine import StormEngine
 from verifly.scenario import load_scenario
 from verifly.scenarios import resolve
 from verifly.sim.scene import Scene

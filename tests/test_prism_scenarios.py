@@ -18,7 +18,7 @@ from verifly import planning
 from verifly.cli.main import main
 from verifly.crosscheck import cross_check, scenario_model
 from verifly.engines.prism import PrismEngine, _is_probability
-from verifly.engines.storm import StormEngine
+from verifly.engines.storm.engine import StormEngine
 from verifly.errors import EngineError, EngineTimeout, EngineUnavailable
 from verifly.model import build_check_model, build_model
 from verifly.model.missions import build_mission_check_model

@@ -7,7 +7,7 @@ neighbour of r[k] (keeping k); at r[n-1] it stays. We move to a free neighbour o
 both step together, and our new point within the safety distance (Chebyshev) of theirs
 is a crash; the goal ends the run. States (our point, k), dense numpy matrices per
 action, Pmax by value iteration, then the fewest expected steps among the choices
-within `tie` of the best (as `verifly.engines.storm_policy` defines the objective).
+within `tie` of the best (as `verifly.engines.storm.policy` defines the objective).
 """
 
 from __future__ import annotations
@@ -21,8 +21,8 @@ import pytest
 from fly_helpers import fly_to_goal, small_scenario
 from test_wind_explicit import world_of
 from verifly import planning
-from verifly.engines.storm import StormEngine, StormPolicyEngine
-from verifly.engines.storm_policy import TIE_TOLERANCE
+from verifly.engines.storm.engine import StormEngine, StormPolicyEngine
+from verifly.engines.storm.policy import TIE_TOLERANCE
 from verifly.planning import Mission
 from verifly.scenario import OtherDroneSpec
 

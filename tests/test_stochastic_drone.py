@@ -17,7 +17,7 @@ import pytest
 from stochastic_oracles import drone_optimum
 from test_stochastic_wind import world_of
 from verifly import planning
-from verifly.engines.storm import StormPolicyEngine
+from verifly.engines.storm.engine import StormPolicyEngine
 from verifly.planning import Mission, next_move, progress_of
 from verifly.scenario import OtherDroneSpec, load_scenario
 from verifly.scenarios import resolve

@@ -9,7 +9,7 @@ The same models go through PRISM where it is installed.
 
 The oracle used to share the engine's blind spot: both ranked choices strictly by
 probability, and on the bundled world the strictly best policy circles for a 1e-7 gain
-(see `verifly.engines.storm_policy`), so they agreed on 73 expected moves, within the
+(see `verifly.engines.storm.policy`), so they agreed on 73 expected moves, within the
 1e-2 the bundled test allowed. The test now also flies the policy with every move
 succeeding and wants a straight path.
 """
@@ -30,8 +30,8 @@ from stochastic_oracles import (
     wind_transitions,
 )
 from verifly import planning
-from verifly.engines.storm import StormPolicyEngine
-from verifly.engines.storm_policy import TIE_TOLERANCE
+from verifly.engines.storm.engine import StormPolicyEngine
+from verifly.engines.storm.policy import TIE_TOLERANCE
 from verifly.planning import Mission, next_move
 from verifly.scenario import WindModelSettings, load_scenario
 from verifly.scenarios import resolve

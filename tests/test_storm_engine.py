@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 from verifly.engines.resolve import resolve_engine
-from verifly.engines.storm import StormEngine
+from verifly.engines.storm.engine import StormEngine
 from verifly.errors import EngineError, EngineTimeout, EngineUnavailable, InputError
 from verifly.model import build_model
 from verifly.model.prism_model import PrismModel
@@ -148,7 +148,7 @@ def test_isolated_solve_from_a_script_without_main_guard(tmp_path: Path) -> None
     script.write_text(
         "from pathlib import Path\n"
         "from verifly.engines.base import PrismModel\n"
-        "from verifly.engines.storm import StormEngine\n"
+        "from verifly.engines.storm.engine import StormEngine\n"
         f"text = {DETOUR!r}\n"
         f"m = PrismModel('detour', text, {OBJECTIVE!r})\n"
         f"r = StormEngine().solve(m, workdir=Path({str(tmp_path)!r}), timeout=60)\n"

@@ -41,7 +41,7 @@ from hypothesis import assume, event, given, settings
 from hypothesis import strategies as st
 
 from verifly import planning
-from verifly.engines.storm import StormEngine, StormPolicyEngine
+from verifly.engines.storm.engine import StormEngine, StormPolicyEngine
 from verifly.planning import Mission
 from verifly.scenario import WindModelSettings
 from verifly.world import Box, Grid, World

@@ -20,9 +20,9 @@ import pytest
 from fly_helpers import fly_to_goal, small_scenario
 from stochastic_oracles import policy_value, wind_transitions
 from verifly import planning
-from verifly.engines.storm import StormEngine, StormPolicyEngine
-from verifly.engines.storm_explicit_policy import solve_wind
-from verifly.engines.storm_policy import TIE_TOLERANCE
+from verifly.engines.storm.engine import StormEngine, StormPolicyEngine
+from verifly.engines.storm.explicit_policy import solve_wind
+from verifly.engines.storm.policy import TIE_TOLERANCE
 from verifly.planning import Mission
 from verifly.scenario import WindModelSettings
 from verifly.wavefront import FreeSpace

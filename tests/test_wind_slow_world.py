@@ -19,7 +19,7 @@ import pytest
 
 from verifly import planning
 from verifly.controller.world_build import world_for
-from verifly.engines.storm import StormEngine
+from verifly.engines.storm.engine import StormEngine
 from verifly.planning import Mission
 from verifly.scenario import load_scenario
 

@@ -16,7 +16,7 @@ the largest difference catches a wrong value from any single one of them.
   sound method: `-intervaliter` for a probability, `-exact` for a reward on models of
   up to 20 000 states (larger ones: PRISM's default, exact on deterministic models).
 
-Storm's two values are computed in a killable child process (`engines.storm_child`),
+Storm's two values are computed in a killable child process (`engines.storm.child`),
 so `timeout` bounds every method.
 
 Agreement: the sound value must lie within its stated precision of the exact one
@@ -33,7 +33,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-from verifly.engines.storm_child import Progress, run_in_child
+from verifly.engines.storm.child import Progress, run_in_child
 from verifly.errors import EngineError, VeriflyError
 from verifly.model.prism_model import PrismModel
 from verifly.scenario import Scenario
@@ -85,7 +85,7 @@ def storm_value(
     model_path: str, objective: str, exact: bool, progress: Progress | None = None
 ) -> tuple[float, str | None, int, str]:
     """Storm's value at the initial state, float and sound or rational and exact; plain
-    data out (it runs in `storm_child`'s process, whose output goes nowhere: Storm's C++
+    data out (it runs in `storm.child`'s process, whose output goes nowhere: Storm's C++
     log lines, e.g. about log10 of GMP rationals, would break `--json` output)."""
     import stormpy
     import stormpy.environments as envs

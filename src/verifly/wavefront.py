@@ -2,7 +2,7 @@
 
 Two jobs: the baseline planners are measured against (a plain BFS, no model checker),
 and the distance fields the explicit Storm route uses to decide which states to give
-Storm (see `verifly.engines.storm_explicit`; nothing here is trusted for a certificate).
+Storm (see `verifly.engines.storm.explicit`; nothing here is trusted for a certificate).
 
 Work happens on a *padded* copy of the free mask: one blocked layer around the grid,
 flattened, so a unit move is a fixed offset on flat indices and never needs a bounds

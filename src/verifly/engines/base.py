@@ -33,7 +33,7 @@ from verifly.errors import EngineUnavailable
 from verifly.model.prism_model import PrismModel
 
 if TYPE_CHECKING:
-    from verifly.engines.storm_explicit import ExplicitStormEngine
+    from verifly.engines.storm.explicit import ExplicitStormEngine
 
 R = TypeVar("R")
 
@@ -45,9 +45,9 @@ cost areas, known drones), the probability that a given path is flown safely (ch
 maximal probability of the goal then fewest expected moves (a policy)."""
 ModelKind = Literal["deterministic", "stochastic"]
 ExplicitRoute = Literal["grid", "costs", "known_drones", "wind", "prob_drone"]
-"""The numpy-built models: the plain grid (`storm_explicit`), entry costs for battery
-and cost areas and the time-expanded grid past known drones (`storm_explicit_mission`),
-wind and one probabilistic drone (`storm_explicit_policy`)."""
+"""The numpy-built models: the plain grid (`storm.explicit`), entry costs for battery
+and cost areas and the time-expanded grid past known drones (`storm.mission`), wind
+and one probabilistic drone (`storm.explicit_policy`)."""
 Process = Literal["in_process", "child"]
 Route = Literal["explicit", "text"]
 ENCODINGS_WITH_EXPLICIT = ("auto", "explicit")
@@ -161,7 +161,7 @@ class Engine(ABC):
 
     def solve_policy(self, model: PrismModel, *, workdir: Path, timeout: float) -> dict[str, Any]:
         """The whole policy of max probability, then fewest expected moves (engines with
-        `capabilities.policies`): plain data, see `verifly.engines.storm_policy`."""
+        `capabilities.policies`): plain data, see `verifly.engines.storm.policy`."""
         raise EngineUnavailable(
             f"policies need Storm or PRISM (engine {self.name!r} returns none); the written "
             "model still checks in PRISM: prism MODEL.pm -pf 'Pmax=? [ F \"goal\" ]'"

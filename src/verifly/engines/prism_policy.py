@@ -1,6 +1,6 @@
 """PRISM for policies: max probability of the goal, then fewest expected moves.
 
-The same lexicographic policy as `verifly.engines.storm_policy` (read its docstring for
+The same lexicographic policy as `verifly.engines.storm.policy` (read its docstring for
 why a tie tolerance), with PRISM doing both model-checking steps:
 
 1. `Pmax=? [ F "goal" ]` by PRISM's sound interval iteration (`-intervaliter -epsilon
@@ -43,7 +43,7 @@ from verifly.engines.prism_strategy import chain_values, likeliest_run
 from verifly.errors import EngineError, EngineTimeout
 from verifly.model.prism_model import PrismModel
 
-TIE = 1e-6  # as storm_policy.TIE_TOLERANCE
+TIE = 1e-6  # as storm.policy.TIE_TOLERANCE
 EPSILON = 1e-10
 Runner = Callable[[list[str], str, float], str]  # (args, log name, timeout) -> PRISM's log
 

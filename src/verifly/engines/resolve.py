@@ -78,7 +78,7 @@ def fits(engine: Engine, needs: Needs | None) -> str | None:
 def make_engine(name: str, prism_path: str | None = None) -> Engine:
     """An engine by name, checked to run here; `EngineUnavailable` says why not."""
     if name == "storm":
-        from verifly.engines.storm import StormEngine
+        from verifly.engines.storm.engine import StormEngine
 
         engine: Engine = StormEngine()
     else:

@@ -11,7 +11,7 @@ move order: north, south, east, west, up, down), reward 1 per move (reward struc
 * only a chosen set of points becomes states. `reachable_mask` gives the points reachable
   from the start without passing the goal: exactly the states Storm builds from the lean
   PRISM text (its builder makes the property's goal absorbing, too);
-  smaller sets give the sub-models `verifly.engines.storm_explicit` certifies with.
+  smaller sets give the sub-models `verifly.engines.storm.explicit` certifies with.
   A move out of the set is dropped, or, with `leak=True`, goes to one extra absorbing
   state labelled `"exit"` (so the sub-model over-approximates every path of the full
   model until it first leaves the set); `exits=` limits that to moves into a given set.

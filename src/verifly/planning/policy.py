@@ -168,7 +168,7 @@ def plan_explicit(
 
     The PRISM text is still written to `workdir`: it is what a user opens.
     """
-    from verifly.engines.storm_explicit_policy import solve_prob_drone, solve_wind
+    from verifly.engines.storm.explicit_policy import solve_prob_drone, solve_wind
     from verifly.wavefront import FreeSpace
 
     t0 = time.perf_counter()

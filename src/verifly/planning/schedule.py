@@ -218,7 +218,7 @@ def plan_explicit(
     The mission's PRISM text (with the battery and the wait counter) is still written to
     `workdir`: it is the model a user opens; the explicit one is equivalent (a test).
     """
-    from verifly.engines.storm_explicit_mission import solve_costs
+    from verifly.engines.storm.mission import solve_costs
     from verifly.model.explicit_costs import entry_costs
     from verifly.wavefront import FreeSpace
 
@@ -301,7 +301,7 @@ def _known_drones_explicit(
     engine: Engine,
 ) -> SchedulePlan:
     """Known drones on the time-expanded numpy model (`storm_explicit_mission`)."""
-    from verifly.engines.storm_explicit_mission import solve_known_drones
+    from verifly.engines.storm.mission import solve_known_drones
 
     goal = world.goal_index
     common: dict[str, Any] = dict(_fields("explicit", s, goal, start_step, mission, level),

@@ -46,7 +46,7 @@ def _engine(name: str | None, prism_path: str | None) -> Engine:
     from verifly.engines.resolve import make_engine, resolve_engine
 
     if name in (None, "storm"):
-        from verifly.engines.storm import StormEngine
+        from verifly.engines.storm.engine import StormEngine
 
         engine = StormEngine(isolate=False)
         ok, why = engine.available()

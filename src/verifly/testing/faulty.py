@@ -44,7 +44,7 @@ from verifly.engines.base import Capabilities, Engine, EngineResult, ExplicitRou
 from verifly.errors import EngineError, EngineTimeout, InputError
 
 if TYPE_CHECKING:
-    from verifly.engines.storm_explicit import ExplicitStormEngine
+    from verifly.engines.storm.explicit import ExplicitStormEngine
 
 
 class FaultyEngine(Engine):

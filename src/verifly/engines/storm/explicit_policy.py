@@ -12,7 +12,7 @@ What is computed (`solve_wind`), for the wind MDP M of `verifly.model.explicit_w
    reachable point, `out` is unreachable and lo = hi = Pmax(M) up to Storm's precision.
    Drifts rarely carry a drone far from where it means to be, so a tube a few points
    wide already pins Pmax on big worlds.
-2. **The lexicographic policy** (as `verifly.engines.storm_policy` defines it, there
+2. **The lexicographic policy** (as `verifly.engines.storm.policy` defines it, there
    from the PRISM text): keep in each state the choices whose one-step value (numpy,
    from lo's value vector) is within `tol = max(tie, 4 * precision) * v(s)` of v(s),
    and Storm's ``R{"moves"}min=? [ F "stop" ]`` on that sub-MDP (`stop`: goal, crash,
@@ -21,7 +21,7 @@ What is computed (`solve_wind`), for the wind MDP M of `verifly.model.explicit_w
    than 1 of the optimum, a greedy choice cannot close a loop that never stops. If
    the policy falls more than `promise` (`pmax_precision`) below hi, the tie becomes
    absolute and ten times smaller a pass until it does not
-   (`verifly.engines.policy_ties`: why a tie at all, and why not a smaller promise).
+   (`verifly.engines.storm.ties`: why a tie at all, and why not a smaller promise).
 3. **The policy as evaluated.** Its induced chain goes back to Storm (sound):
    ``P=? [ F "goal" ]`` and ``R=? [ F "stop" ]`` are the `probability` and
    `expected_moves` reported. The shortfall from Pmax is at most `hi - probability`
@@ -40,9 +40,9 @@ from typing import Any
 
 import numpy as np
 
-from verifly.engines.policy_ties import OBJECTIVE, PMAX_PRECISION, attain, tie_schedule
-from verifly.engines.storm_explicit import _check, _Phases, tube
-from verifly.engines.storm_explicit_checks import _topological_environment
+from verifly.engines.storm.checks import _topological_environment
+from verifly.engines.storm.explicit import _check, _Phases, tube
+from verifly.engines.storm.ties import OBJECTIVE, PMAX_PRECISION, attain, tie_schedule
 from verifly.model.explicit_sparse import (
     SparseMdp,
     induced,

@@ -1,6 +1,6 @@
 """Storm on numpy-built mission models: battery and cost areas at the plain route's speed.
 
-What is certified (the plain route's argument, `verifly.engines.storm_explicit`, with
+What is certified (the plain route's argument, `verifly.engines.storm.explicit`, with
 weights). Let M be the lean grid MDP of the world from the start, every move into
 point q costing `cost(q) = 1 + wait(q)` time steps (`verifly.model.explicit_costs`):
 the mission model of `verifly.model.missions` without the battery, its wait counter folded
@@ -34,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-from verifly.engines.storm_explicit import (
+from verifly.engines.storm.explicit import (
     ExplicitResult,
     ExplicitStormEngine,
     _environment,
@@ -141,7 +141,7 @@ def solve_known_drones(
     the restricted model's optimum V is <= U (then V is the optimum), or until the
     restriction keeps every state (then V is the optimum, infinite included).
     """
-    from verifly.engines.storm_explicit_policy import _values
+    from verifly.engines.storm.explicit_policy import _values
     from verifly.model.explicit_sparse import one_step, sparse_to_storm
     from verifly.model.explicit_timed import GOAL, WAIT_CODE, build_timed_mdp, distances_ok
 

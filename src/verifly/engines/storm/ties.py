@@ -1,6 +1,6 @@
 """Which choices count as of maximal probability: ties that keep a stated promise.
 
-Both Storm routes (`storm_policy` from the PRISM text, `storm_explicit_policy` on the
+Both Storm routes (`policy` from the PRISM text, `explicit_policy` on the
 numpy-built models) compute the lexicographic policy the same way: keep in each state
 the choices whose one-step probability is within a tolerance of the best, then the
 fewest expected moves among them. The tolerance trades probability for moves:

@@ -1,7 +1,7 @@
 """Storm, through stormpy 2.x, on PRISM text: the functions every Storm engine shares.
 
-`storm.py` holds the engine classes; this module holds no class, so the Storm engines
-(`storm`, `storm_policy`, `storm_explicit`) import it and not each other.
+`engine.py` holds the engine classes; this module holds no class, so the Storm modules
+(`engine`, `policy`, `explicit`) import it and not each other.
 
 The model is always written to the run folder first and Storm parses that file, so the
 model checked is byte for byte the one the user can open in PRISM.
@@ -9,7 +9,7 @@ model checked is byte for byte the one the user can open in PRISM.
 Time-outs
 ---------
 stormpy runs Storm in-process and offers no way to interrupt it, so by default
-(`isolate=True`) each solve runs in a child process (`verifly.engines.storm_child`).
+(`isolate=True`) each solve runs in a child process (`verifly.engines.storm.child`).
 The parent waits at most `timeout` seconds for the answer, then kills the child and
 raises `EngineTimeout` naming the phase it was in (parse, build, check, run).
 Everything is bounded: parsing, building, checking and following the scheduler. With `isolate=False` Storm runs in the caller's process
@@ -41,7 +41,7 @@ from verifly.engines.base import (
     Objective,
     PrismModel,
 )
-from verifly.engines.storm_child import run_storm
+from verifly.engines.storm.child import run_storm
 from verifly.errors import EngineError
 
 GOAL_LABEL = "goal"

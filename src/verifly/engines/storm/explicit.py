@@ -75,7 +75,7 @@ Time-outs are checked between phases (everything runs in-process).
 Size: some 450 lines, 80 of them this docstring. The certificate above is one argument
 over the corridor, full and unreachable routes and their fallbacks; the code stays
 beside the proof it carries out. The tools the routes share are in
-`storm_explicit_checks`.
+`verifly.engines.storm.checks`.
 """
 
 from __future__ import annotations
@@ -89,10 +89,10 @@ from typing import Any, Literal
 import numpy as np
 
 from verifly.engines.base import Capabilities, Engine, EngineResult, ExplicitRoute, PrismModel, R
-from verifly.engines.policy_ties import PMAX_PRECISION
-from verifly.engines.storm_explicit_checks import _check, _environment, _Phases, potential_ok, tube
-from verifly.engines.storm_policy import POLICY_PRECISION, TIE_TOLERANCE, solve_policy_text
-from verifly.engines.storm_text import solve_text, storm_available, storm_capabilities
+from verifly.engines.storm.checks import _check, _environment, _Phases, potential_ok, tube
+from verifly.engines.storm.policy import POLICY_PRECISION, TIE_TOLERANCE, solve_policy_text
+from verifly.engines.storm.text import solve_text, storm_available, storm_capabilities
+from verifly.engines.storm.ties import PMAX_PRECISION
 from verifly.errors import EngineError, EngineUnavailable
 from verifly.model.explicit import (
     EXIT_LABEL,
@@ -177,7 +177,7 @@ class ExplicitStormEngine(Engine):
         self.storm_lower_budget = storm_lower_budget
         self.corridor_cap = corridor_cap
         self.tube_radius = tube_radius
-        self.tie = float(tie)  # for the policy routes (`storm_explicit_policy`)
+        self.tie = float(tie)  # for the policy routes (`explicit_policy`)
         self.pmax_precision = float(pmax_precision)  # their promise, pmax - probability
 
     @property

@@ -27,7 +27,7 @@ at most `tol`, so the policy's probability is at least
 `pmax - tie * expected_moves` (minus the solver's precision); it is reported as
 evaluated, not assumed. If that policy falls more than `promise` (`pmax_precision`,
 default 2e-6) below Pmax, steps 2-3 run again with an absolute tie ten times smaller
-each pass until it does not (`verifly.engines.policy_ties`; the explicit route does the
+each pass until it does not (`verifly.engines.storm.ties`; the explicit route does the
 same). `tie=0` gives the strict order (genuine ties, equal within the solver's
 precision, are always kept: `4 * precision` covers the error of `v` and of the one-step
 values computed from it).
@@ -53,14 +53,14 @@ from typing import Any
 
 import numpy as np
 
-from verifly.engines.policy_ties import OBJECTIVE, PMAX_PRECISION, attain, tie_schedule
-from verifly.engines.storm_child import run_storm
-from verifly.engines.storm_text import (
+from verifly.engines.storm.child import run_storm
+from verifly.engines.storm.text import (
     DEFAULT_PRECISION,
     _environment,
     _storm_message,
     parse_and_build,
 )
+from verifly.engines.storm.ties import OBJECTIVE, PMAX_PRECISION, attain, tie_schedule
 from verifly.errors import EngineError
 from verifly.model.prism_model import PrismModel
 

@@ -2,8 +2,8 @@
 iteration and its checks, phase timing against the time-out, and two numpy pieces of
 the certificates (the tube around a path, the potential check of a lower bound).
 
-Split from `storm_explicit` so that the grid, mission and policy routes
-(`storm_explicit`, `storm_explicit_mission`, `storm_explicit_policy`) share them
+Split from `explicit` so that the grid, mission and policy routes
+(`explicit`, `mission`, `explicit_policy`) share them
 without one route's module carrying the others' tools.
 """
 

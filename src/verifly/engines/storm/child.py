@@ -81,7 +81,9 @@ def _worker(
 @functools.cache
 def _context() -> Any:
     ctx = multiprocessing.get_context("forkserver")
-    ctx.set_forkserver_preload(["stormpy", "verifly.engines.storm_child", "verifly.engines.storm"])
+    ctx.set_forkserver_preload(
+        ["stormpy", "verifly.engines.storm.child", "verifly.engines.storm.engine"]
+    )
     return ctx
 
 

@@ -1,8 +1,8 @@
 """Storm, through stormpy 2.x, as verifly's engines: `StormEngine` on PRISM text (it
 also declares, and hands on, policies and numpy-built models) and `StormPolicyEngine`.
 
-The solving is in `storm_text` (text models: time-outs and soundness are described
-there), `storm_policy` (lexicographic policies) and `storm_explicit` (numpy-built
+The solving is in `text` (text models: time-outs and soundness are described
+there), `policy` (lexicographic policies) and `explicit` (numpy-built
 models); this module holds only the engine classes, so those modules never import it.
 """
 
@@ -14,9 +14,8 @@ from typing import TYPE_CHECKING, Any
 
 from verifly.engines.base import Capabilities, EngineResult, ExplicitRoute, PrismModel, R
 from verifly.engines.base import Engine as Engine
-from verifly.engines.policy_ties import PMAX_PRECISION
-from verifly.engines.storm_policy import POLICY_PRECISION, TIE_TOLERANCE, solve_policy_text
-from verifly.engines.storm_text import (
+from verifly.engines.storm.policy import POLICY_PRECISION, TIE_TOLERANCE, solve_policy_text
+from verifly.engines.storm.text import (
     DEFAULT_PRECISION,
     GOAL_LABEL,
     solve_file,
@@ -25,10 +24,11 @@ from verifly.engines.storm_text import (
     storm_capabilities,
     valuations,
 )
+from verifly.engines.storm.ties import PMAX_PRECISION
 from verifly.errors import EngineUnavailable
 
 if TYPE_CHECKING:
-    from verifly.engines.storm_explicit import ExplicitStormEngine
+    from verifly.engines.storm.explicit import ExplicitStormEngine
 
 # Re-exported: what callers have imported from here.
 __all__ = [
@@ -79,9 +79,9 @@ class StormEngine(Engine):
         timeout: float,
     ) -> R:
         """`work` on a default `ExplicitStormEngine` (numpy-built models, in this process)."""
-        from verifly.engines.policy_ties import PMAX_PRECISION
-        from verifly.engines.storm_explicit import ExplicitStormEngine
-        from verifly.engines.storm_policy import TIE_TOLERANCE
+        from verifly.engines.storm.explicit import ExplicitStormEngine
+        from verifly.engines.storm.policy import TIE_TOLERANCE
+        from verifly.engines.storm.ties import PMAX_PRECISION
 
         tie = TIE_TOLERANCE if self.tie is None else self.tie
         pmax = PMAX_PRECISION if self.pmax_precision is None else self.pmax_precision
@@ -107,7 +107,7 @@ class StormPolicyEngine(StormEngine):
     Default precision 1e-10: the policy's probability can fall below Pmax by about the
     tolerance times the expected moves, so a finer precision keeps it within 1e-6.
     `tie`: one-step probabilities this close (relative) count as equal (module doc), or
-    closer (absolute) until the policy is within `pmax_precision` of Pmax (`policy_ties`).
+    closer (absolute) until the policy is within `pmax_precision` of Pmax (`ties`).
     """
 
     tie: float  # set in __init__: never the base's None ("the defaults")
