@@ -118,7 +118,7 @@ def methods(engines: list[str], encodings: list[str]) -> tuple[list[str], list[s
     skipped = []
     for eng in engines:
         if eng == "prism":
-            from verifly.engines.prism import PrismEngine
+            from verifly.engines.prism.engine import PrismEngine
 
             ok, why = PrismEngine().available()
             if not ok:

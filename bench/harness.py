@@ -120,7 +120,7 @@ def make_engine(name: str) -> Any:
 
         return StormEngine()
     if name == "prism":
-        from verifly.engines.prism import PrismEngine
+        from verifly.engines.prism.engine import PrismEngine
 
         return PrismEngine()
     raise ValueError(f"unknown engine {name!r}")

@@ -350,7 +350,7 @@ def choose(
     worlds: list[str], wanted: list[str] | None, quick: bool
 ) -> tuple[list[tuple[str, str]], list[str]]:
     """The (world, method) cases to run, and a note for each left out."""
-    from verifly.engines.prism import PrismEngine
+    from verifly.engines.prism.engine import PrismEngine
 
     prism_ok, prism_why = PrismEngine().available()
     cases, notes = [], []

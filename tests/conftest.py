@@ -113,7 +113,7 @@ def prism_must_run() -> bool:
 @pytest.fixture(scope="session")
 def prism_exe() -> str:
     """The PRISM executable that runs here (``prism -version`` answered)."""
-    from verifly.engines.prism import PrismEngine
+    from verifly.engines.prism.engine import PrismEngine
 
     exe = os.environ.get("VERIFLY_PRISM") or shutil.which("prism")
     ok, why = PrismEngine(exe).available() if exe else (False, "PRISM not on PATH")
@@ -149,7 +149,7 @@ STARTS: dict[str, str] = {
     "verifly.sweep.runner.connect()": "a Dask cluster",
     "verifly.sweep.runner.run_sweep()": "a Dask cluster",
     "verifly.crosscheck.cross_check()": "PRISM (when it runs here)",
-    "verifly.engines.prism.PrismEngine()": "PRISM",
+    "verifly.engines.prism.engine.PrismEngine()": "PRISM",
     "subprocess": "a subprocess",
     "multiprocessing": "a subprocess",
     "distributed": "a Dask cluster",

@@ -17,7 +17,7 @@ import pytest
 
 from verifly.cli.main import main
 from verifly.crosscheck import PRECISION, cross_check
-from verifly.engines.prism import PrismEngine
+from verifly.engines.prism.engine import PrismEngine
 from verifly.scenario import scenario_from_dict
 from verifly.world import World
 

@@ -17,7 +17,7 @@ from oracles import bfs
 from verifly import planning
 from verifly.cli.main import main
 from verifly.engines.base import Capabilities, Engine, Needs
-from verifly.engines.prism import PrismEngine
+from verifly.engines.prism.engine import PrismEngine
 from verifly.engines.resolve import mission_needs, resolve_engine
 from verifly.engines.storm.engine import StormEngine, StormPolicyEngine
 from verifly.engines.storm.explicit import ExplicitStormEngine

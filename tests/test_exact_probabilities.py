@@ -12,7 +12,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from verifly.crosscheck import scenario_model, storm_value
-from verifly.engines.prism import PrismEngine
+from verifly.engines.prism.engine import PrismEngine
 from verifly.model.prism_model import PrismModel
 from verifly.model.probabilities import distribution, exact, prob_text
 from verifly.model.stochastic import build_wind_model

@@ -108,7 +108,7 @@ def test_the_clock_decides_whether_a_straight_flight_meets_the_drone(tmp_path: P
 @pytest.mark.prism
 @pytest.mark.parametrize("name", list(worlds()))
 def test_prism_agrees_with_the_oracle(needs_prism: str, tmp_path: Path, name: str) -> None:
-    from verifly.engines.prism import PrismEngine
+    from verifly.engines.prism.engine import PrismEngine
 
     m = worlds()[name]
     world, features = to_verifly(m)
@@ -121,7 +121,7 @@ def test_prism_agrees_with_the_oracle(needs_prism: str, tmp_path: Path, name: st
 
 @pytest.mark.prism
 def test_prism_battery_out_of_reach(needs_prism: str, tmp_path: Path) -> None:
-    from verifly.engines.prism import PrismEngine
+    from verifly.engines.prism.engine import PrismEngine
 
     m = worlds()["battery"]
     m.level = 8

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import pytest
 
-from verifly.engines.prism import (
+from verifly.engines.prism.engine import (
     PrismEngine,
     resolve_executable,
 )

@@ -16,8 +16,8 @@ import numpy as np
 import pytest
 from tests.stochastic_oracles import bfs_length, wind_optimum
 
-from verifly.engines.prism import PrismEngine
-from verifly.engines.prism_parsers import (
+from verifly.engines.prism.engine import PrismEngine
+from verifly.engines.prism.parsers import (
     parse_errors,
     parse_labels_file,
     parse_result,
@@ -30,8 +30,8 @@ from verifly.engines.prism_parsers import (
     parse_tra,
     parse_witness,
 )
-from verifly.engines.prism_process import PrismRun
-from verifly.engines.prism_strategy import (
+from verifly.engines.prism.process import PrismRun
+from verifly.engines.prism.strategy import (
     chain_policy,
     chain_values,
     follow_chain,

@@ -17,7 +17,7 @@ from tests.stochastic_oracles import bfs_length
 from verifly import planning
 from verifly.cli.main import main
 from verifly.crosscheck import cross_check, scenario_model
-from verifly.engines.prism import PrismEngine, _is_probability
+from verifly.engines.prism.engine import PrismEngine, _is_probability
 from verifly.engines.storm.engine import StormEngine
 from verifly.errors import EngineError, EngineTimeout, EngineUnavailable
 from verifly.model import build_check_model, build_model

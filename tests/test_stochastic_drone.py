@@ -123,7 +123,7 @@ def test_progress_of() -> None:
 
 @pytest.mark.prism
 def test_prism_agrees(needs_prism: str, tmp_path: Path) -> None:
-    from verifly.engines.prism import PrismEngine
+    from verifly.engines.prism.engine import PrismEngine
     from verifly.model.stochastic import build_prob_drone_model
 
     shape, blocked_pts, start, goal, route, pa, ph, pd, sd = CASES[1]

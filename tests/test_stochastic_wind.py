@@ -239,7 +239,7 @@ def test_policy_follows_a_drift(tmp_path: Path) -> None:
 
 @pytest.mark.prism
 def test_prism_agrees(needs_prism: str, tmp_path: Path) -> None:
-    from verifly.engines.prism import PrismEngine
+    from verifly.engines.prism.engine import PrismEngine
     from verifly.model.stochastic import build_wind_model
 
     for blocked, start, goal in random_worlds(4, seed=11):

@@ -134,7 +134,7 @@ def test_resolver_prism_missing(tmp_path: Path) -> None:
 
 
 def test_resolver_without_prism_module(monkeypatch) -> None:
-    monkeypatch.setitem(sys.modules, "verifly.engines.prism", None)
+    monkeypatch.setitem(sys.modules, "verifly.engines.prism.engine", None)
     with pytest.raises(EngineUnavailable, match="PRISM engine"):
         resolve_engine("prism", None, {})
     assert resolve_engine(None, None, {})[0].name == "storm"

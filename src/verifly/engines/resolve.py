@@ -83,7 +83,7 @@ def make_engine(name: str, prism_path: str | None = None) -> Engine:
         engine: Engine = StormEngine()
     else:
         try:
-            from verifly.engines.prism import PrismEngine
+            from verifly.engines.prism.engine import PrismEngine
         except ImportError as exc:
             raise EngineUnavailable(
                 f"the PRISM engine is not part of this install ({exc})"

@@ -21,7 +21,7 @@ from collections.abc import Collection, Mapping
 
 import numpy as np
 
-from verifly.engines.prism_parsers import InducedChain, State, TraFile
+from verifly.engines.prism.parsers import InducedChain, State, TraFile
 from verifly.errors import EngineError
 
 

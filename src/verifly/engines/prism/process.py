@@ -18,7 +18,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from verifly.engines.prism_parsers import parse_errors
+from verifly.engines.prism.parsers import parse_errors
 from verifly.errors import EngineError, EngineTimeout, EngineUnavailable
 
 ENV_EXECUTABLE = "VERIFLY_PRISM"

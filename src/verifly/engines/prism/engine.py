@@ -3,8 +3,8 @@
 PRISM runs as a subprocess in its own process group (killed whole on verifly's
 time-out; PRISM's own `-timeout` is passed too, a little shorter, so a slow run ends
 with PRISM's `Error: Timeout` and its log). Everything it says is read back from its
-log and its exported files by `verifly.engines.prism_parsers`, and the strategy is
-followed by `verifly.engines.prism_strategy`.
+log and its exported files by `verifly.engines.prism.parsers`, and the strategy is
+followed by `verifly.engines.prism.strategy`.
 
 Two modes:
 
@@ -17,7 +17,7 @@ Two modes:
   followed by choice index instead (``-explicit``, ``type=indices``, ``-exporttrans``).
   A probability's value is PRISM's sound interval iteration (a run of its own: PRISM
   builds no strategy with it). `solve_policy` gives the lexicographic policy of the
-  wind and other-drone models (`verifly.engines.prism_policy`).
+  wind and other-drone models (`verifly.engines.prism.policy`).
 * ``"witness"``: the seed's approach (its get_path and model_possible): check
   ``A [ G !"goal" ]``; when false PRISM prints a path after ``Counterexample/witness``,
   one state per line. It is a path, not an optimal one; its value is its number of moves.
@@ -38,7 +38,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 from verifly.engines.base import Capabilities, Engine, EngineResult, PrismModel
-from verifly.engines.prism_parsers import (  # noqa: F401  (re-exported for callers)
+from verifly.engines.prism.parsers import (  # noqa: F401  (re-exported for callers)
     InducedChain,
     PrismStats,
     PrismValue,
@@ -58,7 +58,7 @@ from verifly.engines.prism_parsers import (  # noqa: F401  (re-exported for call
     read_export,
     tail,
 )
-from verifly.engines.prism_process import (  # noqa: F401  (re-exported for callers)
+from verifly.engines.prism.process import (  # noqa: F401  (re-exported for callers)
     ENV_EXECUTABLE,
     JVM_START_MARGIN,
     PrismRun,
@@ -68,7 +68,7 @@ from verifly.engines.prism_process import (  # noqa: F401  (re-exported for call
     resolve_executable,
     run_prism,
 )
-from verifly.engines.prism_strategy import (  # noqa: F401
+from verifly.engines.prism.strategy import (  # noqa: F401
     chain_policy,
     chain_values,
     follow_chain,
@@ -314,8 +314,8 @@ class PrismEngine(Engine):
 
     def solve_policy(self, model: PrismModel, *, workdir: Path, timeout: float) -> dict[str, Any]:
         """Max probability of the goal, then fewest expected moves, both by PRISM (see
-        `verifly.engines.prism_policy`); the strategy in every state it reaches."""
-        from verifly.engines.prism_policy import solve_policy
+        `verifly.engines.prism.policy`); the strategy in every state it reaches."""
+        from verifly.engines.prism.policy import solve_policy
 
         self._require()
         workdir = Path(workdir)

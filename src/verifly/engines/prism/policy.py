@@ -28,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from verifly.engines.prism_parsers import (
+from verifly.engines.prism.parsers import (
     InducedChain,
     TraFile,
     parse_labels_file,
@@ -39,7 +39,7 @@ from verifly.engines.prism_parsers import (
     parse_tra,
     read_export,
 )
-from verifly.engines.prism_strategy import chain_values, likeliest_run
+from verifly.engines.prism.strategy import chain_values, likeliest_run
 from verifly.errors import EngineError, EngineTimeout
 from verifly.model.prism_model import PrismModel
 
