@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 from oracles import ALPHA, bfs, blocked_mask, path_problems, world_cases
 from verifly.engines.storm.engine import StormEngine
 from verifly.engines.storm.explicit import ExplicitStormEngine, free_space, potential_ok
-from verifly.model.explicit import (
+from verifly.model.explicit.grid import (
     EXIT_LABEL,
     GOAL_LABEL,
     build,
@@ -195,7 +195,7 @@ def test_planner_explicit_encoding_matches_lean(tmp_path_factory, case: dict) ->
     data=st.data(),
 )
 def test_l1_ellipse_is_its_formula(shape: tuple[int, int, int], data: st.DataObject) -> None:
-    from verifly.model.explicit import l1_ellipse
+    from verifly.model.explicit.grid import l1_ellipse
 
     point = st.tuples(*(st.integers(0, n - 1) for n in shape))
     a, b, length = data.draw(point), data.draw(point), data.draw(st.integers(0, 14))
@@ -215,7 +215,7 @@ def test_geometric_lower_bound_when_the_path_is_straight() -> None:
 def test_a_too_small_region_makes_storm_refuse_the_bound() -> None:
     """The exit state keeps the check sound whatever region the BFS picked."""
     from verifly.engines.storm.explicit import _check
-    from verifly.model.explicit import l1_ellipse
+    from verifly.model.explicit.grid import l1_ellipse
 
     case = {"shape": (8, 6, 3), "boxes": [((150.0, -50.0, -50.0), (250.0, 450.0, 50.0))],
             "start": (0, 0, 0), "goal": (7, 0, 0)}  # fmt: skip

@@ -21,7 +21,7 @@ from oracles import ALPHA, STEPS
 from test_mission_oracle import Mission, schedule_problems, to_verifly
 from verifly import planning
 from verifly.engines.storm.engine import StormEngine
-from verifly.model.explicit_costs import entry_costs, weighted_distances, weighted_potential_ok
+from verifly.model.explicit.costs import entry_costs, weighted_distances, weighted_potential_ok
 from verifly.wavefront import UNREACHED, FreeSpace
 
 Point = tuple[int, int, int]

@@ -1,7 +1,7 @@
 """CSR arrays of an MDP: their set-up from counts, and the UMB archive Storm reads them from.
 
-Every explicit model (`verifly.model.explicit`, `explicit_sparse` and the models built on
-them) lays its states, choices and branches out the same way: the choices of state `s`
+Every explicit model (`verifly.model.explicit`: `grid`, `sparse` and the models built
+on them) lays its states, choices and branches out the same way: the choices of state `s`
 are `choice_start[s] .. choice_start[s+1]-1`, the branches of choice `c` are
 `branch_start[c] .. branch_start[c+1]-1`. `starts(counts)` makes such an offset array.
 

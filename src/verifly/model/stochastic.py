@@ -48,7 +48,7 @@ reacting: the value of a point depends on how far along they are.
 
 One module though over 400 lines: the wind and the other-drone models share their
 parts (drifts, the crash flag, `WaitAndHalt`, `SafeGoal`) and must stay the same
-semantics, which the explicit twins (`explicit_wind`, `explicit_drone`) are tested
+semantics, which the explicit twins (`explicit.wind`, `explicit.drone`) are tested
 against.
 """
 

@@ -219,7 +219,7 @@ def plan_explicit(
     `workdir`: it is the model a user opens; the explicit one is equivalent (a test).
     """
     from verifly.engines.storm.mission import solve_costs
-    from verifly.model.explicit_costs import entry_costs
+    from verifly.model.explicit.costs import entry_costs
     from verifly.wavefront import FreeSpace
 
     clock = Clock()

@@ -2,7 +2,7 @@
 
 What is certified, and how
 --------------------------
-Let M be the lean grid MDP of the world from the start (`verifly.model.explicit`: one
+Let M be the lean grid MDP of the world from the start (`verifly.model.explicit.grid`: one
 state per free point reachable from the start, one choice per unit move, reward 1 per
 move). Every choice of M is deterministic and costs 1, so `Rmin=? [F "goal"]` at the
 start is the length d of a shortest path (an integer) or infinite, and a memoryless
@@ -94,7 +94,7 @@ from verifly.engines.storm.policy import POLICY_PRECISION, TIE_TOLERANCE, solve_
 from verifly.engines.storm.text import solve_text, storm_available, storm_capabilities
 from verifly.engines.storm.ties import PMAX_PRECISION
 from verifly.errors import EngineError, EngineUnavailable
-from verifly.model.explicit import (
+from verifly.model.explicit.grid import (
     EXIT_LABEL,
     GOAL_LABEL,
     REWARD,

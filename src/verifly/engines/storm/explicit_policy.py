@@ -1,6 +1,6 @@
 """Wind policies on numpy-built models: Storm's sound values, numpy for everything else.
 
-What is computed (`solve_wind`), for the wind MDP M of `verifly.model.explicit_wind`:
+What is computed (`solve_wind`), for the wind MDP M of `verifly.model.explicit.wind`:
 
 1. **A region S and a bracket on Pmax.** S is the free points within r moves (inside
    the points reachable from the start) of one shortest path; Storm checks
@@ -8,8 +8,9 @@ What is computed (`solve_wind`), for the wind MDP M of `verifly.model.explicit_w
    S with a sound solver (`_topological_environment`: Storm's topological solver,
    optimistic value iteration in each SCC, soundness forced; interval iteration can
    take minutes on a world of a few hundred points, see there). lo <= Pmax(M) <= hi
-   (module doc of `explicit_wind`). While hi - lo is above `gap`, r doubles; once S holds every
-   reachable point, `out` is unreachable and lo = hi = Pmax(M) up to Storm's precision.
+   (module doc of `verifly.model.explicit.wind`). While hi - lo is above `gap`, r doubles;
+   once S holds every reachable point, `out` is unreachable and lo = hi = Pmax(M) up to
+   Storm's precision.
    Drifts rarely carry a drone far from where it means to be, so a tube a few points
    wide already pins Pmax on big worlds.
 2. **The lexicographic policy** (as `verifly.engines.storm.policy` defines it, there
@@ -43,7 +44,7 @@ import numpy as np
 from verifly.engines.storm.checks import _topological_environment
 from verifly.engines.storm.explicit import _check, _Phases, tube
 from verifly.engines.storm.ties import OBJECTIVE, PMAX_PRECISION, attain, tie_schedule
-from verifly.model.explicit_sparse import (
+from verifly.model.explicit.sparse import (
     SparseMdp,
     induced,
     one_step,
@@ -51,7 +52,7 @@ from verifly.model.explicit_sparse import (
     restrict,
     sparse_to_storm,
 )
-from verifly.model.explicit_wind import CRASH, GOAL, OUT, STAY, build_wind_mdp
+from verifly.model.explicit.wind import CRASH, GOAL, OUT, STAY, build_wind_mdp
 from verifly.moves import MOVE_DELTAS
 from verifly.wavefront import UNREACHED, FreeSpace, bfs, descend
 from verifly.world import Index3
@@ -143,8 +144,8 @@ def solve_prob_drone(
     safety: int,
     **kw: Any,
 ) -> dict[str, Any]:
-    """The policy past a probabilistic drone (`verifly.model.explicit_drone`), keyed (x, k)."""
-    from verifly.model.explicit_drone import build_drone_mdp
+    """The policy past a probabilistic drone (`verifly.model.explicit.drone`), keyed (x, k)."""
+    from verifly.model.explicit.drone import build_drone_mdp
 
     sf, gf = space.flat(start), space.flat(goal)
 

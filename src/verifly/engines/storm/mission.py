@@ -2,7 +2,7 @@
 
 What is certified (the plain route's argument, `verifly.engines.storm.explicit`, with
 weights). Let M be the lean grid MDP of the world from the start, every move into
-point q costing `cost(q) = 1 + wait(q)` time steps (`verifly.model.explicit_costs`):
+point q costing `cost(q) = 1 + wait(q)` time steps (`verifly.model.explicit.costs`):
 the mission model of `verifly.model.missions` without the battery, its wait counter folded
 into the weights (nothing else can happen during the owed `[noop]`s). Its
 `R{"moves"}min=? [ F "goal" ]` at the start is an integer d, the fewest time steps.
@@ -42,8 +42,8 @@ from verifly.engines.storm.explicit import (
     tube,
 )
 from verifly.errors import EngineError
-from verifly.model.explicit import STAY, ExplicitMdp, build, reachable_mask
-from verifly.model.explicit_costs import weighted_distances, weighted_potential_ok
+from verifly.model.explicit.costs import weighted_distances, weighted_potential_ok
+from verifly.model.explicit.grid import STAY, ExplicitMdp, build, reachable_mask
 from verifly.model.known_drone import KnownDrone
 from verifly.wavefront import UNREACHED, FreeSpace, bfs
 from verifly.world import Index3
@@ -135,15 +135,15 @@ def solve_known_drones(
     slack: int = 8,
     timeout: float = 120.0,
 ) -> dict[str, Any]:
-    """Fewest time steps past drones on known routes (`verifly.model.explicit_timed`).
+    """Fewest time steps past drones on known routes (`verifly.model.explicit.timed`).
 
     The bound U starts at the static distance plus `slack` and doubles its slack until
     the restricted model's optimum V is <= U (then V is the optimum), or until the
     restriction keeps every state (then V is the optimum, infinite included).
     """
     from verifly.engines.storm.explicit_policy import _values
-    from verifly.model.explicit_sparse import one_step, sparse_to_storm
-    from verifly.model.explicit_timed import GOAL, WAIT_CODE, build_timed_mdp, distances_ok
+    from verifly.model.explicit.sparse import one_step, sparse_to_storm
+    from verifly.model.explicit.timed import GOAL, WAIT_CODE, build_timed_mdp, distances_ok
 
     ph = _Phases(timeout)
     sf, gf = space.flat(s), space.flat(g)

@@ -6,7 +6,7 @@ moves into a free grid point and `[wait]` (code 6); their step from k is
 `verifly.model.stochastic.drone_chain`'s outcomes (probability, new progress, where they
 are for that step). After the step, our point within the safety distance (Chebyshev) of
 theirs is a crash; otherwise we are at (q, k'), or `out` if q lies outside the region
-(the bracket of `verifly.model.explicit_wind`'s doc). The goal (any k) is absorbing.
+(the bracket of `verifly.model.explicit.wind`'s doc). The goal (any k) is absorbing.
 States are numbered point-major: state i * K + k for the region's i-th point.
 """
 
@@ -17,8 +17,8 @@ from collections.abc import Sequence
 import numpy as np
 
 from verifly.model import csr
-from verifly.model.explicit_sparse import SparseMdp
-from verifly.model.explicit_wind import CRASH, GOAL, OUT
+from verifly.model.explicit.sparse import SparseMdp
+from verifly.model.explicit.wind import CRASH, GOAL, OUT
 from verifly.model.stochastic import Outcome
 from verifly.moves import MOVE_DELTAS, WAIT_CODE
 from verifly.wavefront import FreeSpace

@@ -1,6 +1,6 @@
 """Probabilistic MDPs as CSR arrays, for Storm (as a UMB archive) and for numpy.
 
-`verifly.model.explicit` covers deterministic choices (one target per move); wind and
+`verifly.model.explicit.grid` covers deterministic choices (one target per move); wind and
 other drones need choices with several branches. `SparseMdp` is the general form:
 states `0..n-1`, the choices of state `s` are `choice_start[s] .. choice_start[s+1]-1`,
 the branches of choice `c` are `branch_start[c] .. branch_start[c+1]-1`, each with a

@@ -27,7 +27,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from verifly.model import csr
-from verifly.model.explicit_sparse import SparseMdp
+from verifly.model.explicit.sparse import SparseMdp
 from verifly.model.known_drone import KnownDrone
 from verifly.moves import WAIT_CODE
 from verifly.wavefront import UNREACHED, FreeSpace

@@ -6,7 +6,7 @@ which nothing else can happen; arriving at the goal ends the mission, so no wait
 there. Without other drones nothing depends on when those steps are spent, so the
 fewest time steps to the goal is a shortest path on the lean grid MDP whose move into q
 costs `cost(q) = 1 + wait(q)` (1 into the goal): the same explicit model as the plain
-route (`verifly.model.explicit`) with weights on its choices.
+route (`verifly.model.explicit.grid`) with weights on its choices.
 
 Here: the weights (`entry_costs`), exact weighted distances by a bucketed Dijkstra
 (Dial's algorithm) vectorised per bucket with numpy (`weighted_distances`), which only

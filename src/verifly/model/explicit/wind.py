@@ -24,7 +24,7 @@ from __future__ import annotations
 import numpy as np
 
 from verifly.model import csr
-from verifly.model.explicit_sparse import SparseMdp
+from verifly.model.explicit.sparse import SparseMdp
 from verifly.moves import MOVE_DELTAS
 from verifly.moves import WAIT_CODE as STAY
 from verifly.triples import index3
