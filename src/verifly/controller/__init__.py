@@ -7,7 +7,7 @@
 See `watcher`, `checker` and `pilot` for the three loops (`loop` for their contract,
 `sync` for their synchronous twin), `strategies` for how each kind of plan is flown,
 `state` for how they share state without deadlock, `discovery` for where obstacles come
-from, `report` for what a mission leaves behind.
+from, `result` for what a mission leaves behind (`run_reader` reads it back).
 """
 
 from verifly.controller.client import AirSimClient, Telemetry, client_factory, parse_address

@@ -3,7 +3,7 @@
 A 3D view, a top view and a side view of the box of operation, the obstacles (those that
 appeared during the flight in red, with the simulated time they were seen; removed ones
 dashed), every planned path, the flown trajectory, and the speed over simulated time.
-Drawn from what `report.py` read back; never influences the flight.
+Drawn from what `run_reader.py` read back; never influences the flight.
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from verifly.controller.report import MissionPicture, ObstacleTrack, Sample
+from verifly.controller.run_reader import MissionPicture, ObstacleTrack, Sample
 from verifly.world import Vec3, ned_to_unreal
 
 PATH_COLOURS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#9467bd", "#8c564b", "#e377c2", "#17becf")

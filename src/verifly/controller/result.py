@@ -1,6 +1,6 @@
 """`MissionResult`: how a mission ended, what it flew, and where its report is.
 
-Made once, after the loops have stopped, from what they recorded (`report.py` reads it
+Made once, after the loops have stopped, from what they recorded (`run_reader.py` reads it
 back); the flight strategy says how the plan was flown (`FlightStrategy.summary`). Also
 written as `summary.json` beside the trajectory and the figure.
 """
@@ -27,7 +27,7 @@ from verifly.controller.client import NS
 from verifly.controller.discovery import tracking_tolerance_cm
 from verifly.controller.figure import draw_figure
 from verifly.controller.flight import flight_figures
-from verifly.controller.report import (
+from verifly.controller.run_reader import (
     picture_from_events,
     story_from_events,
     write_trajectory,

@@ -13,8 +13,8 @@ The simulator knows nothing about planning.
 """
 
 from verifly.sim.binvox import read_binvox, write_binvox
-from verifly.sim.engine import SimWorld
 from verifly.sim.errors import SimulatorError
+from verifly.sim.physics import SimWorld
 from verifly.sim.scene import (
     Scene,
     SceneBox,

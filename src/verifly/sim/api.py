@@ -31,8 +31,8 @@ from pathlib import Path
 from msgpackrpc.server import AsyncResult
 
 from verifly.sim.binvox import binvox_bytes
-from verifly.sim.engine import SimWorld
 from verifly.sim.errors import SimulatorError
+from verifly.sim.physics import SimWorld
 from verifly.sim.scene import SceneBox, Vec3
 from verifly.sim.vehicle import Vehicle
 from verifly.triples import index3, vec3

@@ -37,7 +37,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
-    from verifly.sim.engine import SimWorld
+    from verifly.sim.physics import SimWorld
 
 Verdict = tuple[bool, float]  # (drop the reply, delay in wall seconds)
 

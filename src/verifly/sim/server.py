@@ -50,9 +50,9 @@ from msgpackrpc.transport import tcp as rpc_tcp
 
 from verifly.sim.api import API_METHODS, AirSimApi
 from verifly.sim.clock import Pacer
-from verifly.sim.engine import SimWorld
 from verifly.sim.errors import SimulatorError
 from verifly.sim.faults import Faults, FaultyResponder
+from verifly.sim.physics import SimWorld
 from verifly.sim.scene import Scene, SceneBox, SimConfig, Vec3
 from verifly.sim.trajectory import TrajectoryRecorder, TrajectorySample
 from verifly.sim.vehicle import Collision

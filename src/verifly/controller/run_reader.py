@@ -1,8 +1,10 @@
-"""The mission's record read back: trajectory file, events, obstacles, story.
+"""A finished run read back: its events, the obstacles over time, its story; and the
+trajectory file's format (the controller's telemetry in the simulator's JSON lines).
 
 Reads only what the controller recorded (events and telemetry); never influences the
-flight. `result.py` turns it into the summary, `figure.py` into the mission figure; the
-clearance a summary claims is the audit's (`audit.py`), measured against the whole scene.
+flight. `result.py`, which writes the run's result, turns it into the summary,
+`figure.py` into the mission figure; the clearance a summary claims is the audit's
+(`audit.py`), measured against the whole scene.
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""The simulation itself, without any networking: `SimWorld`.
+"""The simulation itself, the physics without any networking: `SimWorld`.
 
 `SimWorld` owns the clock, the live boxes, the vehicles, the scripted events and the
 trajectory recorder, and advances them one fixed physics step at a time. The RPC server
