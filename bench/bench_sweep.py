@@ -63,9 +63,9 @@ def on_dask(n: int, workers: int, noop: int) -> dict[str, Any]:
     with connect(workers=workers) as client:
         start = time.perf_counter() - t0
         t1 = time.perf_counter()
-        from verifly.sweep.runner import _warm
+        from verifly.sweep.runner import warm_worker
 
-        client.run(_warm)
+        client.run(warm_worker)
         warm = time.perf_counter() - t1
         with tempfile.TemporaryDirectory() as tmp:
             run = run_sweep(spec, client, Path(tmp), warm=False)

@@ -214,7 +214,7 @@ def test_geometric_lower_bound_when_the_path_is_straight() -> None:
 
 def test_a_too_small_region_makes_storm_refuse_the_bound() -> None:
     """The exit state keeps the check sound whatever region the BFS picked."""
-    from verifly.engines.storm.explicit import _check
+    from verifly.engines.storm.checks import check
     from verifly.model.explicit.grid import l1_ellipse
 
     case = {"shape": (8, 6, 3), "boxes": [((150.0, -50.0, -50.0), (250.0, 450.0, 50.0))],
@@ -226,6 +226,6 @@ def test_a_too_small_region_makes_storm_refuse_the_bound() -> None:
     tiny = np.zeros(space.free.size, dtype=bool)
     tiny[space.flat(case["start"])] = True
     model = build(space, tiny, case["start"], case["goal"], leak=True, exits=region)
-    result = _check(to_storm(model, rewards=False), f'Pmax>0 [ F<={d - 1} "exit" ]',
+    result = check(to_storm(model, rewards=False), f'Pmax>0 [ F<={d - 1} "exit" ]',
                     only_initial_states=True)  # fmt: skip
     assert bool(result[model.start])

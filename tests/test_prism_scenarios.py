@@ -17,7 +17,7 @@ from tests.stochastic_oracles import bfs_length
 from verifly import planning
 from verifly.cli.main import main
 from verifly.crosscheck import cross_check, scenario_model
-from verifly.engines.prism.engine import PrismEngine, _is_probability
+from verifly.engines.prism.engine import PrismEngine, is_probability
 from verifly.engines.storm.engine import StormEngine
 from verifly.errors import EngineError, EngineTimeout, EngineUnavailable
 from verifly.model import build_check_model, build_model
@@ -109,7 +109,7 @@ def test_other_model_kinds_open_in_prism(kind: str, tmp_path: Path, needs_prism:
     prism = PrismEngine(needs_prism)
     for model in models:
         want = StormEngine().solve(model, workdir=tmp_path / "storm", timeout=300).value
-        method = "intervaliter" if _is_probability(model.objective) else "default"
+        method = "intervaliter" if is_probability(model.objective) else "default"
         got, note, _ = prism.value(model, workdir=tmp_path / "prism", timeout=300, method=method)
         assert close(got, want), (model.name, got, want, note)
 

@@ -6,7 +6,7 @@ goal) only through several drifts in a row. Interval iteration's upper bound, it
 down from 1, follows the policy that stays longest (about 1e9 moves) and took 180 to
 230 s for `Pmax`, over the scenario's 60 s time-out; the text route's solver (Storm's
 topological solver, optimistic value iteration per SCC, soundness forced) took 0.4 s.
-The explicit route now uses that solver too (`_topological_environment`). Here it must
+The explicit route now uses that solver too (`topological_environment`). Here it must
 answer, through the planning front door and within the scenario's time-out, the same
 Pmax as the text route, with the certificate's promise kept.
 """

@@ -172,13 +172,13 @@ EXACT_STATES = 20_000  # PRISM's -exact (rational policy iteration) up to this m
 def _prism(model: PrismModel, folder: Path, states: int, timeout: float) -> MethodValue:
     """PRISM's value by a sound method: interval iteration for a probability, exact
     arithmetic for a reward on small models, else its default (then said so)."""
-    from verifly.engines.prism.engine import PrismEngine, _is_probability
+    from verifly.engines.prism.engine import PrismEngine, is_probability
 
     engine = PrismEngine()
     ok, why = engine.available()
     if not ok:
         return MethodValue("prism", None, note=f"not available: {why}")
-    if _is_probability(model.objective):
+    if is_probability(model.objective):
         method = "intervaliter"
     else:
         method = "exact" if states <= EXACT_STATES else "default"

@@ -23,7 +23,7 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from typing import Protocol
 
-from verifly.model.names import check_ident as _check_ident
+from verifly.model.names import check_ident
 
 
 @dataclass(frozen=True)
@@ -36,7 +36,7 @@ class Variable:
     init: int
 
     def __post_init__(self) -> None:
-        _check_ident(self.name)
+        check_ident(self.name)
         if not self.lo <= self.init <= self.hi:
             raise ValueError(
                 f"initial value {self.init} of {self.name} outside its range [{self.lo}..{self.hi}]"
@@ -61,7 +61,7 @@ class Command:
 
     def __post_init__(self) -> None:
         # Every command is labelled: PRISM strategies and Storm choice labels name actions.
-        _check_ident(self.action)
+        check_ident(self.action)
 
 
 @dataclass(frozen=True)
@@ -71,7 +71,7 @@ class Module:
     commands: tuple[Command, ...] = ()
 
     def __post_init__(self) -> None:
-        _check_ident(self.name)
+        check_ident(self.name)
 
 
 @dataclass(frozen=True)
@@ -205,7 +205,7 @@ def assemble(parts: Iterable[Part | Fragment], *, header: Sequence[str] = ()) ->
     seen: dict[str, str] = {}
 
     def claim(kind: str, name: str) -> None:
-        _check_ident(name)
+        check_ident(name)
         if name in seen:
             raise ValueError(f"{kind} {name!r} clashes with a {seen[name]} of the same name")
         seen[name] = kind

@@ -60,11 +60,11 @@ class SweepRun:
         return self.successes / self.rows_so_far if self.rows_so_far else None
 
 
-def _warm() -> str:
+def warm_worker() -> str:
     """Import the flight code and load the engine on a worker before its first task."""
     from verifly.sweep import task
 
-    task._engine(None, None)
+    task.worker_engine(None, None)
     return str(os.getpid())
 
 
@@ -168,7 +168,7 @@ def run_sweep(
     try:
         run.workers = len(client.scheduler_info(n_workers=-1).get("workers", {}))
         if warm and todo:
-            client.run(_warm)
+            client.run(warm_worker)
         futures = [client.submit(_run, t, key=t.key) for t in todo]
         run.submitted = len(futures)
         for fut in as_completed(futures, loop=client.loop):

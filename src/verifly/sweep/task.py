@@ -41,7 +41,7 @@ log = logging.getLogger("verifly.sweep")
 
 
 @functools.lru_cache(maxsize=4)
-def _engine(name: str | None, prism_path: str | None) -> Engine:
+def worker_engine(name: str | None, prism_path: str | None) -> Engine:
     """One engine per worker process and choice (Storm's libraries load once)."""
     from verifly.engines.resolve import make_engine, resolve_engine
 
@@ -116,7 +116,7 @@ def run_task(task: Task) -> dict[str, Any]:
     folder = Path(tempfile.mkdtemp(prefix="verifly-task-"))
     try:
         sc = seeded(task)
-        engine = _engine(sc.planning.engine, sc.planning.prism_path)
+        engine = worker_engine(sc.planning.engine, sc.planning.prism_path)
         if task.plan_only:
             _plan(task, sc, engine, folder, row)
         else:

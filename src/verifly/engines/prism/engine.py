@@ -223,7 +223,7 @@ class PrismEngine(Engine):
         t0 = time.monotonic()
         sound: tuple[float, str] | None = None
         engine = self
-        if _is_probability(model.objective):
+        if is_probability(model.objective):
             # PRISM's default value iteration is not sound (it stopped 5e-6 short on a wind
             # model); the value comes from interval iteration, the strategy (which PRISM
             # does not build with it) from value iteration at epsilon 1e-10.
@@ -366,7 +366,7 @@ class PrismEngine(Engine):
         )
 
 
-def _is_probability(prop: str) -> bool:
+def is_probability(prop: str) -> bool:
     """Whether a property asks for a probability (`P=?`, `Pmax=?`, `Pmin=?`)."""
     return bool(re.match(r"^\s*P(min|max)?\s*=\s*\?", prop))
 

@@ -50,7 +50,8 @@ def potential_ok(space: FreeSpace, to_goal: np.ndarray, start: int, goal: int, d
     return True
 
 
-def _environment(precision: float) -> tuple[Any, str]:
+def interval_environment(precision: float) -> tuple[Any, str]:
+    """Storm's interval iteration with soundness forced, and the line that says so."""
     import stormpy
     import stormpy.environments as envs
 
@@ -62,7 +63,7 @@ def _environment(precision: float) -> tuple[Any, str]:
     return env, f"Storm interval iteration, soundness forced, precision {precision:g} {kind}"
 
 
-def _topological_environment(precision: float) -> tuple[Any, str]:
+def topological_environment(precision: float) -> tuple[Any, str]:
     """Storm's topological solver with soundness forced: SCC by SCC (each to a share of
     `precision`), optimistic value iteration in each, the solver Storm's text route uses.
 
@@ -91,7 +92,8 @@ def _topological_environment(precision: float) -> tuple[Any, str]:
     )
 
 
-def _check(model: Any, formula: str, **kw: Any) -> Any:
+def check(model: Any, formula: str, **kw: Any) -> Any:
+    """Storm's check of `formula` on `model`; a failure is an `EngineError` naming it."""
     import stormpy
 
     try:
@@ -101,7 +103,9 @@ def _check(model: Any, formula: str, **kw: Any) -> Any:
         raise EngineError(f"Storm could not check {formula}: {str(exc).strip()}") from None
 
 
-class _Phases:
+class Phases:
+    """Time per phase of one explicit route, and its time-out, checked between phases."""
+
     def __init__(self, timeout: float) -> None:
         self.t0 = time.perf_counter()
         self.last = self.t0

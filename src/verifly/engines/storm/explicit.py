@@ -89,7 +89,7 @@ from typing import Any, Literal
 import numpy as np
 
 from verifly.engines.base import Capabilities, Engine, EngineResult, ExplicitRoute, PrismModel, R
-from verifly.engines.storm.checks import _check, _environment, _Phases, potential_ok, tube
+from verifly.engines.storm.checks import Phases, check, interval_environment, potential_ok, tube
 from verifly.engines.storm.policy import POLICY_PRECISION, TIE_TOLERANCE, solve_policy_text
 from verifly.engines.storm.text import solve_text, storm_available, storm_capabilities
 from verifly.engines.storm.ties import PMAX_PRECISION
@@ -244,7 +244,7 @@ class ExplicitStormEngine(Engine):
         ok, why = self.available()
         if not ok:
             raise EngineUnavailable(why)
-        ph = _Phases(timeout)
+        ph = Phases(timeout)
         s = index3(world.start_index if start is None else start)
         g = index3(world.goal_index if goal is None else goal)
         for what, p in (("start", s), ("goal", g)):
@@ -268,7 +268,7 @@ class ExplicitStormEngine(Engine):
 
     # -- the two routes ----------------------------------------------------------------
     def _corridor(
-        self, space: FreeSpace, s: Index3, g: Index3, ph: _Phases, extra: dict[str, Any]
+        self, space: FreeSpace, s: Index3, g: Index3, ph: Phases, extra: dict[str, Any]
     ) -> ExplicitResult:
         sf, gf = space.flat(s), space.flat(g)
         dg = bfs(space, gf, stop=sf)
@@ -320,7 +320,7 @@ class ExplicitStormEngine(Engine):
             ball_model = to_storm(ball, rewards=False)
             ph.done("load")
             formula = f'Pmax>0 [ F<={d - 1} "{EXIT_LABEL}" ]'
-            result = _check(ball_model, formula, only_initial_states=True)
+            result = check(ball_model, formula, only_initial_states=True)
             shorter = bool(result[ball.start])
             ph.done("check_lower")
             if shorter:
@@ -359,7 +359,7 @@ class ExplicitStormEngine(Engine):
         return out
 
     def _full(
-        self, space: FreeSpace, s: Index3, g: Index3, ph: _Phases, extra: dict[str, Any]
+        self, space: FreeSpace, s: Index3, g: Index3, ph: Phases, extra: dict[str, Any]
     ) -> ExplicitResult:
         reach = reachable_mask(space, s, g)
         ph.done("bfs")
@@ -373,7 +373,7 @@ class ExplicitStormEngine(Engine):
         self,
         mdp: ExplicitMdp,
         d: int | None,
-        ph: _Phases,
+        ph: Phases,
         extra: dict[str, Any],
         *,
         scope: str,
@@ -381,9 +381,9 @@ class ExplicitStormEngine(Engine):
         """Storm's Rmin and scheduler on `mdp`, followed from the start to the goal."""
         model = to_storm(mdp)
         ph.done("load")
-        env, desc = _environment(self.precision)
+        env, desc = interval_environment(self.precision)
         formula = f'R{{"{REWARD}"}}min=? [ F "{GOAL_LABEL}" ]'
-        result = _check(model, formula, extract_scheduler=True, environment=env)
+        result = check(model, formula, extract_scheduler=True, environment=env)
         bounded = result[mdp.start]
         value = float(bounded.value)
         lo = float(bounded.lower) if bounded.has_lower else -math.inf
@@ -437,7 +437,7 @@ class ExplicitStormEngine(Engine):
         reach: np.ndarray,
         s: Index3,
         g: Index3,
-        ph: _Phases,
+        ph: Phases,
         extra: dict[str, Any],
     ) -> ExplicitResult:
         mdp = build(space, reach, s, g, leak=True)
@@ -445,7 +445,7 @@ class ExplicitStormEngine(Engine):
         model = to_storm(mdp, rewards=False)
         ph.done("load")
         formula = f'Pmax>0 [ F "{EXIT_LABEL}" ]'
-        result = _check(model, formula, only_initial_states=True)
+        result = check(model, formula, only_initial_states=True)
         escapes = bool(result[mdp.start])
         ph.done("check")
         if escapes or mdp.goal is not None:

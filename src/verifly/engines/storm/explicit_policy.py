@@ -5,7 +5,7 @@ What is computed (`solve_wind`), for the wind MDP M of `verifly.model.explicit.w
 1. **A region S and a bracket on Pmax.** S is the free points within r moves (inside
    the points reachable from the start) of one shortest path; Storm checks
    ``Pmax=? [ F "goal" ]`` (lo) and ``Pmax=? [ F ("goal" | "out") ]`` (hi) on M over
-   S with a sound solver (`_topological_environment`: Storm's topological solver,
+   S with a sound solver (`topological_environment`: Storm's topological solver,
    optimistic value iteration in each SCC, soundness forced; interval iteration can
    take minutes on a world of a few hundred points, see there). lo <= Pmax(M) <= hi
    (module doc of `verifly.model.explicit.wind`). While hi - lo is above `gap`, r doubles;
@@ -41,8 +41,7 @@ from typing import Any
 
 import numpy as np
 
-from verifly.engines.storm.checks import _topological_environment
-from verifly.engines.storm.explicit import _check, _Phases, tube
+from verifly.engines.storm.checks import Phases, check, topological_environment, tube
 from verifly.engines.storm.ties import OBJECTIVE, PMAX_PRECISION, attain, tie_schedule
 from verifly.model.explicit.sparse import (
     SparseMdp,
@@ -86,8 +85,9 @@ def _fast_environment(precision: float) -> Any:
     return env
 
 
-def _values(model: Any, formula: str, env: Any) -> np.ndarray:
-    result = _check(model, formula, environment=env)
+def state_values(model: Any, formula: str, env: Any) -> np.ndarray:
+    """The value of `formula` in every state of `model`, checked in `env`."""
+    result = check(model, formula, environment=env)
     return np.asarray(result.get_value_vector(), dtype=np.float64)
 
 
@@ -176,9 +176,9 @@ def solve_region(
     `build` returns (mdp, the region's padded flat points, K): state s is point s // K
     with progress s % K (K = 1 without another drone), then crash and out.
     """
-    ph = _Phases(timeout)
+    ph = Phases(timeout)
     sf, gf = space.flat(start), space.flat(goal)
-    env, desc = _topological_environment(precision)
+    env, desc = topological_environment(precision)
     coarse = _fast_environment(choose_precision)
     common = dict(tie=float(tie), precision=desc, pmax_precision=float(promise),
                   objective=OBJECTIVE)  # fmt: skip
@@ -204,19 +204,19 @@ def solve_region(
         ph.done("load")
         if whole and mdp.states <= WHOLE_FINE_STATES:
             # Storm's sound Pmax both bounds and chooses: one check, not two.
-            v = _values(model, f'Pmax=? [ F "{GOAL}" ]', env)
+            v = state_values(model, f'Pmax=? [ F "{GOAL}" ]', env)
             v_error, hi = precision, float(v[mdp.init])
         else:
             # Values to choose by (plain value iteration: they only pick choices) and
             # the sound upper bound. On a whole big model it converges too slowly (a
             # drone that keeps correcting loses probability very slowly), so it is
             # checked coarser there.
-            v = _values(model, f'Pmax=? [ F "{GOAL}" ]', coarse)
+            v = state_values(model, f'Pmax=? [ F "{GOAL}" ]', coarse)
             v_error, bound_env = choose_precision, env
             if whole:
-                bound_env, desc = _topological_environment(WHOLE_PRECISION)
+                bound_env, desc = topological_environment(WHOLE_PRECISION)
             target = f'"{GOAL}"' if whole else f'("{GOAL}" | "{OUT}")'
-            hi = float(_values(model, f"Pmax=? [ F {target} ]", bound_env)[mdp.init])
+            hi = float(state_values(model, f"Pmax=? [ F {target} ]", bound_env)[mdp.init])
         ph.done("check")
         if whole or hi - float(v[mdp.init]) <= gap:  # the region holds what matters
             break
@@ -301,14 +301,14 @@ def _policy(
     def one_pass(tol: np.ndarray) -> dict[str, Any]:
         keep = (q >= vs - tol[owner]) | (q >= qmax[owner]) | (counts[owner] == 1)
         sub = restrict(mdp, keep, labels)
-        rvals = _values(sparse_to_storm(sub), f'R{{"moves"}}min=? [ F "{STOP}" ]', coarse)
+        rvals = state_values(sparse_to_storm(sub), f'R{{"moves"}}min=? [ F "{STOP}" ]', coarse)
         chosen = _greedy(sub, rvals)
         chain = induced(sub, chosen, labels)
         cmodel = sparse_to_storm(chain)
-        p_pol = float(_values(cmodel, f'Pmax=? [ F "{GOAL}" ]', env)[mdp.init])
+        p_pol = float(state_values(cmodel, f'Pmax=? [ F "{GOAL}" ]', env)[mdp.init])
         return dict(sub=sub, chain=chain, cmodel=cmodel, chosen=chosen, kept=int(keep.sum()),
                     rmin=float(rvals[mdp.init]), probability=p_pol)  # fmt: skip
 
     best = attain(tie_schedule(v, tie, 4.0 * v_error), one_pass, hi, promise)
-    e_pol = float(_values(best["cmodel"], f'R{{"moves"}}max=? [ F "{STOP}" ]', env)[mdp.init])
+    e_pol = float(state_values(best["cmodel"], f'R{{"moves"}}max=? [ F "{STOP}" ]', env)[mdp.init])
     return dict(best, stop=stop, expected_moves=e_pol if math.isfinite(e_pol) else math.inf)

@@ -34,13 +34,8 @@ from typing import Any
 
 import numpy as np
 
-from verifly.engines.storm.explicit import (
-    ExplicitResult,
-    ExplicitStormEngine,
-    _environment,
-    _Phases,
-    tube,
-)
+from verifly.engines.storm.checks import Phases, interval_environment, tube
+from verifly.engines.storm.explicit import ExplicitResult, ExplicitStormEngine
 from verifly.errors import EngineError
 from verifly.model.explicit.costs import weighted_distances, weighted_potential_ok
 from verifly.model.explicit.grid import STAY, ExplicitMdp, build, reachable_mask
@@ -79,7 +74,7 @@ def solve_costs(
     timeout: float,
 ) -> ExplicitResult:
     """The certified cheapest path from `s` to `g` when entering q costs `cost[q]` steps."""
-    ph = _Phases(timeout)
+    ph = Phases(timeout)
     extra: dict[str, Any] = dict(space=space)
     sf, gf = space.flat(s), space.flat(g)
     if not (space.free[sf] and space.free[gf]):
@@ -141,11 +136,11 @@ def solve_known_drones(
     the restricted model's optimum V is <= U (then V is the optimum), or until the
     restriction keeps every state (then V is the optimum, infinite included).
     """
-    from verifly.engines.storm.explicit_policy import _values
+    from verifly.engines.storm.explicit_policy import state_values
     from verifly.model.explicit.sparse import one_step, sparse_to_storm
     from verifly.model.explicit.timed import GOAL, WAIT_CODE, build_timed_mdp, distances_ok
 
-    ph = _Phases(timeout)
+    ph = Phases(timeout)
     sf, gf = space.flat(s), space.flat(g)
     ds, dg = bfs(space, sf), bfs(space, gf)
     if not (distances_ok(space, ds, sf) and distances_ok(space, dg, gf)):
@@ -155,7 +150,7 @@ def solve_known_drones(
     last = max(0, horizon - start_step)
     reached = dg[space.free & (dg != UNREACHED)]
     widest = last + (int(reached.max()) if reached.size else 0) + 1
-    env, desc = _environment(precision)
+    env, desc = interval_environment(precision)
     if dg[sf] == UNREACHED:
         return dict(steps=None, positions=[], states=0, transitions=0, timings=ph.timings,
                     precision="exact: the goal is not connected to the start", bound=None)  # fmt: skip
@@ -166,7 +161,7 @@ def solve_known_drones(
         ph.done("build")
         model = sparse_to_storm(mdp)
         ph.done("load")
-        r = _values(model, f'R{{"moves"}}min=? [ F "{GOAL}" ]', env)
+        r = state_values(model, f'R{{"moves"}}min=? [ F "{GOAL}" ]', env)
         ph.done("check")
         v = float(r[mdp.init])
         whole = bound >= widest
