@@ -1,9 +1,10 @@
 """Layers point down: each package imports none of the layers above it.
 
 `cli` -> `controller`, `sweep` -> `planning` -> `engines` -> `model` -> `world`, `scenario`;
-`sim` knows none of the planner. Read from the source with `ast`, every import counted:
-at module level, inside functions, and under `if TYPE_CHECKING:` (a type-only import
-still draws the arrow in a reader's head).
+`sim` knows none of the planner. Within `engines`, the contract (`base.py`) imports no
+engine, and no engine package (`storm`, `prism`) imports another. Read from the source
+with `ast`, every import counted: at module level, inside functions, and under `if
+TYPE_CHECKING:` (a type-only import still draws the arrow in a reader's head).
 """
 
 from __future__ import annotations
@@ -61,3 +62,30 @@ def test_the_rule_sees_a_type_only_import(tmp_path: Path) -> None:
         encoding="utf-8",
     )
     assert [n for _, n in imports_of(f)] == ["verifly.planning.front", "verifly.controller"]
+
+
+CONTRACT = ROOT / "engines" / "base.py"
+ENGINE_PACKAGES = ("storm", "prism")
+
+
+def test_the_engine_contract_names_no_concrete_engine() -> None:
+    """engines/base.py is what every engine implements: it imports no engine package
+    (nor anything else under engines/), type-only imports included."""
+    wrong = [
+        f"engines/base.py:{line} imports {name}"
+        for line, name in imports_of(CONTRACT)
+        if name == "verifly.engines" or name.startswith("verifly.engines.")
+    ]
+    assert not wrong, "\n".join(wrong)
+
+
+@pytest.mark.parametrize("engine", ENGINE_PACKAGES)
+def test_an_engine_imports_no_other_engine(engine: str) -> None:
+    others = tuple(f"verifly.engines.{e}" for e in ENGINE_PACKAGES if e != engine)
+    wrong = [
+        f"{f.relative_to(ROOT)}:{line} imports {name}"
+        for f in sorted((ROOT / "engines" / engine).rglob("*.py"))
+        for line, name in imports_of(f)
+        if any(name == o or name.startswith(o + ".") for o in others)
+    ]
+    assert not wrong, "\n".join(wrong)

@@ -27,13 +27,10 @@ from abc import ABC, abstractmethod
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Literal, TypeVar
+from typing import Any, Literal, TypeVar
 
 from verifly.errors import EngineUnavailable
 from verifly.model.prism_model import PrismModel
-
-if TYPE_CHECKING:
-    from verifly.engines.storm.explicit import ExplicitStormEngine
 
 R = TypeVar("R")
 
@@ -45,9 +42,13 @@ cost areas, known drones), the probability that a given path is flown safely (ch
 maximal probability of the goal then fewest expected moves (a policy)."""
 ModelKind = Literal["deterministic", "stochastic"]
 ExplicitRoute = Literal["grid", "costs", "known_drones", "wind", "prob_drone"]
-"""The numpy-built models: the plain grid (`storm.explicit`), entry costs for battery
-and cost areas and the time-expanded grid past known drones (`storm.mission`), wind
-and one probabilistic drone (`storm.explicit_policy`)."""
+"""The numpy-built models (`verifly.model.explicit`): the plain grid, entry costs for
+battery and cost areas, the time-expanded grid past known drones, wind and one
+probabilistic drone."""
+ExplicitSolver = Any
+"""What `Engine.solve_explicit` hands its `work`: the engine's own solver of numpy-built
+models. Its type is the engine's, so the contract, which names no engine, leaves it open;
+the route functions that take it live beside it in the engine's package."""
 Process = Literal["in_process", "child"]
 Route = Literal["explicit", "text"]
 ENCODINGS_WITH_EXPLICIT = ("auto", "explicit")
@@ -161,7 +162,7 @@ class Engine(ABC):
 
     def solve_policy(self, model: PrismModel, *, workdir: Path, timeout: float) -> dict[str, Any]:
         """The whole policy of max probability, then fewest expected moves (engines with
-        `capabilities.policies`): plain data, see `verifly.engines.storm.policy`."""
+        `capabilities.policies`): plain data, as each engine's policy module describes it."""
         raise EngineUnavailable(
             f"policies need Storm or PRISM (engine {self.name!r} returns none); the written "
             "model still checks in PRISM: prism MODEL.pm -pf 'Pmax=? [ F \"goal\" ]'"
@@ -171,12 +172,12 @@ class Engine(ABC):
         self,
         model: PrismModel,
         route: ExplicitRoute,
-        work: Callable[[ExplicitStormEngine], R],
+        work: Callable[[ExplicitSolver], R],
         *,
         timeout: float,
     ) -> R:
-        """Solve `model` on its numpy-built twin: `work(explicit_engine)` (engines with
-        `route` in `capabilities.explicit_routes`).
+        """Solve `model` on its numpy-built twin: `work(solver)`, the engine's `ExplicitSolver`
+        (engines with `route` in `capabilities.explicit_routes`).
 
         `model` is the PRISM text of the same model, already written for the user; it
         names the call (fault injection keys on `model.name`). `work` runs the route's

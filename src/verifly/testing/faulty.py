@@ -38,13 +38,18 @@ import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
-from verifly.engines.base import Capabilities, Engine, EngineResult, ExplicitRoute, PrismModel, R
+from verifly.engines.base import (
+    Capabilities,
+    Engine,
+    EngineResult,
+    ExplicitRoute,
+    ExplicitSolver,
+    PrismModel,
+    R,
+)
 from verifly.errors import EngineError, EngineTimeout, InputError
-
-if TYPE_CHECKING:
-    from verifly.engines.storm.explicit import ExplicitStormEngine
 
 
 class FaultyEngine(Engine):
@@ -176,7 +181,7 @@ class FaultyEngine(Engine):
         self,
         model: PrismModel,
         route: ExplicitRoute,
-        work: Callable[[ExplicitStormEngine], R],
+        work: Callable[[ExplicitSolver], R],
         *,
         timeout: float,
     ) -> R:
