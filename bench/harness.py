@@ -116,11 +116,11 @@ def spawn_case(
 def make_engine(name: str) -> Any:
     """A fresh engine by its command-line name."""
     if name == "storm":
-        from verifly.engines.storm import StormEngine
+        from verifly.engines.storm.engine import StormEngine
 
         return StormEngine()
     if name == "prism":
-        from verifly.engines.prism import PrismEngine
+        from verifly.engines.prism.engine import PrismEngine
 
         return PrismEngine()
     raise ValueError(f"unknown engine {name!r}")

@@ -40,7 +40,7 @@ runs, starting a process (`subprocess.Popen`, `os.system`, `os.posix_spawn`, `os
 `UnitTierLeak`, and a leak the code under test swallowed still fails the test at
 teardown. A test that fails so needs a new entry in `STARTS` (or `CLI_WORDS`), not a
 hand-written marker. One child is allowed: Storm's solver child
-(`verifly.engines.storm_child`), forked in milliseconds from a forkserver that has stormpy
+(`verifly.engines.storm.child`), forked in milliseconds from a forkserver that has stormpy
 loaded. Every Storm solve with a time-out runs in one, so a unit tier without it would
 hold no planning test.
 """
@@ -113,7 +113,7 @@ def prism_must_run() -> bool:
 @pytest.fixture(scope="session")
 def prism_exe() -> str:
     """The PRISM executable that runs here (``prism -version`` answered)."""
-    from verifly.engines.prism import PrismEngine
+    from verifly.engines.prism.engine import PrismEngine
 
     exe = os.environ.get("VERIFLY_PRISM") or shutil.which("prism")
     ok, why = PrismEngine(exe).available() if exe else (False, "PRISM not on PATH")
@@ -149,7 +149,7 @@ STARTS: dict[str, str] = {
     "verifly.sweep.runner.connect()": "a Dask cluster",
     "verifly.sweep.runner.run_sweep()": "a Dask cluster",
     "verifly.crosscheck.cross_check()": "PRISM (when it runs here)",
-    "verifly.engines.prism.PrismEngine()": "PRISM",
+    "verifly.engines.prism.engine.PrismEngine()": "PRISM",
     "subprocess": "a subprocess",
     "multiprocessing": "a subprocess",
     "distributed": "a Dask cluster",
@@ -439,7 +439,7 @@ class UnitTierLeak(BaseException):
 
 def _storm_child(process: multiprocessing.process.BaseProcess) -> bool:
     target = getattr(process, "_target", None)
-    return getattr(target, "__module__", None) == "verifly.engines.storm_child"
+    return getattr(target, "__module__", None) == "verifly.engines.storm.child"
 
 
 @pytest.fixture(autouse=True)

@@ -9,7 +9,7 @@ from typing import Any
 
 import pytest
 
-from verifly.engines.storm import StormEngine
+from verifly.engines.storm.engine import StormEngine
 from verifly.errors import ExitCode, ScenarioError, UnreachableGoal
 from verifly.model.composed import describe
 from verifly.model.features import Mission

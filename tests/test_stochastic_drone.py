@@ -17,7 +17,7 @@ import pytest
 from stochastic_oracles import drone_optimum
 from test_stochastic_wind import world_of
 from verifly import planning
-from verifly.engines.storm import StormPolicyEngine
+from verifly.engines.storm.engine import StormPolicyEngine
 from verifly.planning import Mission, next_move, progress_of
 from verifly.scenario import OtherDroneSpec, load_scenario
 from verifly.scenarios import resolve
@@ -123,7 +123,7 @@ def test_progress_of() -> None:
 
 @pytest.mark.prism
 def test_prism_agrees(needs_prism: str, tmp_path: Path) -> None:
-    from verifly.engines.prism import PrismEngine
+    from verifly.engines.prism.engine import PrismEngine
     from verifly.model.stochastic import build_prob_drone_model
 
     shape, blocked_pts, start, goal, route, pa, ph, pd, sd = CASES[1]

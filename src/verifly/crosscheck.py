@@ -16,7 +16,7 @@ the largest difference catches a wrong value from any single one of them.
   sound method: `-intervaliter` for a probability, `-exact` for a reward on models of
   up to 20 000 states (larger ones: PRISM's default, exact on deterministic models).
 
-Storm's two values are computed in a killable child process (`engines.storm_child`),
+Storm's two values are computed in a killable child process (`engines.storm.child`),
 so `timeout` bounds every method.
 
 Agreement: the sound value must lie within its stated precision of the exact one
@@ -33,7 +33,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-from verifly.engines.storm_child import Progress, run_in_child
+from verifly.engines.storm.child import Progress, run_in_child
 from verifly.errors import EngineError, VeriflyError
 from verifly.model.prism_model import PrismModel
 from verifly.scenario import Scenario
@@ -85,7 +85,7 @@ def storm_value(
     model_path: str, objective: str, exact: bool, progress: Progress | None = None
 ) -> tuple[float, str | None, int, str]:
     """Storm's value at the initial state, float and sound or rational and exact; plain
-    data out (it runs in `storm_child`'s process, whose output goes nowhere: Storm's C++
+    data out (it runs in `storm.child`'s process, whose output goes nowhere: Storm's C++
     log lines, e.g. about log10 of GMP rationals, would break `--json` output)."""
     import stormpy
     import stormpy.environments as envs
@@ -172,13 +172,13 @@ EXACT_STATES = 20_000  # PRISM's -exact (rational policy iteration) up to this m
 def _prism(model: PrismModel, folder: Path, states: int, timeout: float) -> MethodValue:
     """PRISM's value by a sound method: interval iteration for a probability, exact
     arithmetic for a reward on small models, else its default (then said so)."""
-    from verifly.engines.prism import PrismEngine, _is_probability
+    from verifly.engines.prism.engine import PrismEngine, is_probability
 
     engine = PrismEngine()
     ok, why = engine.available()
     if not ok:
         return MethodValue("prism", None, note=f"not available: {why}")
-    if _is_probability(model.objective):
+    if is_probability(model.objective):
         method = "intervaliter"
     else:
         method = "exact" if states <= EXACT_STATES else "default"

@@ -1,6 +1,6 @@
 """`MissionResult`: how a mission ended, what it flew, and where its report is.
 
-Made once, after the loops have stopped, from what they recorded (`report.py` reads it
+Made once, after the loops have stopped, from what they recorded (`run_reader.py` reads it
 back); the flight strategy says how the plan was flown (`FlightStrategy.summary`). Also
 written as `summary.json` beside the trajectory and the figure.
 """
@@ -25,7 +25,7 @@ from verifly.controller.audit import (
 )
 from verifly.controller.figure import draw_figure
 from verifly.controller.flight import flight_figures
-from verifly.controller.report import (
+from verifly.controller.run_reader import (
     MissionPicture,
     picture_from_events,
     story_from_events,

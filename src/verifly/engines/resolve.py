@@ -68,12 +68,12 @@ def fits(engine: Engine, needs: Needs | None) -> str | None:
 def make_engine(name: str, prism_path: str | None = None) -> Engine:
     """An engine by name, checked to run here; `EngineUnavailable` says why not."""
     if name == "storm":
-        from verifly.engines.storm import StormEngine
+        from verifly.engines.storm.engine import StormEngine
 
         engine: Engine = StormEngine()
     else:
         try:
-            from verifly.engines.prism import PrismEngine
+            from verifly.engines.prism.engine import PrismEngine
         except ImportError as exc:
             raise EngineUnavailable(
                 f"the PRISM engine is not part of this install ({exc})"

@@ -3,7 +3,7 @@
 The scheduler's run from the initial state, read as grid points, is the path; an
 infinite minimal expected number of moves means no path (`reachable=False`, not an
 exception). With the `explicit` encoding Storm checks a numpy-built model instead of
-the PRISM text (`verifly.engines.storm_explicit` says what is certified); the lean
+the PRISM text (`verifly.engines.storm.explicit` says what is certified); the lean
 PRISM file of the same model is still written, it is what a user opens.
 """
 

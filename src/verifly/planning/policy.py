@@ -1,8 +1,8 @@
 """Policy plans, for worlds where moves are uncertain: wind, a randomly moving drone.
 
 The mission's model (`verifly.model.missions.build_stochastic_model`) goes to Storm for
-the lexicographic policy (`verifly.engines.storm_policy`, or on the explicit route
-`verifly.engines.storm_explicit_policy`); the answer is a `PolicyPlan`:
+the lexicographic policy (`verifly.engines.storm.policy`, or on the explicit route
+`verifly.engines.storm.explicit_policy`); the answer is a `PolicyPlan`:
 
 * `probability`: that the drone, following `policy`, reaches the goal without crashing
   (into an obstacle after a drift, out of the grid, or within the safety distance of
@@ -168,7 +168,7 @@ def plan_explicit(
 
     The PRISM text is still written to `workdir`: it is what a user opens.
     """
-    from verifly.engines.storm_explicit_policy import solve_prob_drone, solve_wind
+    from verifly.engines.storm.explicit_policy import solve_prob_drone, solve_wind
     from verifly.wavefront import FreeSpace
 
     t0 = time.perf_counter()

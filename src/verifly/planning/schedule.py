@@ -5,7 +5,7 @@ move, a `[noop]` owed in a cost area, a `[wait]` for another drone) as one step.
 scheduler's run, one valuation per step, gives the path, the wait steps after each
 point, the step of each point and the battery left on arrival: what the controller
 needs to fly it on the same clock. Two routes: the lean PRISM text (any engine), and
-Storm on numpy-built models (`verifly.engines.storm_explicit_mission`: battery and cost
+Storm on numpy-built models (`verifly.engines.storm.mission`: battery and cost
 areas as a weighted grid, known drones time-expanded).
 """
 
@@ -218,8 +218,8 @@ def plan_explicit(
     The mission's PRISM text (with the battery and the wait counter) is still written to
     `workdir`: it is the model a user opens; the explicit one is equivalent (a test).
     """
-    from verifly.engines.storm_explicit_mission import solve_costs
-    from verifly.model.explicit_costs import entry_costs
+    from verifly.engines.storm.mission import solve_costs
+    from verifly.model.explicit.costs import entry_costs
     from verifly.wavefront import FreeSpace
 
     clock = Clock()
@@ -301,7 +301,7 @@ def _known_drones_explicit(
     engine: Engine,
 ) -> SchedulePlan:
     """Known drones on the time-expanded numpy model (`storm_explicit_mission`)."""
-    from verifly.engines.storm_explicit_mission import solve_known_drones
+    from verifly.engines.storm.mission import solve_known_drones
 
     goal = world.goal_index
     common: dict[str, Any] = dict(_fields("explicit", s, goal, start_step, mission, level),

@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from verifly.engines.prism_parsers import InducedChain, State, TraFile
+from verifly.engines.prism.parsers import InducedChain, State, TraFile
 from verifly.errors import EngineError
 
 

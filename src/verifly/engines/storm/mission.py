@@ -1,8 +1,8 @@
 """Storm on numpy-built mission models: battery and cost areas at the plain route's speed.
 
-What is certified (the plain route's argument, `verifly.engines.storm_explicit`, with
+What is certified (the plain route's argument, `verifly.engines.storm.explicit`, with
 weights). Let M be the lean grid MDP of the world from the start, every move into
-point q costing `cost(q) = 1 + wait(q)` time steps (`verifly.model.explicit_costs`):
+point q costing `cost(q) = 1 + wait(q)` time steps (`verifly.model.explicit.costs`):
 the mission model of `verifly.model.missions` without the battery, its wait counter folded
 into the weights (nothing else can happen during the owed `[noop]`s). Its
 `R{"moves"}min=? [ F "goal" ]` at the start is an integer d, the fewest time steps.
@@ -34,22 +34,17 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from verifly.engines.storm_explicit import (
-    ExplicitResult,
-    ExplicitStormEngine,
-    _environment,
-    _Phases,
-    tube,
-)
+from verifly.engines.storm.checks import Phases, interval_environment, tube
+from verifly.engines.storm.explicit import ExplicitResult, ExplicitStormEngine
 from verifly.errors import EngineError
-from verifly.model.explicit import STAY, ExplicitMdp, build, reachable_mask
-from verifly.model.explicit_costs import weighted_distances, weighted_potential_ok
+from verifly.model.explicit.costs import weighted_distances, weighted_potential_ok
+from verifly.model.explicit.grid import STAY, ExplicitMdp, build, reachable_mask
 from verifly.model.known_drone import KnownDrone
 from verifly.wavefront import UNREACHED, FreeSpace, bfs
 from verifly.world import Index3
 
 if TYPE_CHECKING:
-    from verifly.model.explicit_sparse import SparseMdp
+    from verifly.model.explicit.sparse import SparseMdp
 
 
 def with_weights(mdp: ExplicitMdp, cost: np.ndarray) -> ExplicitMdp:
@@ -82,7 +77,7 @@ def solve_costs(
     timeout: float,
 ) -> ExplicitResult:
     """The certified cheapest path from `s` to `g` when entering q costs `cost[q]` steps."""
-    ph = _Phases(timeout)
+    ph = Phases(timeout)
     extra: dict[str, Any] = dict(space=space)
     sf, gf = space.flat(s), space.flat(g)
     if not (space.free[sf] and space.free[gf]):
@@ -138,15 +133,15 @@ def solve_known_drones(
     slack: int = 8,
     timeout: float = 120.0,
 ) -> dict[str, Any]:
-    """Fewest time steps past drones on known routes (`verifly.model.explicit_timed`).
+    """Fewest time steps past drones on known routes (`verifly.model.explicit.timed`).
 
     The bound U starts at the static distance plus `slack` and doubles its slack until
     the restricted model's optimum V is <= U (then V is the optimum), or until the
     restriction keeps every state (then V is the optimum, infinite included).
     """
-    from verifly.model.explicit_timed import GOAL, distances_ok
+    from verifly.model.explicit.timed import GOAL, distances_ok
 
-    ph = _Phases(timeout)
+    ph = Phases(timeout)
     sf, gf = space.flat(s), space.flat(g)
     ds, dg = bfs(space, sf), bfs(space, gf)
     if not (distances_ok(space, ds, sf) and distances_ok(space, dg, gf)):
@@ -156,7 +151,7 @@ def solve_known_drones(
     last = max(0, horizon - start_step)
     reached = dg[space.free & (dg != UNREACHED)]
     widest = last + (int(reached.max()) if reached.size else 0) + 1
-    env, desc = _environment(precision)
+    env, desc = interval_environment(precision)
     if dg[sf] == UNREACHED:
         return dict(steps=None, positions=[], states=0, transitions=0, timings=ph.timings,
                     precision="exact: the goal is not connected to the start", bound=None)  # fmt: skip
@@ -202,13 +197,13 @@ def _bounded_values(
     slack: int,
     widest: int,
     env: Any,
-    ph: _Phases,
+    ph: Phases,
 ) -> tuple[SparseMdp, list[np.ndarray], np.ndarray, int]:
     """(timed MDP, its layers, Storm's Rmin values, bound U) for the first U that holds
     the optimum: U = distance + slack, the slack doubling until V <= U or U >= `widest`."""
-    from verifly.engines.storm_explicit_policy import _values
-    from verifly.model.explicit_sparse import sparse_to_storm
-    from verifly.model.explicit_timed import GOAL, build_timed_mdp
+    from verifly.engines.storm.explicit_policy import state_values
+    from verifly.model.explicit.sparse import sparse_to_storm
+    from verifly.model.explicit.timed import GOAL, build_timed_mdp
 
     extra = slack
     while True:
@@ -217,7 +212,7 @@ def _bounded_values(
         ph.done("build")
         model = sparse_to_storm(mdp)
         ph.done("load")
-        r = _values(model, f'R{{"moves"}}min=? [ F "{GOAL}" ]', env)
+        r = state_values(model, f'R{{"moves"}}min=? [ F "{GOAL}" ]', env)
         ph.done("check")
         v = float(r[mdp.init])
         if (math.isfinite(v) and v <= bound + 0.5) or bound >= widest:
@@ -230,8 +225,8 @@ def _greedy_run(
 ) -> tuple[int, list[Index3]]:
     """(last state, positions) of the greedy choice on Storm's values from the start,
     one time step a state, at most `bound` + 1 of them."""
-    from verifly.model.explicit_sparse import one_step
-    from verifly.model.explicit_timed import GOAL, WAIT_CODE
+    from verifly.model.explicit.sparse import one_step
+    from verifly.model.explicit.timed import GOAL, WAIT_CODE
 
     q = mdp.reward + one_step(mdp, np.where(np.isfinite(r), r, 1e300))
     # The values are integers: round, and on a tie hover rather than fly back and forth.

@@ -2,7 +2,7 @@
 
 What is certified, and how
 --------------------------
-Let M be the lean grid MDP of the world from the start (`verifly.model.explicit`: one
+Let M be the lean grid MDP of the world from the start (`verifly.model.explicit.grid`: one
 state per free point reachable from the start, one choice per unit move, reward 1 per
 move). Every choice of M is deterministic and costs 1, so `Rmin=? [F "goal"]` at the
 start is the length d of a shortest path (an integer) or infinite, and a memoryless
@@ -75,7 +75,7 @@ Time-outs are checked between phases (everything runs in-process).
 Size: some 450 lines, 80 of them this docstring. The certificate above is one argument
 over the corridor, full and unreachable routes and their fallbacks; the code stays
 beside the proof it carries out. The tools the routes share are in
-`storm_explicit_checks`.
+`verifly.engines.storm.checks`.
 """
 
 from __future__ import annotations
@@ -89,12 +89,12 @@ from typing import Any, Literal
 import numpy as np
 
 from verifly.engines.base import Capabilities, Engine, EngineResult, ExplicitRoute, PrismModel, R
-from verifly.engines.policy_ties import PMAX_PRECISION
-from verifly.engines.storm_explicit_checks import _check, _environment, _Phases, potential_ok, tube
-from verifly.engines.storm_policy import POLICY_PRECISION, TIE_TOLERANCE, solve_policy_text
-from verifly.engines.storm_text import solve_text, storm_available, storm_capabilities
+from verifly.engines.storm.checks import Phases, check, interval_environment, potential_ok, tube
+from verifly.engines.storm.policy import POLICY_PRECISION, TIE_TOLERANCE, solve_policy_text
+from verifly.engines.storm.text import solve_text, storm_available, storm_capabilities
+from verifly.engines.storm.ties import PMAX_PRECISION
 from verifly.errors import EngineError, EngineUnavailable
-from verifly.model.explicit import (
+from verifly.model.explicit.grid import (
     EXIT_LABEL,
     GOAL_LABEL,
     REWARD,
@@ -177,7 +177,7 @@ class ExplicitStormEngine(Engine):
         self.storm_lower_budget = storm_lower_budget
         self.corridor_cap = corridor_cap
         self.tube_radius = tube_radius
-        self.tie = float(tie)  # for the policy routes (`storm_explicit_policy`)
+        self.tie = float(tie)  # for the policy routes (`explicit_policy`)
         self.pmax_precision = float(pmax_precision)  # their promise, pmax - probability
 
     @property
@@ -244,7 +244,7 @@ class ExplicitStormEngine(Engine):
         ok, why = self.available()
         if not ok:
             raise EngineUnavailable(why)
-        ph = _Phases(timeout)
+        ph = Phases(timeout)
         s = index3(world.start_index if start is None else start)
         g = index3(world.goal_index if goal is None else goal)
         for what, p in (("start", s), ("goal", g)):
@@ -268,7 +268,7 @@ class ExplicitStormEngine(Engine):
 
     # -- the two routes ----------------------------------------------------------------
     def _corridor(
-        self, space: FreeSpace, s: Index3, g: Index3, ph: _Phases, extra: dict[str, Any]
+        self, space: FreeSpace, s: Index3, g: Index3, ph: Phases, extra: dict[str, Any]
     ) -> ExplicitResult:
         """A path on the corridor of shortest paths, then a proof that none is shorter;
         the full route when either fails (it also certifies unreachability)."""
@@ -304,7 +304,7 @@ class ExplicitStormEngine(Engine):
         s: Index3,
         g: Index3,
         dist: _Distances,
-        ph: _Phases,
+        ph: Phases,
         extra: dict[str, Any],
     ) -> ExplicitResult:
         """Storm's fewest moves on the points of shortest paths (a tube round one of them
@@ -329,7 +329,7 @@ class ExplicitStormEngine(Engine):
         s: Index3,
         g: Index3,
         dist: _Distances,
-        ph: _Phases,
+        ph: Phases,
         out: ExplicitResult,
     ) -> tuple[dict[str, Any], str | None]:
         """(certificate that no path is shorter than d, None) or ({}, why it failed).
@@ -370,7 +370,7 @@ class ExplicitStormEngine(Engine):
         }, None
 
     def _full(
-        self, space: FreeSpace, s: Index3, g: Index3, ph: _Phases, extra: dict[str, Any]
+        self, space: FreeSpace, s: Index3, g: Index3, ph: Phases, extra: dict[str, Any]
     ) -> ExplicitResult:
         reach = reachable_mask(space, s, g)
         ph.done("bfs")
@@ -384,7 +384,7 @@ class ExplicitStormEngine(Engine):
         self,
         mdp: ExplicitMdp,
         d: int | None,
-        ph: _Phases,
+        ph: Phases,
         extra: dict[str, Any],
         *,
         scope: str,
@@ -392,9 +392,9 @@ class ExplicitStormEngine(Engine):
         """Storm's Rmin and scheduler on `mdp`, followed from the start to the goal."""
         model = to_storm(mdp)
         ph.done("load")
-        env, desc = _environment(self.precision)
+        env, desc = interval_environment(self.precision)
         formula = f'R{{"{REWARD}"}}min=? [ F "{GOAL_LABEL}" ]'
-        result = _check(model, formula, extract_scheduler=True, environment=env)
+        result = check(model, formula, extract_scheduler=True, environment=env)
         bounded = result[mdp.start]
         value = float(bounded.value)
         lo = float(bounded.lower) if bounded.has_lower else -math.inf
@@ -448,7 +448,7 @@ class ExplicitStormEngine(Engine):
         reach: np.ndarray,
         s: Index3,
         g: Index3,
-        ph: _Phases,
+        ph: Phases,
         extra: dict[str, Any],
     ) -> ExplicitResult:
         mdp = build(space, reach, s, g, leak=True)
@@ -456,7 +456,7 @@ class ExplicitStormEngine(Engine):
         model = to_storm(mdp, rewards=False)
         ph.done("load")
         formula = f'Pmax>0 [ F "{EXIT_LABEL}" ]'
-        result = _check(model, formula, only_initial_states=True)
+        result = check(model, formula, only_initial_states=True)
         escapes = bool(result[mdp.start])
         ph.done("check")
         if escapes or mdp.goal is not None:
@@ -488,7 +488,7 @@ def _storm_lower(
     d: int,
     ball_mask: np.ndarray,
     region: np.ndarray,
-    ph: _Phases,
+    ph: Phases,
     out: ExplicitResult,
 ) -> tuple[dict[str, Any], str | None]:
     """Storm's proof that no run of d-1 moves leaves the ball `B & E` toward the goal;
@@ -498,7 +498,7 @@ def _storm_lower(
     ball_model = to_storm(ball, rewards=False)
     ph.done("load")
     formula = f'Pmax>0 [ F<={d - 1} "{EXIT_LABEL}" ]'
-    result = _check(ball_model, formula, only_initial_states=True)
+    result = check(ball_model, formula, only_initial_states=True)
     shorter = bool(result[ball.start])
     ph.done("check_lower")
     if shorter:

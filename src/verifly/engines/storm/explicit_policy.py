@@ -1,18 +1,19 @@
 """Wind policies on numpy-built models: Storm's sound values, numpy for everything else.
 
-What is computed (`solve_wind`), for the wind MDP M of `verifly.model.explicit_wind`:
+What is computed (`solve_wind`), for the wind MDP M of `verifly.model.explicit.wind`:
 
 1. **A region S and a bracket on Pmax.** S is the free points within r moves (inside
    the points reachable from the start) of one shortest path; Storm checks
    ``Pmax=? [ F "goal" ]`` (lo) and ``Pmax=? [ F ("goal" | "out") ]`` (hi) on M over
-   S with a sound solver (`_topological_environment`: Storm's topological solver,
+   S with a sound solver (`topological_environment`: Storm's topological solver,
    optimistic value iteration in each SCC, soundness forced; interval iteration can
    take minutes on a world of a few hundred points, see there). lo <= Pmax(M) <= hi
-   (module doc of `explicit_wind`). While hi - lo is above `gap`, r doubles; once S holds every
-   reachable point, `out` is unreachable and lo = hi = Pmax(M) up to Storm's precision.
+   (module doc of `verifly.model.explicit.wind`). While hi - lo is above `gap`, r doubles;
+   once S holds every reachable point, `out` is unreachable and lo = hi = Pmax(M) up to
+   Storm's precision.
    Drifts rarely carry a drone far from where it means to be, so a tube a few points
    wide already pins Pmax on big worlds.
-2. **The lexicographic policy** (as `verifly.engines.storm_policy` defines it, there
+2. **The lexicographic policy** (as `verifly.engines.storm.policy` defines it, there
    from the PRISM text): keep in each state the choices whose one-step value (numpy,
    from lo's value vector) is within `tol = max(tie, 4 * precision) * v(s)` of v(s),
    and Storm's ``R{"moves"}min=? [ F "stop" ]`` on that sub-MDP (`stop`: goal, crash,
@@ -21,7 +22,7 @@ What is computed (`solve_wind`), for the wind MDP M of `verifly.model.explicit_w
    than 1 of the optimum, a greedy choice cannot close a loop that never stops. If
    the policy falls more than `promise` (`pmax_precision`) below hi, the tie becomes
    absolute and ten times smaller a pass until it does not
-   (`verifly.engines.policy_ties`: why a tie at all, and why not a smaller promise).
+   (`verifly.engines.storm.ties`: why a tie at all, and why not a smaller promise).
 3. **The policy as evaluated.** Its induced chain goes back to Storm (sound):
    ``P=? [ F "goal" ]`` and ``R=? [ F "stop" ]`` are the `probability` and
    `expected_moves` reported. The shortfall from Pmax is at most `hi - probability`
@@ -41,10 +42,9 @@ from typing import Any
 
 import numpy as np
 
-from verifly.engines.policy_ties import OBJECTIVE, PMAX_PRECISION, attain, tie_schedule
-from verifly.engines.storm_explicit import _check, _Phases, tube
-from verifly.engines.storm_explicit_checks import _topological_environment
-from verifly.model.explicit_sparse import (
+from verifly.engines.storm.checks import Phases, check, topological_environment, tube
+from verifly.engines.storm.ties import OBJECTIVE, PMAX_PRECISION, attain, tie_schedule
+from verifly.model.explicit.sparse import (
     SparseMdp,
     induced,
     one_step,
@@ -52,7 +52,7 @@ from verifly.model.explicit_sparse import (
     restrict,
     sparse_to_storm,
 )
-from verifly.model.explicit_wind import CRASH, GOAL, OUT, STAY, build_wind_mdp
+from verifly.model.explicit.wind import CRASH, GOAL, OUT, STAY, build_wind_mdp
 from verifly.moves import MOVE_DELTAS
 from verifly.wavefront import UNREACHED, FreeSpace, bfs, descend
 from verifly.world import Index3
@@ -86,8 +86,9 @@ def _fast_environment(precision: float) -> Any:
     return env
 
 
-def _values(model: Any, formula: str, env: Any) -> np.ndarray:
-    result = _check(model, formula, environment=env)
+def state_values(model: Any, formula: str, env: Any) -> np.ndarray:
+    """The value of `formula` in every state of `model`, checked in `env`."""
+    result = check(model, formula, environment=env)
     return np.asarray(result.get_value_vector(), dtype=np.float64)
 
 
@@ -144,8 +145,8 @@ def solve_prob_drone(
     safety: int,
     **kw: Any,
 ) -> dict[str, Any]:
-    """The policy past a probabilistic drone (`verifly.model.explicit_drone`), keyed (x, k)."""
-    from verifly.model.explicit_drone import build_drone_mdp
+    """The policy past a probabilistic drone (`verifly.model.explicit.drone`), keyed (x, k)."""
+    from verifly.model.explicit.drone import build_drone_mdp
 
     sf, gf = space.flat(start), space.flat(goal)
 
@@ -176,9 +177,9 @@ def solve_region(
     `build` returns (mdp, the region's padded flat points, K): state s is point s // K
     with progress s % K (K = 1 without another drone), then crash and out.
     """
-    ph = _Phases(timeout)
+    ph = Phases(timeout)
     sf, gf = space.flat(start), space.flat(goal)
-    env, desc = _topological_environment(precision)
+    env, desc = topological_environment(precision)
     coarse = _fast_environment(choose_precision)
     common = dict(tie=float(tie), precision=desc, pmax_precision=float(promise),
                   objective=OBJECTIVE)  # fmt: skip
@@ -267,7 +268,7 @@ def _bracket(
     radius: int,
     gap: float,
     envs: _Environments,
-    ph: _Phases,
+    ph: Phases,
 ) -> _Bracket:
     """Tubes round `path`, the radius doubling until Pmax's bracket is within `gap` or
     the tube is the whole reachable space."""
@@ -283,19 +284,19 @@ def _bracket(
         ph.done("load")
         if whole and mdp.states <= WHOLE_FINE_STATES:
             # Storm's sound Pmax both bounds and chooses: one check, not two.
-            v = _values(model, f'Pmax=? [ F "{GOAL}" ]', env)
+            v = state_values(model, f'Pmax=? [ F "{GOAL}" ]', env)
             v_error, hi = envs.precision, float(v[mdp.init])
         else:
             # Values to choose by (plain value iteration: they only pick choices) and
             # the sound upper bound. On a whole big model it converges too slowly (a
             # drone that keeps correcting loses probability very slowly), so it is
             # checked coarser there.
-            v = _values(model, f'Pmax=? [ F "{GOAL}" ]', coarse)
+            v = state_values(model, f'Pmax=? [ F "{GOAL}" ]', coarse)
             v_error, bound_env = envs.choose_precision, env
             if whole:
-                bound_env, desc = _topological_environment(WHOLE_PRECISION)
+                bound_env, desc = topological_environment(WHOLE_PRECISION)
             target = f'"{GOAL}"' if whole else f'("{GOAL}" | "{OUT}")'
-            hi = float(_values(model, f"Pmax=? [ F {target} ]", bound_env)[mdp.init])
+            hi = float(state_values(model, f"Pmax=? [ F {target} ]", bound_env)[mdp.init])
         ph.done("check")
         if whole or hi - float(v[mdp.init]) <= gap:  # the region holds what matters
             return _Bracket(mdp, cells, kk, v, v_error, hi, whole, r, desc)
@@ -353,14 +354,14 @@ def _policy(
     def one_pass(tol: np.ndarray) -> dict[str, Any]:
         keep = (q >= vs - tol[owner]) | (q >= qmax[owner]) | (counts[owner] == 1)
         sub = restrict(mdp, keep, labels)
-        rvals = _values(sparse_to_storm(sub), f'R{{"moves"}}min=? [ F "{STOP}" ]', coarse)
+        rvals = state_values(sparse_to_storm(sub), f'R{{"moves"}}min=? [ F "{STOP}" ]', coarse)
         chosen = _greedy(sub, rvals)
         chain = induced(sub, chosen, labels)
         cmodel = sparse_to_storm(chain)
-        p_pol = float(_values(cmodel, f'Pmax=? [ F "{GOAL}" ]', env)[mdp.init])
+        p_pol = float(state_values(cmodel, f'Pmax=? [ F "{GOAL}" ]', env)[mdp.init])
         return dict(sub=sub, chain=chain, cmodel=cmodel, chosen=chosen, kept=int(keep.sum()),
                     rmin=float(rvals[mdp.init]), probability=p_pol)  # fmt: skip
 
     best = attain(tie_schedule(v, tie, 4.0 * v_error), one_pass, hi, promise)
-    e_pol = float(_values(best["cmodel"], f'R{{"moves"}}max=? [ F "{STOP}" ]', env)[mdp.init])
+    e_pol = float(state_values(best["cmodel"], f'R{{"moves"}}max=? [ F "{STOP}" ]', env)[mdp.init])
     return dict(best, stop=stop, expected_moves=e_pol if math.isfinite(e_pol) else math.inf)

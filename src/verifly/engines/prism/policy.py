@@ -1,6 +1,6 @@
 """PRISM for policies: max probability of the goal, then fewest expected moves.
 
-The same lexicographic policy as `verifly.engines.storm_policy` (read its docstring for
+The same lexicographic policy as `verifly.engines.storm.policy` (read its docstring for
 why a tie tolerance), with PRISM doing both model-checking steps:
 
 1. `Pmax=? [ F "goal" ]` by PRISM's sound interval iteration (`-intervaliter -epsilon
@@ -28,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from verifly.engines.prism_parsers import (
+from verifly.engines.prism.parsers import (
     InducedChain,
     TraFile,
     parse_labels_file,
@@ -39,11 +39,11 @@ from verifly.engines.prism_parsers import (
     parse_tra,
     read_export,
 )
-from verifly.engines.prism_strategy import chain_values, likeliest_run
+from verifly.engines.prism.strategy import chain_values, likeliest_run
 from verifly.errors import EngineError, EngineTimeout
 from verifly.model.prism_model import PrismModel
 
-TIE = 1e-6  # as storm_policy.TIE_TOLERANCE
+TIE = 1e-6  # as storm.policy.TIE_TOLERANCE
 EPSILON = 1e-10
 Runner = Callable[[list[str], str, float], str]  # (args, log name, timeout) -> PRISM's log
 
