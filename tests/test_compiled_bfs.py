@@ -67,6 +67,7 @@ def test_compiled_distances_equal_the_oracle_and_numpy(world, a: int, b: int) ->
     ).all()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("density", [0.1, 0.3])
 def test_a_200_cube_world_is_searched_alike(density: float) -> None:
     """At 8 million points `wavefront.bfs` runs compiled; numpy gives the same field, and
