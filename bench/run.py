@@ -179,6 +179,11 @@ def run_case(spec: str, method: str, repeat: int, limit: float) -> dict[str, Any
     world = make_world(spec)
     start, goal = world.start_index, world.goal_index
     out: dict[str, Any] = {"world": spec, "method": method, "shape": list(world.shape)}
+    if method.endswith("-numpy"):  # the same route with every search in numpy layers
+        import verifly.wavefront
+
+        verifly.wavefront.COMPILED_FROM = 1 << 62
+        method = method.removesuffix("-numpy")
     out["free_points"] = int((~world.blocked).sum())
     replan = method.endswith("-replan")
     base = method.removesuffix("-replan")
@@ -401,7 +406,16 @@ def main(argv: list[str] | None = None) -> int:
         "--safety", action="store_true",
         help="the guarantee in the scene (bench_safety.py): random worlds flown and audited",
     )  # fmt: skip
+    ap.add_argument(
+        "--scale", action="store_true",
+        help="city scale (bench_scale.py): start-up, kilometre worlds, compiled vs numpy search",
+    )  # fmt: skip
     args, rest = ap.parse_known_args(argv)
+    if args.scale:
+        from bench_scale import main as scale_main
+
+        extra = ["--repeat", str(args.repeat)] if args.repeat else []
+        return int(scale_main(rest + extra + (["--quick"] if args.quick else [])))
     if args.safety:
         from bench_safety import main as safety_main
 
