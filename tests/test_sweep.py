@@ -46,6 +46,11 @@ def client():
         yield c
 
 
+# Lockstep flights with model gusts hover only while the controller thinks and while the
+# drone brakes to rest after each move: at 25x that idle time passes 25 times faster.
+PACE = ["--clock-speed", "25"]
+
+
 def _sweep(client, args: list[str], capsys) -> tuple[int, str]:
     code = main(["sweep", *args, "--scheduler", client.scheduler.address])
     return code, capsys.readouterr().err
@@ -53,7 +58,7 @@ def _sweep(client, args: list[str], capsys) -> tuple[int, str]:
 
 def test_wind_flights_agree_with_the_guarantee(client, tmp_path: Path, capsys) -> None:
     out = tmp_path / "wind"
-    code, err = _sweep(client, ["wind", "--seeds", "0:20", "--out", str(out)], capsys)
+    code, err = _sweep(client, ["wind", "--seeds", "0:20", *PACE, "--out", str(out)], capsys)
     summary = json.loads((out / "summary.json").read_text())
     assert code == ExitCode.OK, err
     assert summary["rows"] == 20 and summary["complete"] and not summary["refuted"]
@@ -78,7 +83,7 @@ def test_wind_flights_agree_with_the_guarantee(client, tmp_path: Path, capsys) -
 
 def test_corridor_flights_match_the_gust_oracle(client, tmp_path: Path, capsys) -> None:
     out = tmp_path / "corridor"
-    code, err = _sweep(client, [str(CORRIDOR), "--seeds", "0:20", "--out", str(out)], capsys)
+    code, err = _sweep(client, [str(CORRIDOR), "--seeds", "0:20", *PACE, "--out", str(out)], capsys)
     assert code == ExitCode.OK, err
     rows = {r["seed"]: r for r in pq.read_table(out / "results").to_pylist()}
     assert {s: r["ok"] for s, r in rows.items()} == {s: reaches_goal(s) for s in range(20)}
@@ -88,7 +93,16 @@ def test_corridor_flights_match_the_gust_oracle(client, tmp_path: Path, capsys) 
 
 def test_a_wrong_model_is_refuted(client, tmp_path: Path, capsys) -> None:
     out = tmp_path / "wrong"
-    args = [str(CORRIDOR), "--seeds", "0:20", "--out", str(out), "--fault-drift-success", "0.5"]
+    args = [
+        str(CORRIDOR),
+        "--seeds",
+        "0:20",
+        *PACE,
+        "--out",
+        str(out),
+        "--fault-drift-success",
+        "0.5",
+    ]
     code, err = _sweep(client, args, capsys)
     assert code == ExitCode.REFUTED == 7
     failed = sorted(s for s in range(20) if not reaches_goal(s, 0.5))
@@ -139,7 +153,7 @@ def test_a_killed_worker_loses_and_duplicates_nothing(client, tmp_path: Path) ->
 
 def test_interrupt_then_resume(client, tmp_path: Path, capsys) -> None:
     out = tmp_path / "sweep"
-    cmd = [sys.executable, "-m", "verifly.cli.main", "sweep", str(CORRIDOR), "--seeds", "0:60",
+    cmd = [sys.executable, "-m", "verifly.cli.main", "sweep", str(CORRIDOR), "--seeds", "0:60", *PACE,
            "--scheduler", client.scheduler.address, "--out", str(out)]  # fmt: skip
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
@@ -160,7 +174,7 @@ def test_interrupt_then_resume(client, tmp_path: Path, capsys) -> None:
     assert summary["interrupted"] and summary["rows"] == len(before)
     assert 0 < len(before) < 60
 
-    code = main(["sweep", str(CORRIDOR), "--seeds", "0:60", "--out", str(out), "--resume",
+    code = main(["sweep", str(CORRIDOR), "--seeds", "0:60", *PACE, "--out", str(out), "--resume",
                  "--scheduler", client.scheduler.address])  # fmt: skip
     assert code == ExitCode.OK, capsys.readouterr().err
     after = pq.read_table(out / "results").to_pylist()
