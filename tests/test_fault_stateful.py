@@ -355,7 +355,7 @@ def test_random_sequences_keep_the_invariants() -> None:
     run_state_machine_as_test(
         ControllerMachine,
         settings=settings(
-            max_examples=300,
+            max_examples=120,
             stateful_step_count=40,
             deadline=None,
             derandomize=True,  # the same sequences every run

@@ -47,7 +47,12 @@ def close(a: float, b: float) -> bool:
     return abs(a - b) <= REL * max(1.0, abs(b))
 
 
-@pytest.mark.parametrize("name", SCENARIOS)
+# One scenario of each kind of model (a schedule, a policy, a composed policy; a path is
+# the demo's), every bundled scenario's own model through PRISM in test_plan_with_the_prism_engine.
+CROSS_CHECKED = ("known_drone", "wind", "everything")  # demo: tests/test_cross_check.py
+
+
+@pytest.mark.parametrize("name", CROSS_CHECKED)
 def test_cross_check_includes_prism(name: str, tmp_path: Path, needs_prism: str) -> None:
     if same_model_as_demo(name):
         return

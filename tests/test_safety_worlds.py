@@ -87,13 +87,14 @@ def check_flight(folder: Path, result, radius_m: float, crash_counted: bool = Fa
 
 @pytest.mark.parametrize("route", ROUTES)
 @settings(
-    max_examples=30, derandomize=True, suppress_health_check=[HealthCheck.function_scoped_fixture]
+    max_examples=15, derandomize=True, suppress_health_check=[HealthCheck.function_scoped_fixture]
 )
 @given(seed=st.integers(0, 10**6))
 def test_random_worlds_fly_clear_of_every_scene_object(
     route: str, seed: int, tmp_path_factory
 ) -> None:  # type: ignore[no-untyped-def]
-    """The same 30 worlds (derandomized) on each route, a route a test (two workers)."""
+    """The same 15 worlds (derandomized) on each route, a route a test; the benchmark
+    (`bash run bench --safety`) flies 300."""
     sc = load_safety_world(seed, route)
     if sc is None:
         return

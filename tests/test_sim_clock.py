@@ -196,7 +196,7 @@ def _pause_for(sim: Simulator, wall: float, marks: dict[str, int]) -> None:
 
 def test_paused_simulator_holds_the_schedule_and_the_mission_time_out(tmp_path: Path) -> None:
     sc = load_scenario(resolve("known_drone"))
-    pause_wall = 7.0  # 70 simulated seconds at the nominal speed: past the time-out below
+    pause_wall = 4.0  # 40 simulated seconds at the nominal speed: with the flight's ~33 s, past the time-out below
     marks: dict[str, int] = {}
     workers: list[threading.Thread] = []
 
