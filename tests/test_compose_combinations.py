@@ -41,6 +41,9 @@ from verifly.planning.composed import ComposedPlan, plan_composed
 from verifly.scenario import scenario_from_dict
 from verifly.world import World
 
+# One worker runs the module: its module fixture is expensive to build twice.
+pytestmark = pytest.mark.xdist_group("compose_combinations")
+
 Point = tuple[int, int, int]
 SHAPE: Point = (5, 4, 1)
 START: Point = (0, 1, 0)

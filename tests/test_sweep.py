@@ -29,6 +29,9 @@ from verifly.errors import ExitCode, InputError
 from verifly.sweep import ResultTable, build_spec, connect, parse_seeds, run_sweep
 from verifly.sweep.stats import clopper_pearson, shortfall_p_value
 
+# One worker runs the module: its module fixture is expensive to build twice.
+pytestmark = pytest.mark.xdist_group("sweep_cluster")
+
 CORRIDOR = Path(__file__).parent / "data" / "sweep_corridor.toml"
 SUCCESS = 0.9  # the corridor's wind.success
 RISKY_MOVES = 4
