@@ -38,6 +38,50 @@ def wall(cmd: list[str], cwd: Path) -> float:
     return time.perf_counter() - t
 
 
+def process(cmd: list[str], cwd: Path) -> tuple[float, float]:
+    """Wall seconds and peak resident MB of one whole process (its own rusage)."""
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+    t = time.perf_counter()
+    proc = subprocess.Popen(cmd, cwd=cwd, env=env, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE)  # fmt: skip
+    _, status, usage = os.wait4(proc.pid, 0)
+    took = time.perf_counter() - t
+    proc.returncode = os.waitstatus_to_exitcode(status)
+    if proc.returncode != 0:
+        raise RuntimeError(f"{' '.join(cmd)}: exit {proc.returncode}")
+    return took, usage.ru_maxrss / 1024
+
+
+def city_rows(repeat: int, cwd: Path) -> list[dict[str, Any]]:
+    """`verifly plan city` as a whole process, and a million triangles into grid boxes."""
+    from verifly.scenarios import bundled_names
+
+    if "city" not in bundled_names():
+        return [{"case": "verifly plan city", "got": "no bundled city", "target": "<= 8 s",
+                 "met": False}]  # fmt: skip
+    runs = [process([VERIFLY, "plan", "city", "--out", str(cwd / f"city{i}")], cwd)
+            for i in range(repeat)]  # fmt: skip
+    t, mb = statistics.median(r[0] for r in runs), max(r[1] for r in runs)
+    rows = [{"case": "verifly plan city (whole process)", "got": f"{t:.2f} s, {mb:.0f} MB",
+             "target": "<= 8 s, <= 3 GB", "met": t <= 8 and mb <= 3072}]  # fmt: skip
+    code = (
+        f"import sys, time, numpy as np; sys.path.insert(0, {str(HERE)!r}); import bench_meshes as b; "
+        "from verifly.meshes import cell_boxes; mesh = b.boxes(np.random.default_rng(0)); "
+        "t = time.perf_counter(); boxes = cell_boxes(mesh, b.GRID); "
+        "print(time.perf_counter() - t, len(mesh.faces), len(boxes))"
+    )
+    took = []
+    for _ in range(repeat):
+        done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                              check=True, timeout=600)  # fmt: skip
+        secs, faces, boxes = done.stdout.split()
+        took.append(float(secs))
+    t = statistics.median(took)
+    rows.append({"case": f"{int(faces):,} triangles into the 10^8-point grid ({boxes} boxes)",
+                 "got": f"{t:.2f} s", "target": "<= 10 s", "met": t <= 10})  # fmt: skip
+    return rows
+
+
 def paired(a: list[str], b: list[str], repeat: int, cwd: Path) -> tuple[float, float]:
     """Medians of `a` and `b`, run in turn (so both see the same load)."""
     wall(a, cwd), wall(b, cwd)  # warm the file cache and numba's on-disk cache
@@ -120,6 +164,8 @@ def main(argv: list[str] | None = None) -> int:
     if not args.quick:
         worlds += [("600x600x80:boxes=200", None, None), ("1000x1000x100", 5.0, 1.5)]
     rows += world_rows(worlds, args.repeat)
+    if not args.quick:
+        rows += city_rows(args.repeat, work)
     table = [["case", "measured (median)", "target", ""]]
     for r in rows:
         table.append([r["case"], str(r["got"]), r["target"], "met" if r["met"] else "NOT met"])
