@@ -205,14 +205,14 @@ def test_region_brackets_pmax_of_the_whole_model() -> None:
     space = FreeSpace.from_blocked(blocked)
     a, b = (1, 3, 1), (7, 3, 1)
     whole = solve_wind(space, a, b, success=0.7, radius=100)
-    assert whole["scope"].startswith("every point")
+    assert whole.scope.startswith("every point")
     thin = solve_wind(space, a, b, success=0.7, radius=1, gap=1.0)
-    assert "within 1 moves" in thin["scope"]
-    assert thin["probability"] <= whole["pmax"] + 1e-9  # a policy of the whole model
-    assert thin["pmax"] >= whole["pmax"] - 1e-9  # an upper bound on it
-    assert thin["pmax"] - thin["probability"] > whole["pmax"] - whole["probability"]
+    assert "within 1 moves" in thin.scope
+    assert thin.probability <= whole.pmax + 1e-9  # a policy of the whole model
+    assert thin.pmax >= whole.pmax - 1e-9  # an upper bound on it
+    assert thin.pmax - thin.probability > whole.pmax - whole.probability
     want, _ = numpy_oracle(blocked, a, b, 0.7)
-    assert whole["pmax"] == pytest.approx(want, abs=1e-6)
+    assert whole.pmax == pytest.approx(want, abs=1e-6)
 
 
 SMALL_WIND = small_scenario(

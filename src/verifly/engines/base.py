@@ -27,12 +27,14 @@ from abc import ABC, abstractmethod
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal, TypeVar
+from typing import Any, Generic, Literal, TypeVar
 
 from verifly.errors import EngineUnavailable
 from verifly.model.prism_model import PrismModel
 
 R = TypeVar("R")
+P = TypeVar("P")
+S = TypeVar("S")
 
 Objective = Literal[
     "min_moves", "min_time_steps", "reach_probability", "max_prob_then_min_expected"
@@ -138,6 +140,45 @@ class EngineResult:
         return math.isfinite(self.value)
 
 
+Valuation = dict[str, int]
+"""A state of a PRISM-text model: its variables' values."""
+
+
+@dataclass(frozen=True)
+class PolicyResult(Generic[P, S]):
+    """The lexicographic policy an engine found, its own values and the model's size.
+
+    `P` is how the policy is given, `S` a state of its likeliest run: on the PRISM text
+    route (`Engine.solve_policy`, a `TextPolicy`) the (valuation, action) pairs of the
+    states the policy reaches and valuations; on the numpy-built routes the next point
+    for every reachable point (or (point, progress)) and points.
+    """
+
+    pmax: float  # Pmax at the initial state (on a region: an upper bound on it)
+    probability: float  # the policy's own probability of the goal (sound, induced chain)
+    expected_moves: float  # the policy's expected moves to goal, crash or stuck
+    rmin: float | None  # Rmin on the sub-MDP the policy was chosen from (None: not given)
+    policy: P
+    run: list[S]  # the likeliest run under the policy
+    run_reaches_goal: bool
+    states: int
+    transitions: int
+    choices: int
+    kept_choices: int  # choices left in the sub-MDP of maximal probability
+    timings: dict[str, float]
+    precision: str  # the solver settings, in words
+    tie: float  # the tie tolerance of the pass that kept the promise
+    tie_kind: str = ""  # "relative" or "absolute" ("": the engine does not say)
+    pmax_precision: float | None = None  # the promise: pmax - probability at most this
+    objective: str = ""
+    pmax_shortfall: float = 0.0  # numpy-built routes: pmax - probability, at least 0
+    scope: str = ""  # numpy-built routes: the region the model covers, in words
+
+
+TextPolicy = PolicyResult[list[tuple[Valuation, str]], Valuation]
+"""What `Engine.solve_policy` returns: the policy as (state valuation, action) pairs."""
+
+
 class Engine(ABC):
     """A model checker verifly can drive."""
 
@@ -160,9 +201,9 @@ class Engine(ABC):
         """Whether the engine runs here, and why not if it does not."""
         return True, ""
 
-    def solve_policy(self, model: PrismModel, *, workdir: Path, timeout: float) -> dict[str, Any]:
+    def solve_policy(self, model: PrismModel, *, workdir: Path, timeout: float) -> TextPolicy:
         """The whole policy of max probability, then fewest expected moves (engines with
-        `capabilities.policies`): plain data, as each engine's policy module describes it."""
+        `capabilities.policies`)."""
         raise EngineUnavailable(
             f"policies need Storm or PRISM (engine {self.name!r} returns none); the written "
             "model still checks in PRISM: prism MODEL.pm -pf 'Pmax=? [ F \"goal\" ]'"

@@ -10,7 +10,7 @@ unchanged: fewest time steps, `R{"time"}min=? [ F "goal" ]`, the battery a guard
 
 Stochastic missions (wind and/or probabilistic drones, with any of the others) are built
 here; objective `Pmax=? [ F "goal" ]`, then the fewest expected time steps among the
-policies that attain it (`engines.storm_policy`; its reward is called `"moves"`, and here
+policies that attain it (`engines.storm.policy`; its reward is called `"moves"`, and here
 it counts every time step: moves, drifts, waits and owed `[noop]`s).
 
 * **The drone** (`drone`: `x, y, z`, crash flag `c`, and the cost-area counter `w` when

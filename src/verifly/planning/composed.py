@@ -8,7 +8,7 @@ what its value is the value of:
   file solved is the file written); the result has the path and its schedule;
 * stochastic missions: the policy of maximal probability of reaching the goal with
   charge left, without a crash or a conflict, then the fewest expected time steps among
-  the policies that attain it (`engines.storm_policy` on the written file: Pmax, then
+  the policies that attain it (`engines.storm.policy` on the written file: Pmax, then
   Rmin on the max-probability sub-MDP). The result has the policy over every state the
   policy can reach, Pmax, the policy's own probability and expected time steps, and the
   likeliest run as a path.
@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, SupportsFloat, SupportsIndex
 
-from verifly.engines.base import Engine, PrismModel
+from verifly.engines.base import Engine, PrismModel, TextPolicy
 from verifly.errors import EngineUnavailable, UnreachableGoal
 from verifly.model.composed import build_composed_model, describe, objective, objective_text
 from verifly.model.costs import wait_steps_at
@@ -214,45 +214,58 @@ def plan_composed(
             message=f"{' and '.join(blocked)} inside an obstacle: nothing to check", **common,
         )  # fmt: skip
     out = solver.solve_policy(model, workdir=Path(workdir), timeout=max(1e-3, timeout - generate))
-    pmax = float(out["pmax"])
-    probability = float(out["probability"])
-    reachable = pmax > 0.0
     message, limited = "", False
-    if not reachable:
+    if not float(out.pmax) > 0.0:
         message = "the goal cannot be reached safely"
         if c.battery is not None:
             where = dict(start=s, start_step=start_step, progress=progress)
             shortfall = _battery_shortfall(world, c, where, level, solver, Path(workdir),
                                            timeout, t0)  # fmt: skip
             message, limited = shortfall or (message, False)
-    timings = {k: float(v) for k, v in out["timings"].items()}
+    timings = {k: float(v) for k, v in out.timings.items()}
     timings["generate"] = generate
     timings["total"] = time.perf_counter() - t0
-    run = out["run"] if out["run_reaches_goal"] else []
-    em = float(out["expected_moves"]) if reachable else None
+    return _stochastic_plan(out, s, str(model_path), solver.name, timings, message, limited,
+                            common)  # fmt: skip
+
+
+def _stochastic_plan(
+    out: TextPolicy,
+    s: Index3,
+    model_file: str,
+    engine: str,
+    timings: dict[str, float],
+    message: str,
+    limited: bool,
+    common: Mapping[str, Any],
+) -> ComposedPlan:
+    """The plan of the engine's policy on the composed model (`value` is its Pmax)."""
+    pmax = float(out.pmax)
+    reachable = pmax > 0.0
+    run = out.run if out.run_reaches_goal else []
     return ComposedPlan(
         reachable=reachable,
         value=pmax,
-        model_file=str(model_path),
-        engine=solver.name,
-        states=int(out["states"]),
-        transitions=int(out["transitions"]),
-        precision=str(out["precision"]),
+        model_file=model_file,
+        engine=engine,
+        states=int(out.states),
+        transitions=int(out.transitions),
+        precision=str(out.precision),
         timings=timings,
         path=tuple(_point(v, s) for v in run),
         message=message,
         battery_limited=limited,
-        policy=tuple((dict(v), str(a)) for v, a in out["policy"]) if reachable else (),
+        policy=tuple((dict(v), str(a)) for v, a in out.policy) if reachable else (),
         pmax=pmax,
-        probability=probability,
-        expected_time_steps=em,
+        probability=float(out.probability),
+        expected_time_steps=float(out.expected_moves) if reachable else None,
         extra={
-            "tie": out.get("tie"),
-            "pmax_precision": out.get("pmax_precision"),
-            "rmin": out.get("rmin"),
-            "choices": out.get("choices"),
-            "kept_choices": out.get("kept_choices"),
-        },  # fmt: skip
+            "tie": out.tie,
+            "pmax_precision": out.pmax_precision,
+            "rmin": out.rmin,
+            "choices": out.choices,
+            "kept_choices": out.kept_choices,
+        },
         **common,
     )
 
@@ -281,7 +294,7 @@ def _battery_shortfall(
                                 **where)  # fmt: skip
     left = max(1e-3, timeout - (time.perf_counter() - t0))
     other = solver.solve_policy(free, workdir=workdir, timeout=left)
-    if float(other["pmax"]) <= 0.0:
+    if float(other.pmax) <= 0.0:
         return None
     assert c.battery is not None
     need = fewest_steps(world, c, where["start"])
@@ -291,7 +304,7 @@ def _battery_shortfall(
                 f"{have}"), True  # fmt: skip
     return (
         f"goal out of reach on the battery: {have}; without it the goal is reached with "
-        f"probability {float(other['pmax']):.6g} (at least {need} time steps), but not "
+        f"probability {float(other.pmax):.6g} (at least {need} time steps), but not "
         "within the charge once the other drones or the drifts are counted",
         True,
     )

@@ -23,17 +23,20 @@ from __future__ import annotations
 import time
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from verifly.engines.base import Engine, PrismModel
+from verifly.engines.base import Engine, PolicyResult, PrismModel
 from verifly.errors import EngineUnavailable
 from verifly.model.features import Mission
 from verifly.model.missions import build_stochastic_model
 from verifly.model.stochastic import drone_chain
-from verifly.moves import ACTION_DELTAS as _DELTA
+from verifly.moves import ACTION_DELTAS
 from verifly.planning.common import ned_path
 from verifly.planning.result import PolicyKey, PolicyPlan
 from verifly.world import Index3, World
+
+if TYPE_CHECKING:
+    from verifly.engines.storm.explicit_policy import RegionPolicy
 
 
 def _pos(v: Mapping[str, int]) -> Index3:
@@ -79,12 +82,6 @@ def _needs_policies(engine: Engine) -> None:
         )
 
 
-def _promise(out: Mapping[str, Any]) -> float | None:
-    """What the engine promised of the policy: pmax - probability at most this."""
-    v = out.get("pmax_precision")
-    return None if v is None else float(v)
-
-
 def _steps(path: tuple[Index3, ...]) -> int | None:
     return len(path) - 1 if path else None
 
@@ -119,10 +116,24 @@ def plan_text(
         message = f"{' and '.join(blocked)} inside an obstacle: nothing to check"
         return _unreachable(message, engine.name, generate, t0, **common)
     out = engine.solve_policy(model, workdir=workdir, timeout=max(1e-3, timeout - generate))
+    # Hovering shows as a repeated point: kept, it is one step of the likeliest run.
+    run = [_pos(v) for v in out.run if v.get("c", 0) == 0]
+    took = _timings(out.timings, generate, t0)
+    return _policy_plan(
+        world, out, engine.name, _controller_policy(out.policy, kind), tuple(run), took,
+        out.precision, common,
+    )  # fmt: skip
+
+
+def _controller_policy(
+    pairs: list[tuple[dict[str, int], str]], kind: str
+) -> dict[PolicyKey, Index3]:
+    """The next point for each state the text route's (valuation, action) pairs name,
+    keyed by point (wind) or by (point, progress[, the other drone's point])."""
     policy: dict[PolicyKey, Index3] = {}
-    for valuation, action in out["policy"]:
+    for valuation, action in pairs:
         p = _pos(valuation)
-        d = _DELTA.get(action)
+        d = ACTION_DELTAS.get(action)
         if d is None:
             continue
         nxt = (p[0] + d[0], p[1] + d[1], p[2] + d[2])
@@ -133,24 +144,43 @@ def plan_text(
         else:
             key = (p, int(valuation["k"]))
         policy[key] = nxt
-    # Hovering shows as a repeated point: kept, it is one step of the likeliest run.
-    run = [_pos(v) for v in out["run"] if v.get("c", 0) == 0]
-    path = tuple(run) if out["run_reaches_goal"] else ()
-    probability = float(out["probability"])
-    reachable = probability > 0.0
-    took = {k: float(v) for k, v in out["timings"].items()}
-    took["generate"] = generate
+    return policy
+
+
+def _timings(engine: Mapping[str, float], generate: float, t0: float) -> dict[str, float]:
+    took = {k: float(v) for k, v in engine.items()}
+    took["generate"] = generate + took.pop("bfs", 0.0)
     took["total"] = time.perf_counter() - t0
+    return took
+
+
+def _policy_plan(
+    world: World,
+    out: PolicyResult[Any, Any],
+    engine: str,
+    policy: Mapping[PolicyKey, Index3],
+    run: tuple[Index3, ...],
+    timings: dict[str, float],
+    precision: str,
+    common: Mapping[str, Any],
+    *,
+    shortfall: float | None = None,
+    **extra: Any,
+) -> PolicyPlan:
+    """The plan of an engine's policy; `run` counts as the path where it reaches the goal."""
+    probability = float(out.probability)
+    reachable = probability > 0.0
+    path = run if out.run_reaches_goal else ()
     return PolicyPlan(
         reachable=reachable, probability=probability, value=probability,
-        expected_moves=out["expected_moves"] if reachable else None, policy=policy,
+        expected_moves=out.expected_moves if reachable else None, policy=policy,
         path=path, path_ned=ned_path(world, path), time_steps=_steps(path),
-        engine=engine.name, states=out["states"], transitions=out["transitions"],
-        timings=took, precision=out["precision"], pmax=float(out["pmax"]),
-        tie=float(out.get("tie", 0.0)), pmax_precision=_promise(out),
+        engine=engine, states=out.states, transitions=out.transitions,
+        timings=timings, precision=precision, pmax=float(out.pmax), tie=float(out.tie),
+        pmax_shortfall=shortfall, pmax_precision=out.pmax_precision,
         message="" if reachable else "the goal cannot be reached safely",
-        extra={"choices": out["choices"], "kept_choices": out["kept_choices"],
-               "rmin": out.get("rmin")},
+        extra={"choices": out.choices, "kept_choices": out.kept_choices, "rmin": out.rmin,
+               **extra},
         **common,
     )  # fmt: skip
 
@@ -164,13 +194,10 @@ def plan_explicit(
     workdir: Path,
     timeout: float,
 ) -> PolicyPlan:
-    """The same policy on Storm's numpy-built model (`storm_explicit_policy`).
+    """The same policy on Storm's numpy-built model (`engines.storm.explicit_policy`).
 
     The PRISM text is still written to `workdir`: it is what a user opens.
     """
-    from verifly.engines.storm.explicit_policy import solve_prob_drone, solve_wind
-    from verifly.wavefront import FreeSpace
-
     t0 = time.perf_counter()
     model, kind, route = build_stochastic_model(world, mission, start=start)
     model_path, _ = model.write(workdir)
@@ -183,58 +210,63 @@ def plan_explicit(
     blocked = _blocked(world, s, goal, mission, route)
     if blocked:
         return _unreachable(blocked, "storm", generate, t0, **common)
+    out = _solve_region(world, mission, model, engine, s, route, max(1e-3, timeout - generate))
+    took = _timings(out.timings, generate, t0)
+    return _policy_plan(
+        world, out, "storm", out.policy, tuple(out.run), took, _region_precision(out), common,
+        shortfall=float(out.pmax_shortfall), scope=out.scope,
+    )  # fmt: skip
+
+
+def _solve_region(
+    world: World,
+    mission: Mission,
+    model: PrismModel,
+    engine: Engine,
+    s: Index3,
+    route: tuple[Index3, ...],
+    left: float,
+) -> RegionPolicy:
+    """The explicit route's policy: wind, or past the probabilistic drone on `route`."""
+    from verifly.engines.storm.explicit_policy import solve_prob_drone, solve_wind
+    from verifly.wavefront import FreeSpace
+
     space = FreeSpace.from_blocked(world.blocked)
-    left = max(1e-3, timeout - generate)
+    goal = world.goal_index
     if mission.wind is not None:
         w = mission.wind
         d = w.direction
         direction = (int(d[0]), int(d[1]), int(d[2])) if d is not None else None
-        out = engine.solve_explicit(
+        return engine.solve_explicit(
             model, "wind",
             lambda ex: solve_wind(space, s, goal, success=w.success, drift=w.drift,
                                   direction=direction, tie=ex.tie, promise=ex.pmax_precision,
                                   timeout=left),
             timeout=left,
         )  # fmt: skip
-    else:
-        drone = mission.probabilistic_drones[0]
-        chain = drone_chain(route, (~world.blocked).tolist(), world.shape, drone.p_advance,
-                            drone.p_hover, drone.p_drift)  # fmt: skip
-        out = engine.solve_explicit(
-            model, "prob_drone",
-            lambda ex: solve_prob_drone(space, s, goal, chain=chain,
-                                        safety=drone.safety_distance, tie=ex.tie,
-                                        promise=ex.pmax_precision, timeout=left),
-            timeout=left,
-        )  # fmt: skip
-    probability = float(out["probability"])
-    reachable = probability > 0.0
-    took = {k: float(v) for k, v in out["timings"].items()}
-    took["generate"] = generate + took.pop("bfs", 0.0)
-    took["total"] = time.perf_counter() - t0
-    shortfall = float(out.get("pmax_shortfall", 0.0))
-    whole = str(out["scope"]).startswith("every point")
+    drone = mission.probabilistic_drones[0]
+    chain = drone_chain(route, (~world.blocked).tolist(), world.shape, drone.p_advance,
+                        drone.p_hover, drone.p_drift)  # fmt: skip
+    return engine.solve_explicit(
+        model, "prob_drone",
+        lambda ex: solve_prob_drone(space, s, goal, chain=chain,
+                                    safety=drone.safety_distance, tie=ex.tie,
+                                    promise=ex.pmax_precision, timeout=left),
+        timeout=left,
+    )  # fmt: skip
+
+
+def _region_precision(out: RegionPolicy) -> str:
+    """The solver's settings, the Pmax bracket of the region and the policy's shortfall."""
+    whole = out.scope.startswith("every point")
     bound = (
-        f"Pmax {out['pmax']:.12g} on {out['scope']}"
+        f"Pmax {out.pmax:.12g} on {out.scope}"
         if whole
-        else f"Pmax <= {out['pmax']:.12g}, an upper bound from {out['scope']} (counted as "
+        else f"Pmax <= {out.pmax:.12g}, an upper bound from {out.scope} (counted as "
         "reaching the goal)"
     )
-    precision = (
-        f"{out['precision']}; {bound}; the policy's own probability {probability:.12g} "
-        f"(its chain, sound), so it falls short of Pmax by at most {shortfall:.3g}"
-        f" (promised: at most {_promise(out) or 0.0:.3g})"
+    return (
+        f"{out.precision}; {bound}; the policy's own probability {out.probability:.12g} "
+        f"(its chain, sound), so it falls short of Pmax by at most {out.pmax_shortfall:.3g}"
+        f" (promised: at most {out.pmax_precision or 0.0:.3g})"
     )
-    path = tuple(out["run"]) if out["run_reaches_goal"] else ()
-    return PolicyPlan(
-        reachable=reachable, probability=probability, value=probability,
-        expected_moves=out["expected_moves"] if reachable else None, policy=out["policy"],
-        path=path, path_ned=ned_path(world, path), time_steps=_steps(path),
-        engine="storm", states=out["states"], transitions=out["transitions"],
-        timings=took, precision=precision, pmax=float(out["pmax"]), tie=float(out["tie"]),
-        pmax_shortfall=shortfall, pmax_precision=_promise(out),
-        message="" if reachable else "the goal cannot be reached safely",
-        extra={"choices": out["choices"], "kept_choices": out["kept_choices"],
-               "rmin": out["rmin"], "scope": out["scope"]},
-        **common,
-    )  # fmt: skip

@@ -213,7 +213,7 @@ def plan_explicit(
     workdir: Path,
     timeout: float,
 ) -> SchedulePlan:
-    """The same plan on the battery-free weighted grid model (`storm_explicit_mission`).
+    """The same plan on the battery-free weighted grid model (`engines.storm.mission`).
 
     The mission's PRISM text (with the battery and the wait counter) is still written to
     `workdir`: it is the model a user opens; the explicit one is equivalent (a test).
@@ -300,7 +300,7 @@ def _known_drones_explicit(
     timeout: float,
     engine: Engine,
 ) -> SchedulePlan:
-    """Known drones on the time-expanded numpy model (`storm_explicit_mission`)."""
+    """Known drones on the time-expanded numpy model (`engines.storm.mission`)."""
     from verifly.engines.storm.mission import solve_known_drones
 
     goal = world.goal_index

@@ -48,6 +48,7 @@ from verifly.engines.base import (
     ExplicitSolver,
     PrismModel,
     R,
+    TextPolicy,
 )
 from verifly.errors import EngineError, EngineTimeout, InputError
 
@@ -170,7 +171,7 @@ class FaultyEngine(Engine):
             )
         return result
 
-    def solve_policy(self, model: PrismModel, *, workdir: Path, timeout: float) -> dict[str, Any]:
+    def solve_policy(self, model: PrismModel, *, workdir: Path, timeout: float) -> TextPolicy:
         strip = self._inject(model, "policy", timeout)
         out = self.inner.solve_policy(model, workdir=workdir, timeout=timeout)
         if strip:

@@ -24,10 +24,10 @@ import re
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
+from verifly.engines.base import TextPolicy
 from verifly.engines.prism.parsers import (
     InducedChain,
     TraFile,
@@ -59,8 +59,8 @@ def rewarded_actions(text: str, structure: str = "moves") -> set[str]:
     return {a for a, _, _ in items}
 
 
-def solve_policy(model: PrismModel, workdir: Path, timeout: float, prism: Runner) -> dict[str, Any]:
-    """The lexicographic policy through PRISM (see the module doc); plain data out."""
+def solve_policy(model: PrismModel, workdir: Path, timeout: float, prism: Runner) -> TextPolicy:
+    """The lexicographic policy through PRISM (see the module doc)."""
     t0 = time.monotonic()
     n = model.name
 
@@ -111,25 +111,25 @@ def solve_policy(model: PrismModel, workdir: Path, timeout: float, prism: Runner
     ]
     path = likeliest_run(chain, s0, goal_states, avoid=crash_states)
     rmin = parse_results(log2)
-    return {
-        "pmax": values[0].value,
-        "probability": prob,
-        "expected_moves": moves,
-        "rmin": rmin[0].value if rmin else None,
-        "policy": policy,
-        "run": [dict(zip(names, p, strict=True)) for p in path],
-        "run_reaches_goal": bool(path) and path[-1] in goal_states,
-        "states": stats.states or len(states),
-        "transitions": tra.transitions,
-        "choices": tra.choices,
-        "kept_choices": kept,
-        "timings": {"total": time.monotonic() - t0},
-        "precision": (
+    return TextPolicy(
+        pmax=values[0].value,
+        probability=prob,
+        expected_moves=moves,
+        rmin=rmin[0].value if rmin else None,
+        policy=policy,
+        run=[dict(zip(names, p, strict=True)) for p in path],
+        run_reaches_goal=bool(path) and path[-1] in goal_states,
+        states=stats.states or len(states),
+        transitions=tra.transitions,
+        choices=tra.choices,
+        kept_choices=kept,
+        timings={"total": time.monotonic() - t0},
+        precision=(
             f"PRISM interval iteration ({values[0].note}); fewest moves by PRISM on the "
             f"max-probability sub-MDP (tie {TIE:g})"
         ),
-        "tie": TIE,
-    }
+        tie=TIE,
+    )
 
 
 Row = tuple[str, list[tuple[int, float]]]  # action, successors

@@ -42,6 +42,7 @@ from typing import Any
 
 import numpy as np
 
+from verifly.engines.base import PolicyResult
 from verifly.engines.storm.checks import Phases, check, topological_environment, tube
 from verifly.engines.storm.ties import OBJECTIVE, PMAX_PRECISION, attain, tie_schedule
 from verifly.model.explicit.sparse import (
@@ -63,6 +64,10 @@ DEFAULT_RADIUS = 8
 CHOOSE_PRECISION = 1e-12
 WHOLE_FINE_STATES = 20_000
 WHOLE_PRECISION = 1e-6
+
+RegionPolicy = PolicyResult[dict[Any, Index3], Index3]
+"""A numpy-built route's policy: the next point for every point (or (point, progress))
+the policy reaches, and the likeliest run as points."""
 
 
 def _closed(space: FreeSpace, region: np.ndarray) -> bool:
@@ -124,8 +129,8 @@ def solve_wind(
     drift: str = "perpendicular",
     direction: Index3 | None = None,
     **kw: Any,
-) -> dict[str, Any]:
-    """The wind policy from `start` (see the module doc); plain data out."""
+) -> RegionPolicy:
+    """The wind policy from `start` (see the module doc)."""
     sf, gf = space.flat(start), space.flat(goal)
 
     def build(region: np.ndarray) -> tuple[SparseMdp, np.ndarray, int]:
@@ -144,7 +149,7 @@ def solve_prob_drone(
     chain: Any,
     safety: int,
     **kw: Any,
-) -> dict[str, Any]:
+) -> RegionPolicy:
     """The policy past a probabilistic drone (`verifly.model.explicit.drone`), keyed (x, k)."""
     from verifly.model.explicit.drone import build_drone_mdp
 
@@ -171,7 +176,7 @@ def solve_region(
     gap: float = DEFAULT_GAP,
     radius: int = DEFAULT_RADIUS,
     timeout: float = 120.0,
-) -> dict[str, Any]:
+) -> RegionPolicy:
     """Bracket, policy and evaluation (module doc) on the models `build(region)` gives.
 
     `build` returns (mdp, the region's padded flat points, K): state s is point s // K
@@ -181,17 +186,17 @@ def solve_region(
     sf, gf = space.flat(start), space.flat(goal)
     env, desc = topological_environment(precision)
     coarse = _fast_environment(choose_precision)
-    common = dict(tie=float(tie), precision=desc, pmax_precision=float(promise),
-                  objective=OBJECTIVE)  # fmt: skip
     dg = bfs(space, gf, stop=sf)
     if dg[sf] == UNREACHED:
         ph.done("bfs")
-        return dict(pmax=0.0, pmax_lower=0.0, probability=0.0, expected_moves=math.inf,
-                    rmin=math.inf, policy={}, run=[], run_reaches_goal=False, states=0,
-                    transitions=0, choices=0, kept_choices=0, timings=ph.timings,
-                    pmax_shortfall=0.0,
-                    scope="goal not connected to the start (graph search: no move or drift "
-                    "leads there)", **common)  # fmt: skip
+        return RegionPolicy(
+            pmax=0.0, probability=0.0, expected_moves=math.inf, rmin=math.inf, policy={},
+            run=[], run_reaches_goal=False, states=0, transitions=0, choices=0,
+            kept_choices=0, timings=ph.timings, precision=desc, tie=float(tie),
+            pmax_precision=float(promise), objective=OBJECTIVE,
+            scope="goal not connected to the start (graph search: no move or drift leads "
+            "there)",
+        )  # fmt: skip
     path = descend(space, dg, sf)
     ph.done("bfs")
     envs = _Environments(env, desc, coarse, precision, choose_precision)
@@ -213,11 +218,9 @@ def solve_region(
     on_grid = np.asarray([s for s in run if s < n_points * br.kk], dtype=np.int64)
     path_points = [tuple(p) for p in space.indices(br.cells[on_grid // br.kk]).tolist()]
     ph.done("policy")
-    return dict(
+    return RegionPolicy(
         pmax=br.hi,
-        pmax_lower=p_pol,
         probability=p_pol,
-        pmax_shortfall=max(0.0, br.hi - p_pol),
         expected_moves=e_pol,
         rmin=pol["rmin"],
         policy=policy,
@@ -228,8 +231,13 @@ def solve_region(
         choices=mdp.choices,
         kept_choices=pol["kept"],
         timings=ph.timings,
+        precision=br.desc,
+        tie=pol["tie"],
+        tie_kind=pol["tie_kind"],
+        pmax_precision=float(promise),
+        objective=OBJECTIVE,
+        pmax_shortfall=max(0.0, br.hi - p_pol),
         scope=scope,
-        **{**common, "precision": br.desc, "tie": pol["tie"], "tie_kind": pol["tie_kind"]},
     )
 
 

@@ -50,18 +50,19 @@ import tempfile
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from verifly.engines.base import TextPolicy
 from verifly.engines.storm.child import run_storm
 from verifly.engines.storm.text import (
     DEFAULT_PRECISION,
-    _environment,
-    _storm_message,
     parse_and_build,
+    sound_environment,
+    storm_message,
 )
 from verifly.engines.storm.ties import OBJECTIVE, PMAX_PRECISION, attain, tie_schedule
 from verifly.errors import EngineError
@@ -119,33 +120,6 @@ def _valuation(model: Any, state: int) -> dict[str, int]:
 
 
 @dataclass(frozen=True)
-class TextPolicy:
-    """What `solve_policy_file` found: the policy, its own values and the model's size."""
-
-    pmax: float  # Storm's Pmax at the initial state
-    probability: float  # the policy's own probability of the goal (sound, induced chain)
-    expected_moves: float  # the policy's expected moves to goal, crash or stuck
-    rmin: float  # Rmin on the sub-MDP the policy was chosen from
-    policy: list[tuple[dict[str, int], str]]  # (state valuation, action) where reachable
-    run: list[dict[str, int]]  # the likeliest run under the policy
-    run_reaches_goal: bool
-    states: int
-    transitions: int
-    choices: int
-    kept_choices: int  # choices left in the sub-MDP of maximal probability
-    timings: dict[str, float]
-    precision: str  # the solver settings, as `_environment` describes them
-    tie: float  # the tie tolerance of the pass that kept the promise
-    tie_kind: str  # "relative" or "absolute"
-    pmax_precision: float  # the promise: pmax - probability at most this
-    objective: str
-
-    def as_dict(self) -> dict[str, Any]:
-        """The engine interface's plain data (`Engine.solve_policy`)."""
-        return {f.name: getattr(self, f.name) for f in fields(self)}
-
-
-@dataclass(frozen=True)
 class _MaxProbRows:
     """Step 2's inputs, per row of Storm's matrix, shared by every tie pass."""
 
@@ -171,7 +145,7 @@ def solve_policy_file(
     promise: float = PMAX_PRECISION,
     progress: Any = None,
 ) -> TextPolicy:
-    """The lexicographic policy of a PRISM file (see the module doc); plain data out."""
+    """The lexicographic policy of a PRISM file (see the module doc)."""
     import stormpy
 
     def phase(name: str) -> None:
@@ -189,7 +163,7 @@ def solve_policy_file(
     )
     phase("check")
     with _timed(timings, "check"):
-        env, desc = _environment(precision)
+        env, desc = sound_environment(precision)
         v, pmax_sched = _check_pmax(model, props[0], env)
         init = int(model.initial_states[0])
     phase("sub-MDP")
@@ -248,7 +222,7 @@ def _check_pmax(model: Any, prop: Any, env: Any) -> tuple[list[float], Any]:
     try:
         pres = stormpy.model_checking(model, prop, extract_scheduler=True, environment=env)
     except RuntimeError as exc:
-        raise EngineError(f"Storm could not check Pmax: {_storm_message(exc)}") from None
+        raise EngineError(f"Storm could not check Pmax: {storm_message(exc)}") from None
     return list(pres.get_value_vector()), pres.get_scheduler()
 
 
@@ -272,7 +246,7 @@ def _policy_moves(induced: Any, sinit: int, env: Any) -> float:
     try:
         r_pol = stormpy.model_checking(induced, ev_r, environment=env).get_value_vector()
     except RuntimeError as exc:
-        raise EngineError(f"Storm could not evaluate the policy: {_storm_message(exc)}") from None
+        raise EngineError(f"Storm could not evaluate the policy: {storm_message(exc)}") from None
     return float(r_pol[sinit])
 
 
@@ -348,7 +322,7 @@ def _lexicographic(
     init: int,
     env: Any,
 ) -> dict[str, Any]:
-    """One tie pass (`policy_ties`): the sub-MDP of `keep_rows`, Storm's Rmin scheduler
+    """One tie pass (`engines.storm.ties`): the sub-MDP of `keep_rows`, Storm's Rmin scheduler
     on it, and that policy's own probability of the goal (sound, on its induced chain)."""
     import stormpy
 
@@ -369,7 +343,7 @@ def _lexicographic(
     try:
         rres = stormpy.model_checking(smodel, rprop, extract_scheduler=True, environment=env)
     except RuntimeError as exc:
-        raise EngineError(f"Storm could not check Rmin: {_storm_message(exc)}") from None
+        raise EngineError(f"Storm could not check Rmin: {storm_message(exc)}") from None
     rvals = list(rres.get_value_vector())
     sched = rres.get_scheduler()
     sinit = new_to_old.index(init)
@@ -387,7 +361,7 @@ def _lexicographic(
     try:
         p_pol = stormpy.model_checking(induced, ev_p, environment=env).get_value_vector()
     except RuntimeError as exc:
-        raise EngineError(f"Storm could not evaluate the policy: {_storm_message(exc)}") from None
+        raise EngineError(f"Storm could not evaluate the policy: {storm_message(exc)}") from None
     return dict(smodel=smodel, sched=sched, rvals=rvals, induced=induced, sinit=sinit,
                 rmin=float(rvals[sinit]), probability=float(p_pol[sinit]))  # fmt: skip
 
@@ -401,8 +375,8 @@ def solve_policy_text(
     tie: float = TIE_TOLERANCE,
     promise: float = PMAX_PRECISION,
     isolate: bool = True,
-) -> dict[str, Any]:
-    """Write the model and compute its policy (see the module doc); plain data out."""
+) -> TextPolicy:
+    """Write the model and compute its policy (see the module doc)."""
     model_path, _ = model.write(Path(workdir))
     t0 = time.perf_counter()
     out = run_storm(
@@ -410,4 +384,4 @@ def solve_policy_text(
         isolate=isolate, on=str(model_path), timeout=timeout,
     )  # fmt: skip
     total = time.perf_counter() - t0
-    return replace(out, timings={**out.timings, "total": total}).as_dict()
+    return replace(out, timings={**out.timings, "total": total})

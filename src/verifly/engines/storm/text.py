@@ -66,13 +66,13 @@ def storm_capabilities(*, isolate: bool) -> Capabilities:
     )
 
 
-def _storm_message(exc: BaseException) -> str:
+def storm_message(exc: BaseException) -> str:
     """Storm's own words, without the C++ exception class prefix noise."""
     text = str(exc).strip()
     return text or type(exc).__name__
 
 
-def _environment(precision: float) -> tuple[Any, str]:
+def sound_environment(precision: float) -> tuple[Any, str]:
     import stormpy
     import stormpy.environments as envs
 
@@ -174,7 +174,7 @@ def parse_and_build(
         program = stormpy.parse_prism_program(model_path)
         props = stormpy.parse_properties(properties, program)
     except RuntimeError as exc:
-        raise EngineError(f"Storm could not parse {model_path}: {_storm_message(exc)}") from None
+        raise EngineError(f"Storm could not parse {model_path}: {storm_message(exc)}") from None
     if not props:
         raise EngineError(f"Storm found no property in {properties!r}")
     present = {program.labels[i].name for i in range(len(program.labels))}
@@ -193,7 +193,7 @@ def parse_and_build(
             options.set_build_all_labels()
         model = stormpy.build_model(program, options=options)
     except RuntimeError as exc:
-        raise EngineError(f"Storm could not build {model_path}: {_storm_message(exc)}") from None
+        raise EngineError(f"Storm could not build {model_path}: {storm_message(exc)}") from None
     timings["build"] = time.perf_counter() - t1 + timings["parse"]
     return program, props, model
 
@@ -222,12 +222,12 @@ def solve_file(
 
     phase("check")
     t2 = time.perf_counter()
-    env, desc = _environment(precision)
+    env, desc = sound_environment(precision)
     objective = props[0]
     try:
         result = stormpy.model_checking(model, objective, extract_scheduler=True, environment=env)
     except RuntimeError as exc:
-        raise EngineError(f"Storm could not check {properties[0]}: {_storm_message(exc)}") from None
+        raise EngineError(f"Storm could not check {properties[0]}: {storm_message(exc)}") from None
     if result is None or not result.has_scheduler:
         raise EngineError(f"Storm gave no scheduler for {properties[0]}")
     values = list(result.get_value_vector())
