@@ -325,7 +325,7 @@ def _deterministic(
     written is the file solved."""
     from verifly.planning import schedule
 
-    plan = schedule.plan_text(
+    plan = schedule.plan(
         world, c, start=s if s != world.start_index else None,
         battery_level=battery_level, start_step=start_step, engine=engine,
         workdir=workdir, timeout=timeout,

@@ -166,10 +166,9 @@ def plan(
             workdir=workdir, timeout=timeout,
         )  # fmt: skip
     if route.kind == "schedule":
-        how = schedule.plan_explicit if route.explicit else schedule.plan_text
-        return how(
+        return schedule.plan(
             world, m, start=start, battery_level=battery_level, start_step=step,
-            engine=engine, workdir=workdir, timeout=timeout,
+            engine=engine, workdir=workdir, timeout=timeout, explicit=route.explicit,
         )  # fmt: skip
     kind = "basic" if start is None else "new_path"
     if route.explicit:

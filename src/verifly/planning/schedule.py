@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -34,6 +35,8 @@ from verifly.planning.result import MIN_TIME_STEPS, MIN_TIME_STEPS_BATTERY, Sche
 from verifly.world import Index3, World
 
 if TYPE_CHECKING:
+    import numpy as np
+
     from verifly.wavefront import FreeSpace
 
 
@@ -119,7 +122,19 @@ def _out_of_charge(steps: float, level: int | None, mission: Mission) -> str:
     )
 
 
-def plan_text(
+@dataclass(frozen=True)
+class _Start:
+    """Where a plan starts, and the mission's PRISM text from there (both routes)."""
+
+    s: Index3
+    goal: Index3
+    level: int | None  # the charge at the start (None: no battery)
+    start_step: int
+    model: PrismModel
+    clock: Clock
+
+
+def plan(
     world: World,
     mission: Mission,
     *,
@@ -129,20 +144,31 @@ def plan_text(
     engine: Engine,
     workdir: Path,
     timeout: float,
+    explicit: bool = False,
 ) -> SchedulePlan:
-    """The fewest-time-steps plan on the lean PRISM text of the mission model.
+    """The fewest-time-steps plan, on the lean PRISM text of the mission model or, with
+    `explicit`, on Storm's numpy-built twin (`engines.storm.mission`).
 
     When the goal is out of reach only because of the battery, the plan says so
     (`battery_limited`, and a message with the steps the fastest way needs).
     """
     clock = Clock()
     s = grid_point(world, world.start_index if start is None else start, "start")
-    goal = world.goal_index
     level = battery_level_of(mission, battery_level)
     model = build_mission_model(world, mission, start=s, battery_level=level, start_step=start_step)
+    at = _Start(s, world.goal_index, level, start_step, model, clock)
+    route = _plan_explicit if explicit else _plan_text
+    return route(world, mission, at, engine, workdir, timeout)
+
+
+def _plan_text(
+    world: World, mission: Mission, at: _Start, engine: Engine, workdir: Path, timeout: float
+) -> SchedulePlan:
+    """The plan on the lean PRISM text, by any engine."""
+    s, goal, level, clock = at.s, at.goal, at.level, at.clock
     generate = clock.total()
-    common = _fields("lean", s, goal, start_step, mission, level)
-    model_file = str(workdir / f"{model.name}.pm")
+    common = _fields("lean", s, goal, at.start_step, mission, level)
+    model_file = str(workdir / f"{at.model.name}.pm")
 
     def unreachable(message: str, result: EngineResult | None, **more: Any) -> SchedulePlan:
         return SchedulePlan(
@@ -155,34 +181,20 @@ def plan_text(
             value=result.value if result else math.inf, message=message, **common, **more,
         )  # fmt: skip
 
-    problem = blocked_ends(world, s, goal) or _too_close(mission, s, start_step)
+    problem = blocked_ends(world, s, goal) or _too_close(mission, s, at.start_step)
     if problem:
-        model.write(workdir)
+        at.model.write(workdir)
         return unreachable(problem, None)
-    result = engine.solve(model, workdir=workdir, timeout=clock.left(timeout))
+    result = engine.solve(at.model, workdir=workdir, timeout=clock.left(timeout))
     if not result.finite:
         message = _note(result.message, mission) or "no safe path to the goal"
-        if mission.battery is not None:
-            free = build_mission_model(
-                world,
-                mission.without_battery(),
-                start=s,
-                start_step=start_step,
-                name="mission_model_no_battery",
-            )
-            other = engine.solve(free, workdir=workdir, timeout=clock.left(timeout))
-            if other.finite:
-                message = _out_of_charge(other.value, level, mission)
-                return unreachable(message, result, battery_limited=True)
+        other = _without_battery(world, mission, at, engine, workdir, timeout)
+        if other is not None and other.finite:
+            message = _out_of_charge(other.value, level, mission)
+            return unreachable(message, result, battery_limited=True)
         return unreachable(message, result)
-    position = PositionOf(LEAN_NAMES)
-    steps_at = [position(v) for v in result.run]
-    if not steps_at or steps_at[0] != s or steps_at[-1] != goal:
-        raise EngineError(
-            f"{result.engine}'s strategy from {s} stops at {steps_at[-1] if steps_at else None}, "
-            f"not at the goal {goal}, though it says the goal is {result.value:g} steps away"
-        )
-    path, waits, times = schedule_of(steps_at, start_step)
+    steps_at = _run_to_goal(result, s, goal)
+    path, waits, times = schedule_of(steps_at, at.start_step)
     steps = len(steps_at) - 1
     message = _note(result.message, mission)
     if abs(result.value - steps) > 1e-3 * max(1.0, steps):
@@ -202,18 +214,40 @@ def plan_text(
     )  # fmt: skip
 
 
-def plan_explicit(
-    world: World,
-    mission: Mission,
-    *,
-    start: Index3 | None,
-    battery_level: int | None,
-    start_step: int,
-    engine: Engine,
-    workdir: Path,
-    timeout: float,
+def _without_battery(
+    world: World, mission: Mission, at: _Start, engine: Engine, workdir: Path, timeout: float
+) -> EngineResult | None:
+    """The same mission without its battery (None: it has none), to tell a goal out of
+    reach on the charge from one out of reach at all."""
+    if mission.battery is None:
+        return None
+    free = build_mission_model(
+        world,
+        mission.without_battery(),
+        start=at.s,
+        start_step=at.start_step,
+        name="mission_model_no_battery",
+    )
+    return engine.solve(free, workdir=workdir, timeout=at.clock.left(timeout))
+
+
+def _run_to_goal(result: EngineResult, s: Index3, goal: Index3) -> list[Index3]:
+    """The points of the engine's run, one a time step, checked to go from `s` to `goal`."""
+    position = PositionOf(LEAN_NAMES)
+    steps_at = [position(v) for v in result.run]
+    if not steps_at or steps_at[0] != s or steps_at[-1] != goal:
+        raise EngineError(
+            f"{result.engine}'s strategy from {s} stops at {steps_at[-1] if steps_at else None}, "
+            f"not at the goal {goal}, though it says the goal is {result.value:g} steps away"
+        )
+    return steps_at
+
+
+def _plan_explicit(
+    world: World, mission: Mission, at: _Start, engine: Engine, workdir: Path, timeout: float
 ) -> SchedulePlan:
-    """The same plan on the battery-free weighted grid model (`engines.storm.mission`).
+    """The plan on the battery-free weighted grid model, or the time-expanded one past
+    known drones (`engines.storm.mission`).
 
     The mission's PRISM text (with the battery and the wait counter) is still written to
     `workdir`: it is the model a user opens; the explicit one is equivalent (a test).
@@ -222,29 +256,25 @@ def plan_explicit(
     from verifly.model.explicit.costs import entry_costs
     from verifly.wavefront import FreeSpace
 
-    clock = Clock()
-    s = grid_point(world, world.start_index if start is None else start, "start")
-    goal = world.goal_index
-    level = battery_level_of(mission, battery_level)
-    model = build_mission_model(world, mission, start=s, battery_level=level, start_step=start_step)
-    model_path, _ = model.write(workdir)
+    s, goal, level, clock = at.s, at.goal, at.level, at.clock
+    model_path, _ = at.model.write(workdir)
     generate = clock.total()
     space = FreeSpace.from_blocked(world.blocked)
     if mission.known_drones:
         return _known_drones_explicit(
-            world, mission, space, s, level, start_step, model, str(model_path), clock,
+            world, mission, space, s, level, at.start_step, at.model, str(model_path), clock,
             generate, timeout, engine,
         )  # fmt: skip
     cost = entry_costs(space, cost_areas_of(world, mission.cost_areas), space.flat(goal))
     left = clock.left(timeout)
     result = engine.solve_explicit(
-        model,
+        at.model,
         "costs",
         lambda ex: solve_costs(ex, space, cost, s, goal, timeout=left),
         timeout=left,
     )
     common: dict[str, Any] = dict(
-        _fields("explicit", s, goal, start_step, mission, level),
+        _fields("explicit", s, goal, at.start_step, mission, level),
         engine=result.engine,
         states=result.states,
         transitions=result.transitions,
@@ -271,6 +301,18 @@ def plan_explicit(
             message=message, battery_limited=limited, **common,
         )  # fmt: skip
     path = tuple(result.path)
+    waits, times = _cost_schedule(space, cost, path, at.start_step, steps)
+    return SchedulePlan(
+        path=path, path_ned=ned_path(world, path), precision=precision,
+        message=result.message, waits=tuple(waits), times=tuple(times),
+        **_reached(steps, path, level), **common,
+    )  # fmt: skip
+
+
+def _cost_schedule(
+    space: FreeSpace, cost: np.ndarray, path: tuple[Index3, ...], start_step: int, steps: int
+) -> tuple[list[int], list[int]]:
+    """The waits a cost area owes after each point of `path` and the step of each point."""
     waits = [0] * len(path)
     for i in range(1, len(path) - 1):
         waits[i] = int(cost[space.flat(path[i])]) - 1
@@ -279,11 +321,7 @@ def plan_explicit(
         times.append(times[-1] + w + 1)
     if times[-1] - start_step != steps:
         raise EngineError(f"the plan's schedule takes {times[-1] - start_step} steps, not {steps}")
-    return SchedulePlan(
-        path=path, path_ned=ned_path(world, path), precision=precision,
-        message=result.message, waits=tuple(waits), times=tuple(times),
-        **_reached(steps, path, level), **common,
-    )  # fmt: skip
+    return waits, times
 
 
 def _known_drones_explicit(
