@@ -49,6 +49,7 @@ if TYPE_CHECKING:
     from verifly.controller.state import Event, MissionState
     from verifly.crosscheck import CrossCheck
     from verifly.engines.base import Engine
+    from verifly.model.features import Mission
     from verifly.planning.result import Plan
     from verifly.sweep.runner import OnRow, SweepRun
     from verifly.sweep.spec import SweepSpec
@@ -129,7 +130,6 @@ def plan(
     """
     from verifly import planning
     from verifly.discovery import SOURCES
-    from verifly.engines.resolve import mission_needs, resolve_engine
     from verifly.model import ENCODINGS
     from verifly.worldbuild import world_summary
 
@@ -140,12 +140,7 @@ def plan(
     settings = sc.planning
     mission = planning.Mission.from_scenario(sc)
     chosen_encoding = encoding or settings.encoding
-    chosen, reason = resolve_engine(
-        engine,
-        settings.engine,
-        prism_path=prism or settings.prism_path,
-        needs=mission_needs(mission, chosen_encoding),
-    )
+    chosen, reason = _engine(engine, prism, sc, mission, chosen_encoding)
     folder = run_folder(_path(out))
     world = _first_world(sc, discovery, address, folder)
     made = planning.plan(
@@ -155,6 +150,21 @@ def plan(
     result = dataclasses.replace(made, run={**run, "world": world_summary(world)})
     (folder / "plan.json").write_text(result.to_json(indent=2) + "\n", encoding="utf-8")
     return result
+
+
+def _engine(
+    engine: str | None, prism: str | None, scenario: Scenario, mission: Mission, encoding: str
+) -> tuple[Engine, str]:
+    """The engine the flags, then the scenario's `[planning]`, choose, and which won."""
+    from verifly.engines.resolve import mission_needs, resolve_engine
+
+    settings = scenario.planning
+    return resolve_engine(
+        engine,
+        settings.engine,
+        prism_path=prism or settings.prism_path,
+        needs=mission_needs(mission, encoding),
+    )
 
 
 def _first_world(
@@ -171,7 +181,8 @@ def _first_world(
         return world_for(scenario, discovery, client=client, out_dir=folder)
 
 
-def _fresh(base: Path, name: str) -> Path:
+def _fresh(base: Path, name: str, what: str) -> Path:
+    """A new folder `name` (or `name-N`) in `base`; `what` names it in the error."""
     options.writable_folder(base, "--out")
     for n in range(1000):
         candidate = base / (name if n == 0 else f"{name}-{n}")
@@ -180,17 +191,17 @@ def _fresh(base: Path, name: str) -> Path:
         except FileExistsError:
             continue
         return candidate
-    raise InputError(f"{base}: could not make a fresh run folder named {name}")
+    raise InputError(f"{base}: could not make a fresh {what}")
 
 
 def run_folder(out: Path | None) -> Path:
     """A plan's folder to write into that holds no user file."""
     name = "plan-" + time.strftime("%Y%m%d-%H%M%S")
     if out is None:
-        return _fresh(Path.cwd() / "runs", name)
+        return _fresh(Path.cwd() / "runs", name, f"run folder named {name}")
     if not any(options.writable_folder(out, "--out").iterdir()):
         return out  # new or empty: nothing of the user's to overwrite
-    return _fresh(out, name)
+    return _fresh(out, name, f"run folder named {name}")
 
 
 # -- fly ----------------------------------------------------------------------------------
@@ -229,7 +240,6 @@ def fly(
     """
     from verifly import planning
     from verifly.discovery import SOURCES
-    from verifly.engines.resolve import mission_needs, resolve_engine
 
     address = _address(airsim)
     _choose("discovery", discovery, SOURCES)
@@ -241,12 +251,8 @@ def fly(
     objects = _path(write_objects)
     if objects is not None:
         options.new_file(objects, "--write-objects")
-    chosen, _reason = resolve_engine(
-        engine,
-        sc.planning.engine,
-        prism_path=prism or sc.planning.prism_path,
-        needs=mission_needs(planning.Mission.from_scenario(sc), sc.planning.encoding),
-    )
+    mission = planning.Mission.from_scenario(sc)
+    chosen, _reason = _engine(engine, prism, sc, mission, sc.planning.encoding)
     drill = None
     if fault_engine is not None:
         from verifly.testing.faulty import from_spec
@@ -277,15 +283,7 @@ def report_folder(out: Path | None) -> Path:
     name = "fly-" + time.strftime("%Y%m%d-%H%M%S")
     if out is not None and not any(options.writable_folder(out, "--out").iterdir()):
         return out  # new or empty: nothing of the user's to overwrite
-    base = options.writable_folder(out if out is not None else Path.cwd() / "runs", "--out")
-    for n in range(1000):
-        candidate = base / (name if n == 0 else f"{name}-{n}")
-        try:
-            candidate.mkdir()
-        except FileExistsError:
-            continue
-        return candidate
-    raise InputError(f"{base}: could not make a fresh report folder")
+    return _fresh(out if out is not None else Path.cwd() / "runs", name, "report folder")
 
 
 def _startup_summary(folder: Path, scenario: Scenario) -> None:
