@@ -150,3 +150,42 @@ class FlightStrategy(ABC):
             "step_duration": ctx.step_duration,
             "time_steps": state.time_step,
         }
+
+
+class MeasuredFlight(FlightStrategy):
+    """A strategy that flies a policy: the drone may drift, so its state is where it is
+    measured after each move, and it is committed to no point ahead."""
+
+    def land_measured(self, pilot: Pilot, tel: Telemetry) -> Index3:
+        """A move ended (lock held): the drone is where it is measured, and one time
+        step is flown; returns that point."""
+        s = pilot.state
+        point = s.world.ned_to_grid(tel.position)
+        s.steps_flown += 1
+        s.time_step = pilot.move_step + 1
+        s.pilot_point = point
+        s.pilot_arrived = True
+        return point
+
+    def emit_step(self, pilot: Pilot, point: Index3, target: Index3, **figures: Any) -> None:
+        """The `step` event of a move: where it meant to go and where it is."""
+        s = pilot.state
+        s.emit(
+            "step",
+            how="step",
+            index=s.steps_flown,
+            of=len(s.path) - 1,
+            point=list(point),
+            intended=list(target),
+            drifted=point != target,
+            step=s.time_step,
+            **figures,
+            path_id=s.pilot_path_id,
+        )
+
+    def commit_point(self, state: MissionState) -> tuple[int, Index3 | None]:
+        """The point the drone was last measured at, on the path (its start when it is
+        not on it); there is no move to preempt."""
+        here = state.pilot_point or (state.path[0] if state.path else None)
+        k = state.path.index(here) if here in state.path else 0
+        return k, None

@@ -34,7 +34,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, ClassVar
 
-from verifly.controller.strategies.base import Decision, FlightStrategy
+from verifly.controller.strategies.base import Decision, MeasuredFlight
 from verifly.controller.strategies.timed import TimedStrategy, replan_mission
 from verifly.model.costs import NOOP, wait_steps_at
 from verifly.model.missions import cost_areas_of
@@ -82,7 +82,7 @@ class Observed:
     owed: int = 0  # cost-area waits still owed at the point last entered
 
 
-class ComposedStrategy(FlightStrategy):
+class ComposedStrategy(MeasuredFlight):
     """A composed policy: the action of the state observed, once per time step."""
 
     name: ClassVar[str] = "composed"
@@ -206,37 +206,15 @@ class ComposedStrategy(FlightStrategy):
     def landed(self, pilot: Pilot, target: Index3, kind: str, ok: bool, tel: Telemetry) -> None:
         """Where the drone actually is is its state (it may have drifted); the step is
         spent, and the point reached owes its cost-area waits."""
-        s = pilot.state
-        point = s.world.ned_to_grid(tel.position)
-        s.steps_flown += 1
-        s.time_step = pilot.move_step + 1
-        s.pilot_point = point
-        s.pilot_arrived = True
-        self.seen.owed = wait_steps_at(_areas(pilot.ctx, s.world), point)
-        s.emit(
-            "step",
-            how="step",
-            index=s.steps_flown,
-            of=len(s.path) - 1,
-            point=list(point),
-            intended=list(target),
-            drifted=point != target,
-            step=s.time_step,
-            battery_left=pilot.battery_left(),
-            path_id=s.pilot_path_id,
-        )
+        point = self.land_measured(pilot, tel)
+        self.seen.owed = wait_steps_at(_areas(pilot.ctx, pilot.state.world), point)
+        self.emit_step(pilot, point, target, battery_left=pilot.battery_left())
         pilot.spend()
 
     def arrival_figures(self, pilot: Pilot) -> dict[str, Any]:
         return {"time_steps": pilot.state.time_step, "battery_left": pilot.battery_left()}
 
     # -- the checker ----------------------------------------------------------------------
-
-    def commit_point(self, state: MissionState) -> tuple[int, Index3 | None]:
-        s = state
-        here = s.pilot_point or (s.path[0] if s.path else None)
-        k = s.path.index(here) if here in s.path else 0
-        return k, None
 
     def new_plan(self, checker: Checker, snap: World, start: Index3) -> tuple[Any, dict[str, Any]]:
         """As a schedule's: from the step the new plan will start at (the next one, plus

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING, Any, ClassVar
 
-from verifly.controller.strategies.base import Decision, FlightStrategy
+from verifly.controller.strategies.base import Decision, MeasuredFlight
 from verifly.controller.strategies.timed import replan_mission
 from verifly.planning import progress_of
 from verifly.trust import verify_path
@@ -23,12 +23,11 @@ from verifly.trust import verify_path
 if TYPE_CHECKING:
     from verifly.controller.checker import Checker
     from verifly.controller.pilot import Pilot
-    from verifly.controller.state import MissionState
     from verifly.simclient import Telemetry
     from verifly.world import Index3, World
 
 
-class PolicyStrategy(FlightStrategy):
+class PolicyStrategy(MeasuredFlight):
     """A policy: from wherever the drone is, the policy's move, once per time step."""
 
     name: ClassVar[str] = "policy"
@@ -94,31 +93,9 @@ class PolicyStrategy(FlightStrategy):
 
     def landed(self, pilot: Pilot, target: Index3, kind: str, ok: bool, tel: Telemetry) -> None:
         """Where the drone actually is is its state (it may have drifted)."""
-        s = pilot.state
-        point = s.world.ned_to_grid(tel.position)
-        s.steps_flown += 1
-        s.time_step = pilot.move_step + 1
-        s.pilot_point = point
-        s.pilot_arrived = True
-        s.emit(
-            "step",
-            how="step",
-            index=s.steps_flown,
-            of=len(s.path) - 1,
-            point=list(point),
-            intended=list(target),
-            drifted=point != target,
-            step=s.time_step,
-            path_id=s.pilot_path_id,
-        )
+        self.emit_step(pilot, self.land_measured(pilot, tel), target)
 
     # -- the checker ----------------------------------------------------------------------
-
-    def commit_point(self, state: MissionState) -> tuple[int, Index3 | None]:
-        s = state
-        here = s.pilot_point or (s.path[0] if s.path else None)
-        k = s.path.index(here) if here in s.path else 0
-        return k, None
 
     def new_plan(self, checker: Checker, snap: World, start: Index3) -> tuple[Any, dict[str, Any]]:
         with checker.state.cond:
