@@ -28,9 +28,8 @@ from verifly.cli import options
 from verifly.cli.signals import StopSignals
 from verifly.controller import MissionResult
 from verifly.controller.state import Event, MissionState
-from verifly.discovery import SOURCES
 from verifly.errors import ExitCode
-from verifly.options import address, duration
+from verifly.options import duration
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -43,12 +42,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
         "3 when no path exists, 5 when the simulator is lost, 4 on an engine failure.",
     )
     options.add_scenario(p, "demo_fly")
-    p.add_argument(
-        "--airsim",
-        type=address,
-        metavar="HOST:PORT",
-        help="fly in a running AirSim or `verifly sim` (default: the built-in simulator, "
-        "in-process)",
+    options.add_airsim(
+        p,
+        "fly in a running AirSim or `verifly sim` (default: the built-in simulator, in-process)",
     )
     options.add_engine(p)
     options.add_out(p, "report folder (default runs/fly-TIME)")
@@ -58,11 +54,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
         metavar="FILE",
         help="write the discovered obstacles in the seed's object-file format",
     )
-    p.add_argument(
-        "--discovery",
-        choices=SOURCES,
-        help="where obstacles come from (default: the scenario's fly.discovery)",
-    )
+    options.add_discovery(p)
     options.add_clock_speed(
         p,
         "simulated seconds per wall second (default: the scenario's sim.clock_speed "

@@ -1,7 +1,7 @@
 """Command-line options shared by the subcommands, defined once, here.
 
-Each flag more than one command takes (`SCENARIO`, `--engine`/`--prism`, `--out`,
-`--json`, `--clock-speed`) is added by one function below, so its name, type and
+Each flag more than one command takes (`SCENARIO`, `--engine`/`--prism`, `--out`, `--airsim`,
+`--discovery`, `--json`, `--clock-speed`) is added by one function below, so its name, type and
 metavar are the same in every command; a command says only what the flag means to it.
 
 The values are checked by `verifly.options`, which `verifly.api` checks its keywords
@@ -16,7 +16,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from verifly.options import clock_speed
+from verifly.options import address, clock_speed
 
 # -- flags shared by several commands -----------------------------------------------------
 
@@ -49,3 +49,19 @@ def add_json(p: argparse.ArgumentParser, what: str = "the result") -> None:
 def add_clock_speed(p: argparse.ArgumentParser, help: str) -> None:
     """`--clock-speed X`, checked like the scenario's `sim.clock_speed` (None: the file's)."""
     p.add_argument("--clock-speed", type=clock_speed, default=None, metavar="X", help=help)
+
+
+def add_airsim(p: argparse.ArgumentParser, help: str) -> None:
+    """`--airsim HOST:PORT`: a running simulator to talk to instead of the built-in one."""
+    p.add_argument("--airsim", type=address, metavar="HOST:PORT", help=help)
+
+
+def add_discovery(p: argparse.ArgumentParser) -> None:
+    """`--discovery`: where the obstacles come from (the scenario's `fly.discovery`)."""
+    from verifly.discovery import SOURCES
+
+    p.add_argument(
+        "--discovery",
+        choices=SOURCES,
+        help="where obstacles come from (default: the scenario's fly.discovery)",
+    )

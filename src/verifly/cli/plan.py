@@ -19,10 +19,8 @@ from typing import Any
 
 from verifly import api
 from verifly.cli import options
-from verifly.discovery import SOURCES
 from verifly.errors import ExitCode
 from verifly.model import ENCODINGS
-from verifly.options import address
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -43,18 +41,12 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
         "for Storm on plain worlds, lean otherwise)",
     )
     options.add_out(p, "run folder (default runs/plan-TIME)")
-    p.add_argument(
-        "--airsim",
-        type=address,
-        metavar="HOST:PORT",
-        help="read the obstacles from a running AirSim or `verifly sim`, as `verifly fly "
+    options.add_airsim(
+        p,
+        "read the obstacles from a running AirSim or `verifly sim`, as `verifly fly "
         "--airsim` does (default: the built-in simulator's scene of the scenario)",
     )
-    p.add_argument(
-        "--discovery",
-        choices=SOURCES,
-        help="where obstacles come from (default: the scenario's fly.discovery)",
-    )
+    options.add_discovery(p)
     options.add_json(p, "the plan")
     p.set_defaults(run=run)
     return p
