@@ -307,20 +307,21 @@ def _set_axes(views: _Views) -> None:
     ax3.set_zlabel("z up (m)")
     ax3.view_init(elev=28, azim=-60)
     ax3.set_title("3D view", fontsize=11)
-    top.set_xlim(o[0] - 1, u[0] + 1)
-    top.set_ylim(o[1] - 1, u[1] + 5)
-    top.set_aspect("equal")
-    top.set_xlabel("x (m)")
-    top.set_ylabel("y (m)")
-    top.set_title("top view (x-y)", fontsize=11)
-    side.set_xlim(o[0] - 1, u[0] + 1)
-    side.set_ylim(o[2] - 1, u[2] + 1)
-    side.set_aspect("equal")
-    side.set_xlabel("x (m)")
-    side.set_ylabel("z up (m)")
-    side.set_title("side view (x-z): how high it flew", fontsize=11)
-    for ax in (top, side):
-        ax.grid(True, lw=0.3, alpha=0.5)
+    _flat_view(top, (o[0] - 1, u[0] + 1), (o[1] - 1, u[1] + 5), "y (m)", "top view (x-y)")
+    _flat_view(side, (o[0] - 1, u[0] + 1), (o[2] - 1, u[2] + 1), "z up (m)",
+               "side view (x-z): how high it flew")  # fmt: skip
+
+
+def _flat_view(ax: Any, xlim: tuple[float, float], ylim: tuple[float, float], ylabel: str,
+               title: str) -> None:  # fmt: skip
+    """A 2D view against x, to scale, with a light grid."""
+    ax.set_xlim(*xlim)
+    ax.set_ylim(*ylim)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel(ylabel)
+    ax.set_title(title, fontsize=11)
+    ax.grid(True, lw=0.3, alpha=0.5)
 
 
 def _captions(fig: Any, title: str, subtitle: str, story: Sequence[str]) -> None:
