@@ -224,6 +224,11 @@ class Engine(ABC):
         names the call (fault injection keys on `model.name`). `work` runs the route's
         solver (e.g. `lambda ex: ex.solve_world(world, start, timeout=t)`).
         """
+        return work(self.explicit_solver(route))
+
+    def explicit_solver(self, route: ExplicitRoute) -> ExplicitSolver:
+        """The engine's solver of numpy-built models (engines with `route` in
+        `capabilities.explicit_routes` override it)."""
         raise EngineUnavailable(
             f"the explicit encoding needs the Storm engine, not {self.name} "
             f"(no explicit route {route!r}); use the lean encoding"

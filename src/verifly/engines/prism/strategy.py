@@ -15,13 +15,12 @@ read as choice indices (`type=indices`) and followed through the `.tra` of the s
 
 from __future__ import annotations
 
-import heapq
-import math
 from collections.abc import Collection, Mapping
 from typing import Any
 
 import numpy as np
 
+from verifly.engines import runs
 from verifly.engines.prism.parsers import InducedChain, State, TraFile
 from verifly.errors import EngineError
 
@@ -141,31 +140,16 @@ def likeliest_run(
     index = chain.index_of()
     if initial not in index:
         raise EngineError(f"the strategy export has no initial state {initial}")
-    src = index[initial]
-    best = {src: 0.0}
-    prev: dict[int, int] = {}
-    heap = [(0.0, src)]
-    end = None
-    while heap:
-        cost, s = heapq.heappop(heap)
-        if cost > best.get(s, math.inf):
-            continue
-        if chain.states[s] in goal:
-            end = s
-            break
-        for t, p, action in chain.edges.get(s, []):
-            if p <= 0 or not action or chain.states[t] in avoid:
-                continue
-            c = cost - math.log(p)
-            if c < best.get(t, math.inf):
-                best[t], prev[t] = c, s
-                heapq.heappush(heap, (c, t))
-    if end is None:
-        return [initial]
-    run = [end]
-    while run[-1] != src:
-        run.append(prev[run[-1]])
-    return [chain.states[i] for i in reversed(run)]
+    run = runs.likeliest_run(
+        index[initial],
+        lambda s: (
+            (t, p)
+            for t, p, action in chain.edges.get(s, [])
+            if action and chain.states[t] not in avoid
+        ),
+        lambda s: chain.states[s] in goal,
+    )
+    return [initial] if run is None else [chain.states[i] for i in run]
 
 
 def follow_indices(

@@ -8,20 +8,17 @@ models); this module holds only the engine classes, so those modules never impor
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from verifly.engines.base import (
-    Capabilities,
-    EngineResult,
-    ExplicitRoute,
-    PrismModel,
-    R,
-    TextPolicy,
-)
+from verifly.engines.base import Capabilities, EngineResult, ExplicitRoute, PrismModel, TextPolicy
 from verifly.engines.base import Engine as Engine
-from verifly.engines.storm.policy import POLICY_PRECISION, TIE_TOLERANCE, solve_policy_text
+from verifly.engines.storm.policy import (
+    POLICY_PRECISION,
+    TIE_TOLERANCE,
+    PolicySettings,
+    solve_policy_text,
+)
 from verifly.engines.storm.text import (
     DEFAULT_PRECISION,
     GOAL_LABEL,
@@ -77,22 +74,15 @@ class StormEngine(Engine):
         )
         return policy.solve_policy(model, workdir=workdir, timeout=timeout)
 
-    def solve_explicit(
-        self,
-        model: PrismModel,
-        route: ExplicitRoute,
-        work: Callable[[ExplicitStormEngine], R],
-        *,
-        timeout: float,
-    ) -> R:
-        """`work` on a default `ExplicitStormEngine` (numpy-built models, in this process)."""
+    def explicit_solver(self, route: ExplicitRoute) -> ExplicitStormEngine:
+        """A default `ExplicitStormEngine` (numpy-built models, in this process)."""
         from verifly.engines.storm.explicit import ExplicitStormEngine
         from verifly.engines.storm.policy import TIE_TOLERANCE
         from verifly.engines.storm.ties import PMAX_PRECISION
 
         tie = TIE_TOLERANCE if self.tie is None else self.tie
         pmax = PMAX_PRECISION if self.pmax_precision is None else self.pmax_precision
-        return work(ExplicitStormEngine(tie=tie, pmax_precision=pmax))
+        return ExplicitStormEngine(tie=tie, pmax_precision=pmax)
 
     def available(self) -> tuple[bool, str]:
         return storm_available()
@@ -137,7 +127,7 @@ class StormPolicyEngine(StormEngine):
         ok, why = self.available()
         if not ok:
             raise EngineUnavailable(why)
+        settings = PolicySettings(self.precision, self.tie, self.pmax_precision)
         return solve_policy_text(
-            model, workdir=workdir, timeout=timeout, precision=self.precision, tie=self.tie,
-            promise=self.pmax_precision, isolate=self.isolate,
-        )  # fmt: skip
+            model, settings, workdir=workdir, timeout=timeout, isolate=self.isolate
+        )

@@ -81,7 +81,6 @@ beside the proof it carries out. The tools the routes share are in
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
@@ -94,11 +93,10 @@ from verifly.engines.base import (
     EngineResult,
     ExplicitRoute,
     PrismModel,
-    R,
     TextPolicy,
 )
 from verifly.engines.storm.checks import Phases, check, interval_environment, potential_ok, tube
-from verifly.engines.storm.policy import POLICY_PRECISION, TIE_TOLERANCE, solve_policy_text
+from verifly.engines.storm.policy import TIE_TOLERANCE, PolicySettings, solve_policy_text
 from verifly.engines.storm.text import solve_text, storm_available, storm_capabilities
 from verifly.engines.storm.ties import PMAX_PRECISION
 from verifly.errors import EngineError, EngineUnavailable
@@ -192,23 +190,14 @@ class ExplicitStormEngine(Engine):
     def capabilities(self) -> Capabilities:
         return storm_capabilities(isolate=False)
 
-    def solve_explicit(
-        self,
-        model: PrismModel,
-        route: ExplicitRoute,
-        work: Callable[[ExplicitStormEngine], R],
-        *,
-        timeout: float,
-    ) -> R:
-        """`work` on this engine (its method, bounds and precision)."""
-        return work(self)
+    def explicit_solver(self, route: ExplicitRoute) -> ExplicitStormEngine:
+        """This engine (its method, bounds and precision)."""
+        return self
 
     def solve_policy(self, model: PrismModel, *, workdir: Path, timeout: float) -> TextPolicy:
         """The text route's policy, by Storm in this process (as `StormPolicyEngine`)."""
-        return solve_policy_text(
-            model, workdir=workdir, timeout=timeout, precision=POLICY_PRECISION,
-            tie=self.tie, promise=self.pmax_precision, isolate=False,
-        )  # fmt: skip
+        settings = PolicySettings(tie=self.tie, promise=self.pmax_precision)  # POLICY_PRECISION
+        return solve_policy_text(model, settings, workdir=workdir, timeout=timeout, isolate=False)
 
     def available(self) -> tuple[bool, str]:
         try:
@@ -285,15 +274,15 @@ class ExplicitStormEngine(Engine):
         if dg[sf] == UNREACHED:
             ph.done("bfs")
             return self._full(space, s, g, ph, extra)  # certifies unreachability
-        dist = _Distances(sf, gf, bfs(space, sf, stop=gf), dg, int(dg[sf]))
+        dist = _Distances(space, s, g, sf, gf, bfs(space, sf, stop=gf), dg, int(dg[sf]))
         ph.done("bfs")
-        out = self._plan_corridor(space, s, g, dist, ph, extra)
+        out = self._plan_corridor(dist, ph, extra)
         d = dist.d
         if not out.certificate.get("value_ok"):
             full = self._full(space, s, g, ph, extra)
             full.message = f"corridor value {out.value} is not {d}; solved in full"
             return full
-        cert, failed = self._lower_bound(space, s, g, dist, ph, out)
+        cert, failed = self._lower_bound(dist, ph, out)
         if failed is not None:
             full = self._full(space, s, g, ph, extra)
             full.message = failed
@@ -306,17 +295,10 @@ class ExplicitStormEngine(Engine):
         )
         return out
 
-    def _plan_corridor(
-        self,
-        space: FreeSpace,
-        s: Index3,
-        g: Index3,
-        dist: _Distances,
-        ph: Phases,
-        extra: dict[str, Any],
-    ) -> ExplicitResult:
+    def _plan_corridor(self, dist: _Distances, ph: Phases, extra: dict[str, Any]) -> ExplicitResult:
         """Storm's fewest moves on the points of shortest paths (a tube round one of them
         when there are too many)."""
+        space, s, g = dist.space, dist.s, dist.g
         ds, dg, d = dist.ds, dist.dg, dist.d
         on_shortest = (ds != UNREACHED) & (dg != UNREACHED) & (ds + dg == d)
         scope = "the corridor sub-MDP (points on shortest paths)"
@@ -332,20 +314,14 @@ class ExplicitStormEngine(Engine):
         return self._plan_on(corridor, d, ph, extra, scope=scope)
 
     def _lower_bound(
-        self,
-        space: FreeSpace,
-        s: Index3,
-        g: Index3,
-        dist: _Distances,
-        ph: Phases,
-        out: ExplicitResult,
+        self, dist: _Distances, ph: Phases, out: ExplicitResult
     ) -> tuple[dict[str, Any], str | None]:
         """(certificate that no path is shorter than d, None) or ({}, why it failed).
 
         Geometric when d is the L1 distance; else Storm on a ball of the points within
         d-1 moves, or the potential check when that ball is too big (`lower="auto"`).
         """
-        d = dist.d
+        space, s, g, d = dist.space, dist.s, dist.g, dist.d
         l1 = sum(abs(a - b) for a, b in zip(s, g, strict=True))
         if d == l1:
             return {
@@ -459,14 +435,7 @@ class ExplicitStormEngine(Engine):
         ph: Phases,
         extra: dict[str, Any],
     ) -> ExplicitResult:
-        mdp = build(space, reach, s, g, leak=True)
-        ph.done("build")
-        model = to_storm(mdp, rewards=False)
-        ph.done("load")
-        formula = f'Pmax>0 [ F "{EXIT_LABEL}" ]'
-        result = check(model, formula, only_initial_states=True)
-        escapes = bool(result[mdp.start])
-        ph.done("check")
+        mdp, formula, escapes = _leaves(space, reach, s, g, ph, "check")
         if escapes or mdp.goal is not None:
             raise EngineError(f"reachable set from {s} is not closed ({formula} holds)")
         certificate = {"method": "unreachable", "property": formula, "result": "false",
@@ -480,13 +449,42 @@ class ExplicitStormEngine(Engine):
 
 @dataclass(frozen=True)
 class _Distances:
-    """The corridor route's BFS: moves from the start (`ds`) and to the goal (`dg`)."""
+    """The corridor route's problem and its BFS: moves from the start (`ds`) and to the
+    goal (`dg`)."""
 
+    space: FreeSpace
+    s: Index3
+    g: Index3
     sf: int  # the start's flat index
     gf: int  # the goal's
     ds: np.ndarray
     dg: np.ndarray
     d: int  # the fewest moves, start to goal
+
+
+def _leaves(
+    space: FreeSpace,
+    mask: np.ndarray,
+    s: Index3,
+    g: Index3,
+    ph: Phases,
+    phase: str,
+    within: int | None = None,
+    exits: np.ndarray | None = None,
+) -> tuple[ExplicitMdp, str, bool]:
+    """Storm's exact graph analysis: can a run from `s` leave `mask` (into `exits`;
+    default anywhere) within `within` moves (None: ever)? The leaky model, the formula
+    and the answer; its check is timed as `phase`."""
+    mdp = build(space, mask, s, g, leak=True, exits=exits)
+    ph.done("build")
+    model = to_storm(mdp, rewards=False)
+    ph.done("load")
+    bound = "" if within is None else f"<={within}"
+    formula = f'Pmax>0 [ F{bound} "{EXIT_LABEL}" ]'
+    result = check(model, formula, only_initial_states=True)
+    leaves = bool(result[mdp.start])
+    ph.done(phase)
+    return mdp, formula, leaves
 
 
 def _storm_lower(
@@ -501,14 +499,7 @@ def _storm_lower(
 ) -> tuple[dict[str, Any], str | None]:
     """Storm's proof that no run of d-1 moves leaves the ball `B & E` toward the goal;
     the ball's size is added to `out`'s."""
-    ball = build(space, ball_mask, s, g, leak=True, exits=region)
-    ph.done("build")
-    ball_model = to_storm(ball, rewards=False)
-    ph.done("load")
-    formula = f'Pmax>0 [ F<={d - 1} "{EXIT_LABEL}" ]'
-    result = check(ball_model, formula, only_initial_states=True)
-    shorter = bool(result[ball.start])
-    ph.done("check_lower")
+    ball, formula, shorter = _leaves(space, ball_mask, s, g, ph, "check_lower", d - 1, region)
     if shorter:
         return {}, f"lower-bound check failed ({formula} holds); solved in full"
     out.states += ball.states

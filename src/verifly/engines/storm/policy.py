@@ -41,7 +41,6 @@ Like `StormEngine.solve`, it runs in a killable child process by default.
 
 from __future__ import annotations
 
-import heapq
 import json
 import math
 import os
@@ -57,9 +56,9 @@ from typing import Any
 import numpy as np
 
 from verifly.engines.base import TextPolicy
+from verifly.engines.runs import likeliest_run
 from verifly.engines.storm.child import run_storm
 from verifly.engines.storm.text import (
-    DEFAULT_PRECISION,
     parse_and_build,
     sound_environment,
     storm_message,
@@ -137,16 +136,23 @@ def _timed(timings: dict[str, float], name: str) -> Iterator[None]:
     timings[name] = time.perf_counter() - t0
 
 
+@dataclass(frozen=True)
+class PolicySettings:
+    """How Storm solves a policy: its solver's precision, the tie tolerance the tie
+    passes start from, and the promise (pmax - the policy's probability at most this)."""
+
+    precision: float = POLICY_PRECISION
+    tie: float = TIE_TOLERANCE
+    promise: float = PMAX_PRECISION
+
+
 def solve_policy_file(
-    model_path: str,
-    *,
-    precision: float = DEFAULT_PRECISION,
-    tie: float = TIE_TOLERANCE,
-    promise: float = PMAX_PRECISION,
-    progress: Any = None,
+    model_path: str, settings: PolicySettings, progress: Any = None
 ) -> TextPolicy:
     """The lexicographic policy of a PRISM file (see the module doc)."""
     import stormpy
+
+    precision, tie, promise = settings.precision, settings.tie, settings.promise
 
     def phase(name: str) -> None:
         if progress is not None:
@@ -287,29 +293,12 @@ def _likeliest_run(
     For wind it is every move succeeding, unless the policy counts on a drift somewhere;
     with no run to the goal it is just the initial state.
     """
-    best = {sinit: 0.0}
-    prev: dict[int, int] = {}
-    heap = [(0.0, sinit)]
-    end = sinit
-    while heap:
-        cost, s = heapq.heappop(heap)
-        if cost > best.get(s, math.inf):
-            continue
-        if sgoal.get(s):
-            end = s
-            break
-        for p, t in succ.get(s, ()):
-            if p <= 0 or scrash.get(t):
-                continue
-            c = cost - math.log(p)
-            if c < best.get(t, math.inf):
-                best[t], prev[t] = c, s
-                heapq.heappush(heap, (c, t))
-    run = [end]
-    while run[-1] != sinit:
-        run.append(prev[run[-1]])
-    run.reverse()
-    return run
+    run = likeliest_run(
+        sinit,
+        lambda s: ((t, p) for p, t in succ.get(s, ()) if not scrash.get(t)),
+        lambda s: bool(sgoal.get(s)),
+    )
+    return run or [sinit]
 
 
 def _lexicographic(
@@ -368,20 +357,18 @@ def _lexicographic(
 
 def solve_policy_text(
     model: PrismModel,
+    settings: PolicySettings,
     *,
     workdir: Path,
     timeout: float,
-    precision: float = POLICY_PRECISION,
-    tie: float = TIE_TOLERANCE,
-    promise: float = PMAX_PRECISION,
     isolate: bool = True,
 ) -> TextPolicy:
     """Write the model and compute its policy (see the module doc)."""
     model_path, _ = model.write(Path(workdir))
     t0 = time.perf_counter()
     out = run_storm(
-        solve_policy_file, str(model_path), precision=precision, tie=tie, promise=promise,
-        isolate=isolate, on=str(model_path), timeout=timeout,
+        solve_policy_file, str(model_path), settings, isolate=isolate, on=str(model_path),
+        timeout=timeout,
     )  # fmt: skip
     total = time.perf_counter() - t0
     return replace(out, timings={**out.timings, "total": total})
