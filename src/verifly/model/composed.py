@@ -28,7 +28,12 @@ from verifly.model.missions import (
 )
 from verifly.model.prism_model import PrismModel
 from verifly.model.stochastic import GOAL_PROPERTY, drone_chain
-from verifly.model.stochastic_composition import ProbDrone, Wind, build_stochastic_composition
+from verifly.model.stochastic_composition import (
+    Composition,
+    ProbDrone,
+    Wind,
+    build_stochastic_composition,
+)
 from verifly.triples import index3
 from verifly.world import Index3, World
 
@@ -146,8 +151,7 @@ def build_composed_model(
         direction = index3(w.direction) if w.direction is not None else None
         wind = Wind(w.success, w.drift, direction)
     battery = (mission.battery.capacity, level) if mission.battery and level is not None else None
-    return build_stochastic_composition(
-        world,
+    parts = Composition(
         start=s,
         wind=wind,
         areas=cost_areas_of(world, mission.cost_areas),
@@ -155,9 +159,8 @@ def build_composed_model(
         prob=prob_drones(mission, world, progress),
         battery=battery,
         start_step=start_step,
-        features=mission.names,
-        name=name,
     )
+    return build_stochastic_composition(world, parts, features=mission.names, name=name)
 
 
 def composition_summary(mission: Mission) -> dict[str, Any]:

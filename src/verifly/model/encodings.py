@@ -70,12 +70,20 @@ def blocked_boxes(world: World) -> list[IndexBox]:
     return coalesce(b for _, b in object_boxes(world))
 
 
-def _header(world: World, kind: str, encoding: str, start: Index3, goal: Index3) -> list[str]:
+def model_header(world: World, what: str, start: Index3, goal: Index3) -> list[str]:
+    """The comment lines every written model opens with: `what` it is, its grid, start
+    and goal (each model kind adds its features and objective)."""
     return [
-        f"verifly {kind} model, {encoding} encoding (written by verifly; opens in PRISM 4.x)",
+        f"verifly {what} (written by verifly; opens in PRISM 4.x)",
         f"grid {world.shape[0]} x {world.shape[1]} x {world.shape[2]} points, "
         f"{world.grid.alpha:g} cm apart; x north, y east, z up",
         f"start {start}, goal {goal}; {world.object_count} object(s)",
+    ]
+
+
+def _header(world: World, kind: str, encoding: str, start: Index3, goal: Index3) -> list[str]:
+    return [
+        *model_header(world, f"{kind} model, {encoding} encoding", start, goal),
         f"objective: {OBJECTIVE}, reward 1 per move; infinite means unreachable",
     ]
 

@@ -20,7 +20,7 @@ from typing import TYPE_CHECKING
 from verifly.errors import InputError
 from verifly.model.battery import Battery
 from verifly.model.costs import NOOP, CostArea, CostAreas, area_points, wait_steps_at
-from verifly.model.encodings import blocked_boxes, to_prism_model
+from verifly.model.encodings import blocked_boxes, model_header, to_prism_model
 from verifly.model.known_drone import WAIT, KnownDrone, KnownDrones
 from verifly.model.parts import (
     LEAN_NAMES,
@@ -118,10 +118,7 @@ def mission_parts(
 
 def _header(world: World, mission: Mission, kind: str, start: Index3) -> list[str]:
     return [
-        f"verifly {kind} model, lean encoding (written by verifly; opens in PRISM 4.x)",
-        f"grid {world.shape[0]} x {world.shape[1]} x {world.shape[2]} points, "
-        f"{world.grid.alpha:g} cm apart; x north, y east, z up",
-        f"start {start}, goal {world.goal_index}; {world.object_count} object(s)",
+        *model_header(world, f"{kind} model, lean encoding", start, world.goal_index),
         f"features: {', '.join(mission.names) or 'none'}",
         f"objective: {TIME_OBJECTIVE}, reward 1 per move or wait step",
     ]

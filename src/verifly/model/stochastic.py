@@ -59,7 +59,7 @@ from dataclasses import dataclass
 from fractions import Fraction
 from typing import Literal
 
-from verifly.model.encodings import PositionOf, blocked_boxes
+from verifly.model.encodings import PositionOf, blocked_boxes, model_header
 from verifly.model.parts import LEAN_NAMES, BlockedTargets, GridMovement
 from verifly.model.prism_model import PrismModel
 from verifly.model.probabilities import distribution, exact, prob_text
@@ -359,10 +359,7 @@ def policy_model(
 
 def _header(world: World, what: str, start: Index3, goal: Index3) -> list[str]:
     return [
-        f"verifly {what} model (written by verifly; opens in PRISM 4.x)",
-        f"grid {world.shape[0]} x {world.shape[1]} x {world.shape[2]} points, "
-        f"{world.grid.alpha:g} cm apart; x north, y east, z up",
-        f"start {start}, goal {goal}; {world.object_count} object(s)",
+        *model_header(world, f"{what} model", start, goal),
         'objective: Pmax=? [ F "goal" ]; then, among the choices that keep it, the fewest',
         'expected moves until "goal" or "crash" (computed by verifly on the max-prob sub-MDP)',
     ]

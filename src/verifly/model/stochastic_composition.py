@@ -51,7 +51,7 @@ from fractions import Fraction
 
 from verifly.model.battery import BATTERY_VAR, Battery
 from verifly.model.costs import NOOP, CostArea, CostAreas
-from verifly.model.encodings import blocked_boxes
+from verifly.model.encodings import blocked_boxes, model_header
 from verifly.model.known_drone import WAIT, KnownDrone, KnownDrones
 from verifly.model.parts import LEAN_NAMES, MOVE_ACTIONS, MOVES, Move
 from verifly.model.prism_model import PrismModel
@@ -302,18 +302,23 @@ def _formulas_only(fragment: Fragment) -> Fragment:
     return Fragment(comment=fragment.comment, formulas=fragment.formulas)
 
 
-def stochastic_program_parts(
-    world: World,
-    *,
-    start: Index3,
-    wind: Wind | None,
-    areas: Sequence[CostArea],
-    known: Sequence[KnownDrone],
-    prob: Sequence[ProbDrone],
-    battery: tuple[int, int] | None,  # (capacity, level)
-    start_step: int = 0,
-) -> list[Part | Fragment]:
+@dataclass(frozen=True)
+class Composition:
+    """What a stochastic composition is made of: where our drone starts and each feature."""
+
+    start: Index3
+    wind: Wind | None
+    areas: Sequence[CostArea]
+    known: Sequence[KnownDrone]
+    prob: Sequence[ProbDrone]
+    battery: tuple[int, int] | None  # (capacity, level)
+    start_step: int = 0
+
+
+def stochastic_program_parts(world: World, c: Composition) -> list[Part | Fragment]:
     """The parts of a stochastic composition, in assembly order."""
+    start, wind, areas, known, prob = c.start, c.wind, c.areas, c.known, c.prob
+    battery, start_step = c.battery, c.start_step
     hover = bool(known or prob)
     actions = (*MOVE_ACTIONS, *((WAIT,) if hover else ()), *((NOOP,) if areas else ()))
     parts: list[Part | Fragment] = []
@@ -359,32 +364,21 @@ def stochastic_program_parts(
 
 def build_stochastic_composition(
     world: World,
+    c: Composition,
     *,
-    start: Index3,
-    wind: Wind | None,
-    areas: Sequence[CostArea],
-    known: Sequence[KnownDrone],
-    prob: Sequence[ProbDrone],
-    battery: tuple[int, int] | None,
-    start_step: int = 0,
     features: Sequence[str] = (),
     name: str = "composed_model",
 ) -> PrismModel:
     """The stochastic composition as a `PrismModel` (objective Pmax; see the module doc)."""
-    parts = stochastic_program_parts(
-        world, start=start, wind=wind, areas=areas, known=known, prob=prob, battery=battery,
-        start_step=start_step,
-    )  # fmt: skip
+    parts = stochastic_program_parts(world, c)
+    start, battery = c.start, c.battery
     header = [
-        "verifly composed mission model (written by verifly; opens in PRISM 4.x)",
-        f"grid {world.shape[0]} x {world.shape[1]} x {world.shape[2]} points, "
-        f"{world.grid.alpha:g} cm apart; x north, y east, z up",
-        f"start {start}, goal {world.goal_index}; {world.object_count} object(s)",
+        *model_header(world, "composed mission model", start, world.goal_index),
         f"features: {', '.join(features) or 'none'}",
         f"objective: {GOAL_PROPERTY}; then, among the choices that keep it, the fewest "
         'expected time steps (reward "moves": 1 per move, drift, wait or noop)',
     ]
     meta = {"kind": "composed", "encoding": "lean", "start": start,
-              "goal": world.goal_index, "start_step": start_step,
+              "goal": world.goal_index, "start_step": c.start_step,
               "battery_level": battery[1] if battery else None, "features": tuple(features)}  # fmt: skip
     return policy_model(parts, header, name, meta)

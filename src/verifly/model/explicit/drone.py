@@ -18,7 +18,7 @@ import numpy as np
 
 from verifly.model import csr
 from verifly.model.explicit.sparse import SparseMdp
-from verifly.model.explicit.wind import CRASH, GOAL, OUT
+from verifly.model.explicit.wind import region_labels
 from verifly.model.stochastic import Outcome
 from verifly.moves import MOVE_DELTAS, WAIT_CODE
 from verifly.wavefront import FreeSpace
@@ -96,14 +96,7 @@ def build_drone_mdp(
     index = np.full(free.size, -1, dtype=np.int64)
     index[cells] = np.arange(n)
     pts = space.indices(cells)
-    # The other drone's step as padded tables over (k, outcome).
-    width = max(len(o) for o in chain)
-    at = np.zeros((kk, width, 3), dtype=np.int64)
-    p = np.zeros((kk, width))
-    adv = np.zeros((kk, width), dtype=bool)
-    for k, outcomes in enumerate(chain):
-        for j, o in enumerate(outcomes):
-            at[k, j], p[k, j], adv[k, j] = o.at, o.p, o.k != k
+    at, p, adv = _step_tables(chain)
     goal_i = int(index[goal]) if mask[goal] else -1
     codes = HALT_CODE + 1
     tgt = np.zeros((n, kk, codes, 4), dtype=np.int64)
@@ -134,8 +127,35 @@ def build_drone_mdp(
         on[goal_i, :, HALT_CODE] = True
         tgt[goal_i, :, HALT_CODE, 0] = goal_i * kk + ks
         prob[goal_i, :, HALT_CODE, 0] = 1.0
-    # One row per enabled choice, then crash and out: one self-loop each, last.
-    enabled = on.reshape(total, codes)
+    goals = goal_i * kk + ks if goal_i >= 0 else None
+    labels = region_labels(int(index[start]) * kk, crash, out, goals)
+    return _rows_mdp(on.reshape(total, codes), tgt, prob, crash, out, labels), cells
+
+
+def _step_tables(chain: Sequence[Sequence[Outcome]]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The other drone's step as padded tables over (k, outcome): where it is, with what
+    probability, and whether the outcome advances its progress."""
+    kk, width = len(chain), max(len(o) for o in chain)
+    at = np.zeros((kk, width, 3), dtype=np.int64)
+    p = np.zeros((kk, width))
+    adv = np.zeros((kk, width), dtype=bool)
+    for k, outcomes in enumerate(chain):
+        for j, o in enumerate(outcomes):
+            at[k, j], p[k, j], adv[k, j] = o.at, o.p, o.k != k
+    return at, p, adv
+
+
+def _rows_mdp(
+    enabled: np.ndarray,
+    tgt: np.ndarray,
+    prob: np.ndarray,
+    crash: int,
+    out: int,
+    labels: dict[str, np.ndarray],
+) -> SparseMdp:
+    """One row per `enabled` (state, code) choice of the (state, code, 4) branch tables,
+    then crash and out: one self-loop each, last."""
+    total, codes = enabled.shape
     tgt_rows = np.concatenate(
         [tgt.reshape(total, codes, 4)[enabled], [[crash, 0, 0, 0], [out, 0, 0, 0]]]
     )
@@ -151,13 +171,5 @@ def build_drone_mdp(
     valid = prob_rows > 0
     branch_start = csr.starts(valid.sum(axis=1))
     choice_start = csr.starts(np.concatenate([enabled.sum(axis=1), [1, 1]]))
-    labels = {
-        "init": np.array([int(index[start]) * kk], dtype=np.int64),
-        CRASH: np.array([crash], dtype=np.int64),
-        OUT: np.array([out], dtype=np.int64),
-    }
-    if goal_i >= 0:
-        labels[GOAL] = goal_i * kk + ks
-    mdp = SparseMdp(choice_start, branch_start, tgt_rows[valid], prob_rows[valid],
-                    (choice_codes != HALT_CODE).astype(np.float64), choice_codes, labels)  # fmt: skip
-    return mdp, cells
+    return SparseMdp(choice_start, branch_start, tgt_rows[valid], prob_rows[valid],
+                     (choice_codes != HALT_CODE).astype(np.float64), choice_codes, labels)  # fmt: skip

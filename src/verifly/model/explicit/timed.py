@@ -66,21 +66,19 @@ def _near(points: np.ndarray, drones: Sequence[KnownDrone], step: int) -> np.nda
     return out
 
 
-def build_timed_mdp(
+def _layers(
     space: FreeSpace,
     ds: np.ndarray,
     dg: np.ndarray,
     start: int,
-    goal: int,
     drones: Sequence[KnownDrone],
     start_step: int,
     bound: int,
-) -> tuple[SparseMdp, list[np.ndarray]]:
-    """(the restricted time-expanded MDP, the padded flat cells of each layer)."""
-    horizon = max(len(d.route) for d in drones) - 1
-    last = max(0, horizon - start_step)
-    free = space.free
-    known = free & (ds != UNREACHED) & (dg != UNREACHED)
+    last: int,
+) -> list[np.ndarray]:
+    """The padded flat cells of each time layer 0..`last` that a run within `bound`
+    steps can be at, clear of the drones (the last layer: every later step)."""
+    known = space.free & (ds != UNREACHED) & (dg != UNREACHED)
     layers: list[np.ndarray] = []
     for k in range(last + 1):
         if k < last:
@@ -95,6 +93,23 @@ def build_timed_mdp(
         layers[0] = np.array([start], dtype=np.int64)  # layer 0 is the start alone
     elif not np.any(layers[0] == start):
         layers[0] = np.sort(np.append(layers[0], start))
+    return layers
+
+
+def build_timed_mdp(
+    space: FreeSpace,
+    ds: np.ndarray,
+    dg: np.ndarray,
+    start: int,
+    goal: int,
+    drones: Sequence[KnownDrone],
+    start_step: int,
+    bound: int,
+) -> tuple[SparseMdp, list[np.ndarray]]:
+    """(the restricted time-expanded MDP, the padded flat cells of each layer)."""
+    horizon = max(len(d.route) for d in drones) - 1
+    last = max(0, horizon - start_step)
+    layers = _layers(space, ds, dg, start, drones, start_step, bound, last)
     base = np.cumsum([0] + [c.size for c in layers])
     total = int(base[-1])
     offsets = np.append(space.offsets, 0)

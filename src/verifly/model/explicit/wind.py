@@ -42,6 +42,71 @@ def drift_codes(k: int, shape: Index3, drift: str, direction: Index3 | None) -> 
     return [j for j in range(6) if j // 2 != k // 2 and shape[j // 2] > 1]
 
 
+def region_labels(
+    init: int, crash: int, out: int, goal: np.ndarray | None
+) -> dict[str, np.ndarray]:
+    """The labels of a model over a region: its initial state, `crash`, `out` and the
+    goal's states (None: the goal lies outside the region)."""
+    labels = {
+        "init": np.array([init], dtype=np.int64),
+        CRASH: np.array([crash], dtype=np.int64),
+        OUT: np.array([out], dtype=np.int64),
+    }
+    if goal is not None:
+        labels[GOAL] = goal
+    return labels
+
+
+def _branches(
+    space: FreeSpace,
+    cells: np.ndarray,
+    rows: np.ndarray,
+    ks: np.ndarray,
+    state_of: np.ndarray,
+    success: float,
+    drift: str,
+    direction: Index3 | None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """(targets, probabilities) of each choice (state `rows`, the i-th point at padded
+    flat `cells[i]`, move `ks`), sorted by target with equal targets (crash, out) merged; a row is padded
+    with probability 0."""
+    shape = space.shape
+    rest = 1.0 - float(success)
+    width = 1 + max(len(drift_codes(k, shape, drift, direction)) for k in range(6))
+    tgt = np.full((rows.size, width), np.iinfo(np.int64).max, dtype=np.int64)
+    prob = np.zeros((rows.size, width), dtype=np.float64)
+    stay = ks == STAY
+    tgt[stay, 0] = rows[stay]
+    prob[stay, 0] = 1.0
+    offsets = space.offsets
+    for k in range(6):
+        sel = np.flatnonzero(ks == k)
+        if sel.size == 0:
+            continue
+        at = cells[rows[sel]]
+        drifts = drift_codes(k, shape, drift, direction) if rest > 0 else []
+        p_ok = float(success) if drifts else 1.0
+        share = rest / len(drifts) if drifts else 0.0
+        tgt[sel, 0] = state_of[at + offsets[k]]
+        prob[sel, 0] = p_ok
+        slot = 1
+        for j in drifts:
+            if j == k:  # downwind along the intended move: it just succeeds
+                prob[sel, 0] += share
+                continue
+            tgt[sel, slot] = state_of[at + offsets[j]]
+            prob[sel, slot] = share
+            slot += 1
+    order = np.argsort(tgt, axis=1, kind="stable")
+    tgt = np.take_along_axis(tgt, order, axis=1)
+    prob = np.take_along_axis(prob, order, axis=1)
+    for j in range(width - 1, 0, -1):
+        dup = (tgt[:, j] == tgt[:, j - 1]) & (prob[:, j] > 0)
+        prob[dup, j - 1] += prob[dup, j]
+        prob[dup, j] = 0.0
+    return tgt, prob
+
+
 def build_wind_mdp(
     space: FreeSpace,
     mask: np.ndarray,
@@ -76,50 +141,13 @@ def build_wind_mdp(
     on[:, STAY] = ~on[:, :STAY].any(axis=1)  # goal, crash, out and points without a move
 
     rows, ks = np.nonzero(on)  # choices in state order, then move order
-    rest = 1.0 - float(success)
-    width = 1 + max(len(drift_codes(k, shape, drift, direction)) for k in range(6))
-    tgt = np.full((rows.size, width), np.iinfo(np.int64).max, dtype=np.int64)
-    prob = np.zeros((rows.size, width), dtype=np.float64)
     stay = ks == STAY
-    tgt[stay, 0] = rows[stay]
-    prob[stay, 0] = 1.0
-    offsets = space.offsets
-    for k in range(6):
-        sel = np.flatnonzero(ks == k)
-        if sel.size == 0:
-            continue
-        here = cells[rows[sel]]
-        drifts = drift_codes(k, shape, drift, direction) if rest > 0 else []
-        p_ok = float(success) if drifts else 1.0
-        share = rest / len(drifts) if drifts else 0.0
-        tgt[sel, 0] = state_of[here + offsets[k]]
-        prob[sel, 0] = p_ok
-        slot = 1
-        for j in drifts:
-            if j == k:  # downwind along the intended move: it just succeeds
-                prob[sel, 0] += share
-                continue
-            tgt[sel, slot] = state_of[here + offsets[j]]
-            prob[sel, slot] = share
-            slot += 1
-    # Sort each choice's branches by target and merge equal targets (crash, out).
-    order = np.argsort(tgt, axis=1, kind="stable")
-    tgt = np.take_along_axis(tgt, order, axis=1)
-    prob = np.take_along_axis(prob, order, axis=1)
-    for j in range(width - 1, 0, -1):
-        dup = (tgt[:, j] == tgt[:, j - 1]) & (prob[:, j] > 0)
-        prob[dup, j - 1] += prob[dup, j]
-        prob[dup, j] = 0.0
+    tgt, prob = _branches(space, cells, rows, ks, state_of, success, drift, direction)
     valid = prob > 0
     branch_start = csr.starts(valid.sum(axis=1))
     choice_start = csr.starts(on.sum(axis=1))
-    labels = {
-        "init": np.array([int(state_of[start])], dtype=np.int64),
-        CRASH: np.array([crash], dtype=np.int64),
-        OUT: np.array([out], dtype=np.int64),
-    }
-    if goal_state is not None:
-        labels[GOAL] = np.array([goal_state], dtype=np.int64)
+    goals = None if goal_state is None else np.array([goal_state], dtype=np.int64)
+    labels = region_labels(int(state_of[start]), crash, out, goals)
     # Failing: crash, out, or a point without a move (stuck there for good).
     stuck = np.flatnonzero(on[:n, STAY])
     if goal_state is not None:
