@@ -107,21 +107,20 @@ class Faults:
             isinstance(sim_speed, int | float) and 0 < sim_speed <= 1
         ):
             raise ValueError(f"sim_speed must be a fraction in (0, 1], got {sim_speed!r}")
+        given = {
+            "reply_drop": reply_drop,
+            "reply_delay": reply_delay,
+            "delay_share": delay_share,
+            "link_hover_after": link_hover_after,
+            "link_land_after": link_land_after,
+            "sim_speed": sim_speed,
+        }
         with self._lock:
-            if reply_drop is not None:
-                self.reply_drop = float(reply_drop)
-            if reply_delay is not None:
-                self.reply_delay = float(reply_delay)
-            if delay_share is not None:
-                self.delay_share = float(delay_share)
+            for name, value in given.items():
+                if value is not None:
+                    setattr(self, name, float(value))
             if seed is not None:
                 self._rng = random.Random(seed)
-            if link_hover_after is not None:
-                self.link_hover_after = float(link_hover_after)
-            if link_land_after is not None:
-                self.link_land_after = float(link_land_after)
-            if sim_speed is not None:
-                self.sim_speed = float(sim_speed)
         return self
 
     def clear(self) -> None:
