@@ -41,7 +41,6 @@ Like `StormEngine.solve`, it runs in a killable child process by default.
 
 from __future__ import annotations
 
-import heapq
 import json
 import math
 import os
@@ -50,18 +49,19 @@ import tempfile
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from verifly.engines.base import TextPolicy
+from verifly.engines.runs import likeliest_run
 from verifly.engines.storm.child import run_storm
 from verifly.engines.storm.text import (
-    DEFAULT_PRECISION,
-    _environment,
-    _storm_message,
     parse_and_build,
+    sound_environment,
+    storm_message,
 )
 from verifly.engines.storm.ties import OBJECTIVE, PMAX_PRECISION, attain, tie_schedule
 from verifly.errors import EngineError
@@ -119,33 +119,6 @@ def _valuation(model: Any, state: int) -> dict[str, int]:
 
 
 @dataclass(frozen=True)
-class TextPolicy:
-    """What `solve_policy_file` found: the policy, its own values and the model's size."""
-
-    pmax: float  # Storm's Pmax at the initial state
-    probability: float  # the policy's own probability of the goal (sound, induced chain)
-    expected_moves: float  # the policy's expected moves to goal, crash or stuck
-    rmin: float  # Rmin on the sub-MDP the policy was chosen from
-    policy: list[tuple[dict[str, int], str]]  # (state valuation, action) where reachable
-    run: list[dict[str, int]]  # the likeliest run under the policy
-    run_reaches_goal: bool
-    states: int
-    transitions: int
-    choices: int
-    kept_choices: int  # choices left in the sub-MDP of maximal probability
-    timings: dict[str, float]
-    precision: str  # the solver settings, as `_environment` describes them
-    tie: float  # the tie tolerance of the pass that kept the promise
-    tie_kind: str  # "relative" or "absolute"
-    pmax_precision: float  # the promise: pmax - probability at most this
-    objective: str
-
-    def as_dict(self) -> dict[str, Any]:
-        """The engine interface's plain data (`Engine.solve_policy`)."""
-        return {f.name: getattr(self, f.name) for f in fields(self)}
-
-
-@dataclass(frozen=True)
 class _MaxProbRows:
     """Step 2's inputs, per row of Storm's matrix, shared by every tie pass."""
 
@@ -163,16 +136,23 @@ def _timed(timings: dict[str, float], name: str) -> Iterator[None]:
     timings[name] = time.perf_counter() - t0
 
 
+@dataclass(frozen=True)
+class PolicySettings:
+    """How Storm solves a policy: its solver's precision, the tie tolerance the tie
+    passes start from, and the promise (pmax - the policy's probability at most this)."""
+
+    precision: float = POLICY_PRECISION
+    tie: float = TIE_TOLERANCE
+    promise: float = PMAX_PRECISION
+
+
 def solve_policy_file(
-    model_path: str,
-    *,
-    precision: float = DEFAULT_PRECISION,
-    tie: float = TIE_TOLERANCE,
-    promise: float = PMAX_PRECISION,
-    progress: Any = None,
+    model_path: str, settings: PolicySettings, progress: Any = None
 ) -> TextPolicy:
-    """The lexicographic policy of a PRISM file (see the module doc); plain data out."""
+    """The lexicographic policy of a PRISM file (see the module doc)."""
     import stormpy
+
+    precision, tie, promise = settings.precision, settings.tie, settings.promise
 
     def phase(name: str) -> None:
         if progress is not None:
@@ -189,7 +169,7 @@ def solve_policy_file(
     )
     phase("check")
     with _timed(timings, "check"):
-        env, desc = _environment(precision)
+        env, desc = sound_environment(precision)
         v, pmax_sched = _check_pmax(model, props[0], env)
         init = int(model.initial_states[0])
     phase("sub-MDP")
@@ -248,7 +228,7 @@ def _check_pmax(model: Any, prop: Any, env: Any) -> tuple[list[float], Any]:
     try:
         pres = stormpy.model_checking(model, prop, extract_scheduler=True, environment=env)
     except RuntimeError as exc:
-        raise EngineError(f"Storm could not check Pmax: {_storm_message(exc)}") from None
+        raise EngineError(f"Storm could not check Pmax: {storm_message(exc)}") from None
     return list(pres.get_value_vector()), pres.get_scheduler()
 
 
@@ -272,7 +252,7 @@ def _policy_moves(induced: Any, sinit: int, env: Any) -> float:
     try:
         r_pol = stormpy.model_checking(induced, ev_r, environment=env).get_value_vector()
     except RuntimeError as exc:
-        raise EngineError(f"Storm could not evaluate the policy: {_storm_message(exc)}") from None
+        raise EngineError(f"Storm could not evaluate the policy: {storm_message(exc)}") from None
     return float(r_pol[sinit])
 
 
@@ -313,29 +293,12 @@ def _likeliest_run(
     For wind it is every move succeeding, unless the policy counts on a drift somewhere;
     with no run to the goal it is just the initial state.
     """
-    best = {sinit: 0.0}
-    prev: dict[int, int] = {}
-    heap = [(0.0, sinit)]
-    end = sinit
-    while heap:
-        cost, s = heapq.heappop(heap)
-        if cost > best.get(s, math.inf):
-            continue
-        if sgoal.get(s):
-            end = s
-            break
-        for p, t in succ.get(s, ()):
-            if p <= 0 or scrash.get(t):
-                continue
-            c = cost - math.log(p)
-            if c < best.get(t, math.inf):
-                best[t], prev[t] = c, s
-                heapq.heappush(heap, (c, t))
-    run = [end]
-    while run[-1] != sinit:
-        run.append(prev[run[-1]])
-    run.reverse()
-    return run
+    run = likeliest_run(
+        sinit,
+        lambda s: ((t, p) for p, t in succ.get(s, ()) if not scrash.get(t)),
+        lambda s: bool(sgoal.get(s)),
+    )
+    return run or [sinit]
 
 
 def _lexicographic(
@@ -348,7 +311,7 @@ def _lexicographic(
     init: int,
     env: Any,
 ) -> dict[str, Any]:
-    """One tie pass (`policy_ties`): the sub-MDP of `keep_rows`, Storm's Rmin scheduler
+    """One tie pass (`engines.storm.ties`): the sub-MDP of `keep_rows`, Storm's Rmin scheduler
     on it, and that policy's own probability of the goal (sound, on its induced chain)."""
     import stormpy
 
@@ -369,7 +332,7 @@ def _lexicographic(
     try:
         rres = stormpy.model_checking(smodel, rprop, extract_scheduler=True, environment=env)
     except RuntimeError as exc:
-        raise EngineError(f"Storm could not check Rmin: {_storm_message(exc)}") from None
+        raise EngineError(f"Storm could not check Rmin: {storm_message(exc)}") from None
     rvals = list(rres.get_value_vector())
     sched = rres.get_scheduler()
     sinit = new_to_old.index(init)
@@ -387,27 +350,25 @@ def _lexicographic(
     try:
         p_pol = stormpy.model_checking(induced, ev_p, environment=env).get_value_vector()
     except RuntimeError as exc:
-        raise EngineError(f"Storm could not evaluate the policy: {_storm_message(exc)}") from None
+        raise EngineError(f"Storm could not evaluate the policy: {storm_message(exc)}") from None
     return dict(smodel=smodel, sched=sched, rvals=rvals, induced=induced, sinit=sinit,
                 rmin=float(rvals[sinit]), probability=float(p_pol[sinit]))  # fmt: skip
 
 
 def solve_policy_text(
     model: PrismModel,
+    settings: PolicySettings,
     *,
     workdir: Path,
     timeout: float,
-    precision: float = POLICY_PRECISION,
-    tie: float = TIE_TOLERANCE,
-    promise: float = PMAX_PRECISION,
     isolate: bool = True,
-) -> dict[str, Any]:
-    """Write the model and compute its policy (see the module doc); plain data out."""
+) -> TextPolicy:
+    """Write the model and compute its policy (see the module doc)."""
     model_path, _ = model.write(Path(workdir))
     t0 = time.perf_counter()
     out = run_storm(
-        solve_policy_file, str(model_path), precision=precision, tie=tie, promise=promise,
-        isolate=isolate, on=str(model_path), timeout=timeout,
+        solve_policy_file, str(model_path), settings, isolate=isolate, on=str(model_path),
+        timeout=timeout,
     )  # fmt: skip
     total = time.perf_counter() - t0
-    return replace(out, timings={**out.timings, "total": total}).as_dict()
+    return replace(out, timings={**out.timings, "total": total})
