@@ -153,18 +153,21 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--quick", action="store_true", help="start-up and 200x200x50 only")
     ap.add_argument("--json", type=Path, default=HERE / "results" / "scale.json")
+    ap.add_argument("--parts", default="startup,worlds,city", help="which rows (comma-separated)")
     args = ap.parse_args(argv)
     work = Path(os.environ.get("TMPDIR", "/tmp")) / f"verifly-bench-scale-{os.getpid()}"
     work.mkdir(parents=True, exist_ok=True)
-    rows = startup_rows(max(5, args.repeat), work)
+    parts = set(args.parts.split(","))
+    rows = startup_rows(max(5, args.repeat), work) if "startup" in parts else []
     worlds: list[tuple[str, float | None, float | None]] = [
         ("200x200x50", None, None),
         ("400x400x60", None, None),
     ]
     if not args.quick:
         worlds += [("600x600x80:boxes=200", None, None), ("1000x1000x100", 5.0, 1.5)]
-    rows += world_rows(worlds, args.repeat)
-    if not args.quick:
+    if "worlds" in parts:
+        rows += world_rows(worlds, args.repeat)
+    if "city" in parts and not args.quick:
         rows += city_rows(args.repeat, work)
     table = [["case", "measured (median)", "target", ""]]
     for r in rows:
