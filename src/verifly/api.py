@@ -60,12 +60,13 @@ Address = str | tuple[str, int]  # "HOST:PORT" (or the pair `options.address` ma
 OnEvent = Callable[["Event", "MissionState"], None]  # `fly` calls it with every event
 
 T = TypeVar("T")
+V = TypeVar("V")
 
 
 # -- the options, checked as the command checks its flags --------------------------------
 
 
-def _flag(keyword: str, convert: Callable[[Any], T], value: object) -> T:
+def _flag(keyword: str, convert: Callable[[V], T], value: V) -> T:
     """`value` through the flag's own check (`verifly.options`); its refusal as an InputError."""
     try:
         return convert(value)

@@ -21,7 +21,7 @@ import os
 import tempfile
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 from pydantic import TypeAdapter, ValidationError
 
@@ -39,16 +39,21 @@ def _reason(exc: ValidationError) -> str:
     return msg[0].lower() + msg[1:] if msg.startswith("Input should") else msg
 
 
-def validated(annotation: Any, parse: Callable[[str], Any], key: str | None = None) -> Callable:
+T = TypeVar("T")
+
+
+def validated(
+    annotation: Any, parse: Callable[[str], T], key: str | None = None
+) -> Callable[[object], T]:
     """An argparse `type=` that parses the text, then validates it like the scenario file.
 
     `key` names the scenario key with the same rule, for the message. A value that is
     not text (a keyword of `verifly.api`) is validated as it is, as the file's would be.
     """
-    adapter: TypeAdapter[Any] = TypeAdapter(annotation)
+    adapter: TypeAdapter[T] = TypeAdapter(annotation)  # a type form: Annotated[T, limits]
     like = f" (as {key} in a scenario file)" if key else ""
 
-    def convert(text: object) -> Any:
+    def convert(text: object) -> T:
         try:
             value = parse(text) if isinstance(text, str) else text
         except ValueError:

@@ -404,7 +404,8 @@ def audit_mission(
         sign = np.array([1.0, 1.0, -1.0])  # NED z is down, the grid's z is up
 
         def to_grid(p: np.ndarray) -> np.ndarray:
-            return (p - origin) * sign / alpha_m
+            grid: np.ndarray = (p - origin) * sign / alpha_m  # numpy's operators return Any
+            return grid
 
         lattice = (to_grid, alpha_m)
     return audit_flight(
