@@ -27,7 +27,7 @@ from abc import ABC, abstractmethod
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal, TypeVar
+from typing import Any, Literal, NotRequired, TypedDict, TypeVar
 
 from verifly.errors import EngineUnavailable
 from verifly.model.prism_model import PrismModel
@@ -50,6 +50,32 @@ ExplicitSolver = Any
 models. Its type is the engine's, so the contract, which names no engine, leaves it open;
 the route functions that take it live beside it in the engine's package."""
 Process = Literal["in_process", "child"]
+
+
+class PolicyData(TypedDict):
+    """What `Engine.solve_policy` returns: the policy of maximal probability, then fewest
+    expected moves, its own values and the model's size (each engine's policy module
+    says how it finds them)."""
+
+    pmax: float  # the engine's Pmax at the initial state
+    probability: float  # the policy's own probability of the goal
+    expected_moves: float
+    rmin: float | None  # Rmin on the max-probability sub-MDP (None: PRISM printed none)
+    policy: list[tuple[dict[str, int], str]]  # (state valuation, action) where reachable
+    run: list[dict[str, int]]  # the likeliest run under the policy
+    run_reaches_goal: bool
+    states: int
+    transitions: int
+    choices: int
+    kept_choices: int  # choices left in the sub-MDP of maximal probability
+    timings: dict[str, float]
+    precision: str  # the solver settings, in words
+    tie: float  # the tie tolerance the policy was chosen with
+    tie_kind: NotRequired[str]  # "relative" or "absolute"
+    pmax_precision: NotRequired[float]  # the promise: pmax - probability at most this
+    objective: NotRequired[str]
+
+
 Route = Literal["explicit", "text"]
 ENCODINGS_WITH_EXPLICIT = ("auto", "explicit")
 
@@ -160,7 +186,7 @@ class Engine(ABC):
         """Whether the engine runs here, and why not if it does not."""
         return True, ""
 
-    def solve_policy(self, model: PrismModel, *, workdir: Path, timeout: float) -> dict[str, Any]:
+    def solve_policy(self, model: PrismModel, *, workdir: Path, timeout: float) -> PolicyData:
         """The whole policy of max probability, then fewest expected moves (engines with
         `capabilities.policies`): plain data, as each engine's policy module describes it."""
         raise EngineUnavailable(

@@ -46,6 +46,7 @@ from verifly.engines.base import (
     EngineResult,
     ExplicitRoute,
     ExplicitSolver,
+    PolicyData,
     PrismModel,
     R,
 )
@@ -170,7 +171,7 @@ class FaultyEngine(Engine):
             )
         return result
 
-    def solve_policy(self, model: PrismModel, *, workdir: Path, timeout: float) -> dict[str, Any]:
+    def solve_policy(self, model: PrismModel, *, workdir: Path, timeout: float) -> PolicyData:
         strip = self._inject(model, "policy", timeout)
         out = self.inner.solve_policy(model, workdir=workdir, timeout=timeout)
         if strip:

@@ -35,9 +35,9 @@ import re
 import time
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any, Literal
+from typing import Literal
 
-from verifly.engines.base import Capabilities, Engine, EngineResult, PrismModel
+from verifly.engines.base import Capabilities, Engine, EngineResult, PolicyData, PrismModel
 from verifly.engines.prism.parsers import (  # noqa: F401  (re-exported for callers)
     InducedChain,
     PrismStats,
@@ -312,7 +312,7 @@ class PrismEngine(Engine):
             raise EngineError(f"PRISM printed no 'Result:' line (model {model.name}.pm)")
         return values[0].value, _precision(values[0], method), parse_stats(run.output)
 
-    def solve_policy(self, model: PrismModel, *, workdir: Path, timeout: float) -> dict[str, Any]:
+    def solve_policy(self, model: PrismModel, *, workdir: Path, timeout: float) -> PolicyData:
         """Max probability of the goal, then fewest expected moves, both by PRISM (see
         `verifly.engines.prism.policy`); the strategy in every state it reaches."""
         from verifly.engines.prism.policy import solve_policy

@@ -24,10 +24,10 @@ import re
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
+from verifly.engines.base import PolicyData
 from verifly.engines.prism.parsers import (
     InducedChain,
     TraFile,
@@ -59,7 +59,7 @@ def rewarded_actions(text: str, structure: str = "moves") -> set[str]:
     return {a for a, _, _ in items}
 
 
-def solve_policy(model: PrismModel, workdir: Path, timeout: float, prism: Runner) -> dict[str, Any]:
+def solve_policy(model: PrismModel, workdir: Path, timeout: float, prism: Runner) -> PolicyData:
     """The lexicographic policy through PRISM (see the module doc); plain data out."""
     t0 = time.monotonic()
     n = model.name

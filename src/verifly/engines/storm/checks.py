@@ -10,12 +10,15 @@ without one route's module carrying the others' tools.
 from __future__ import annotations
 
 import time
-from typing import Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from verifly.errors import EngineError, EngineTimeout
 from verifly.wavefront import UNREACHED, FreeSpace
+
+if TYPE_CHECKING:
+    import stormpy  # no stubs: its objects are Any to mypy, named for the reader
 
 
 def tube(space: FreeSpace, path: list[int], within: np.ndarray, radius: int) -> np.ndarray:
@@ -50,7 +53,7 @@ def potential_ok(space: FreeSpace, to_goal: np.ndarray, start: int, goal: int, d
     return True
 
 
-def interval_environment(precision: float) -> tuple[Any, str]:
+def interval_environment(precision: float) -> tuple[stormpy.Environment, str]:
     """Storm's interval iteration with soundness forced, and the line that says so."""
     import stormpy
     import stormpy.environments as envs
@@ -63,7 +66,7 @@ def interval_environment(precision: float) -> tuple[Any, str]:
     return env, f"Storm interval iteration, soundness forced, precision {precision:g} {kind}"
 
 
-def topological_environment(precision: float) -> tuple[Any, str]:
+def topological_environment(precision: float) -> tuple[stormpy.Environment, str]:
     """Storm's topological solver with soundness forced: SCC by SCC (each to a share of
     `precision`), optimistic value iteration in each, the solver Storm's text route uses.
 
@@ -92,7 +95,7 @@ def topological_environment(precision: float) -> tuple[Any, str]:
     )
 
 
-def check(model: Any, formula: str, **kw: Any) -> Any:
+def check(model: stormpy.models.SparseModel, formula: str, **kw: object) -> stormpy.CheckResult:
     """Storm's check of `formula` on `model`; a failure is an `EngineError` naming it."""
     import stormpy
 

@@ -36,7 +36,7 @@ import threading
 import time
 from collections.abc import Callable, Iterator
 from multiprocessing.connection import Connection
-from typing import Any, TypeVar
+from typing import TypeVar
 
 from verifly.errors import EngineError, EngineTimeout
 
@@ -73,13 +73,16 @@ def answer(conn: Connection, work: Callable[[], object]) -> None:
 
 
 def _worker(
-    conn: Connection, work: Callable[..., object], args: tuple[Any, ...], kwargs: dict[str, Any]
+    conn: Connection,
+    work: Callable[..., object],
+    args: tuple[object, ...],
+    kwargs: dict[str, object],
 ) -> None:
     answer(conn, lambda: work(*args, progress=lambda p: conn.send(("phase", p)), **kwargs))
 
 
 @functools.cache
-def _context() -> Any:
+def _context() -> multiprocessing.context.ForkServerContext:
     ctx = multiprocessing.get_context("forkserver")
     ctx.set_forkserver_preload(
         ["stormpy", "verifly.engines.storm.child", "verifly.engines.storm.engine"]
@@ -126,7 +129,7 @@ def _main_hidden() -> Iterator[None]:
         yield
         return
     with _MAIN_LOCK:
-        saved: dict[str, Any] = {
+        saved: dict[str, object] = {
             k: main.__dict__[k] for k in ("__file__", "__spec__") if k in main.__dict__
         }
         main.__dict__.pop("__file__", None)
@@ -140,10 +143,10 @@ def _main_hidden() -> Iterator[None]:
 
 def run_in_child(
     work: Callable[..., T],
-    *args: Any,
+    *args: object,
     on: str,
     timeout: float,
-    **kwargs: Any,
+    **kwargs: object,
 ) -> T:
     """`work(*args, progress=..., **kwargs)` in a forkserver child; its answer, or why not.
 
@@ -195,11 +198,11 @@ def run_in_child(
 
 def run_storm(
     work: Callable[..., T],
-    *args: Any,
+    *args: object,
     isolate: bool,
     on: str,
     timeout: float,
-    **kwargs: Any,
+    **kwargs: object,
 ) -> T:
     """`run_in_child` when `isolate`, else `work` in this process (for debugging).
 

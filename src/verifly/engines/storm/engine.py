@@ -10,9 +10,16 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
-from verifly.engines.base import Capabilities, EngineResult, ExplicitRoute, PrismModel, R
+from verifly.engines.base import (
+    Capabilities,
+    EngineResult,
+    ExplicitRoute,
+    PolicyData,
+    PrismModel,
+    R,
+)
 from verifly.engines.base import Engine as Engine
 from verifly.engines.storm.policy import POLICY_PRECISION, TIE_TOLERANCE, solve_policy_text
 from verifly.engines.storm.text import (
@@ -61,7 +68,7 @@ class StormEngine(Engine):
     def capabilities(self) -> Capabilities:
         return storm_capabilities(isolate=self.isolate)
 
-    def solve_policy(self, model: PrismModel, *, workdir: Path, timeout: float) -> dict[str, Any]:
+    def solve_policy(self, model: PrismModel, *, workdir: Path, timeout: float) -> PolicyData:
         """The lexicographic policy by `StormPolicyEngine` (precision at most 1e-10)."""
         policy = StormPolicyEngine(
             isolate=self.isolate,
@@ -125,7 +132,7 @@ class StormPolicyEngine(StormEngine):
         self.tie = float(tie)
         self.pmax_precision = float(pmax_precision)
 
-    def solve_policy(self, model: PrismModel, *, workdir: Path, timeout: float) -> dict[str, Any]:
+    def solve_policy(self, model: PrismModel, *, workdir: Path, timeout: float) -> PolicyData:
         """Write the model and compute its policy (see the module doc); plain data out."""
         ok, why = self.available()
         if not ok:

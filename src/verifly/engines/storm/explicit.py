@@ -88,7 +88,15 @@ from typing import Any, Literal
 
 import numpy as np
 
-from verifly.engines.base import Capabilities, Engine, EngineResult, ExplicitRoute, PrismModel, R
+from verifly.engines.base import (
+    Capabilities,
+    Engine,
+    EngineResult,
+    ExplicitRoute,
+    PolicyData,
+    PrismModel,
+    R,
+)
 from verifly.engines.storm.checks import Phases, check, interval_environment, potential_ok, tube
 from verifly.engines.storm.policy import POLICY_PRECISION, TIE_TOLERANCE, solve_policy_text
 from verifly.engines.storm.text import solve_text, storm_available, storm_capabilities
@@ -195,7 +203,7 @@ class ExplicitStormEngine(Engine):
         """`work` on this engine (its method, bounds and precision)."""
         return work(self)
 
-    def solve_policy(self, model: PrismModel, *, workdir: Path, timeout: float) -> dict[str, Any]:
+    def solve_policy(self, model: PrismModel, *, workdir: Path, timeout: float) -> PolicyData:
         """The text route's policy, by Storm in this process (as `StormPolicyEngine`)."""
         return solve_policy_text(
             model, workdir=workdir, timeout=timeout, precision=POLICY_PRECISION,

@@ -37,13 +37,14 @@ moves and the likeliest run (the most probable branch at every step) are numpy.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, NotRequired, TypedDict, Unpack
 
 import numpy as np
 
 from verifly.engines.storm.checks import Phases, check, topological_environment, tube
-from verifly.engines.storm.ties import OBJECTIVE, PMAX_PRECISION, attain, tie_schedule
+from verifly.engines.storm.ties import OBJECTIVE, PMAX_PRECISION, TiePass, attain, tie_schedule
 from verifly.model.explicit.sparse import (
     SparseMdp,
     induced,
@@ -57,7 +58,70 @@ from verifly.moves import MOVE_DELTAS
 from verifly.wavefront import UNREACHED, FreeSpace, bfs, descend
 from verifly.world import Index3
 
+if TYPE_CHECKING:
+    import stormpy  # no stubs: its objects are Any to mypy, named for the reader
+
+    from verifly.model.stochastic import Outcome
+    from verifly.planning.result import PolicyKey
+
 STOP = "stop"
+
+Build = Callable[[np.ndarray], tuple[SparseMdp, np.ndarray, int]]
+"""A region's model: (mdp, the region's padded flat points, K), see `solve_region`."""
+
+
+class RegionOptions(TypedDict, total=False):
+    """`solve_region`'s settings, which `solve_wind` and `solve_prob_drone` pass on."""
+
+    precision: float
+    choose_precision: float
+    tie: float
+    promise: float
+    gap: float
+    radius: int
+    timeout: float
+
+
+class RegionPolicy(TypedDict):
+    """What `solve_region` found: the policy, its own values, the bracket and its scope."""
+
+    pmax: float  # a sound upper bound on Pmax at the start
+    pmax_lower: float
+    probability: float  # the policy's own probability of the goal (sound, its chain)
+    pmax_shortfall: float
+    expected_moves: float
+    rmin: float
+    policy: dict[PolicyKey, Index3]  # the next point, per point (and progress)
+    run: list[Index3]  # the likeliest run's points
+    run_reaches_goal: bool
+    states: int
+    transitions: int
+    choices: int
+    kept_choices: int
+    timings: dict[str, float]
+    scope: str  # the region the model covers, in words
+    tie: float
+    tie_kind: NotRequired[str]
+    precision: str
+    pmax_precision: float
+    objective: str
+
+
+class _RegionPass(TiePass):
+    """One tie pass on a region's model (`_policy`)."""
+
+    sub: SparseMdp  # the kept choices
+    chain: SparseMdp  # the greedy policy's induced chain
+    cmodel: stormpy.models.SparseMdp  # that chain in Storm
+    chosen: np.ndarray
+    kept: int
+
+
+class _RegionPolicy(_RegionPass):
+    stop: np.ndarray
+    expected_moves: float
+
+
 DEFAULT_GAP = 1e-7
 DEFAULT_RADIUS = 8
 CHOOSE_PRECISION = 1e-12
@@ -74,7 +138,7 @@ def _closed(space: FreeSpace, region: np.ndarray) -> bool:
     )
 
 
-def _fast_environment(precision: float) -> Any:
+def _fast_environment(precision: float) -> stormpy.Environment:
     """Storm's plain value iteration: values that only *choose* (nothing certified by them)."""
     import stormpy
     import stormpy.environments as envs
@@ -86,7 +150,9 @@ def _fast_environment(precision: float) -> Any:
     return env
 
 
-def state_values(model: Any, formula: str, env: Any) -> np.ndarray:
+def state_values(
+    model: stormpy.models.SparseMdp, formula: str, env: stormpy.Environment
+) -> np.ndarray:
     """The value of `formula` in every state of `model`, checked in `env`."""
     result = check(model, formula, environment=env)
     return np.asarray(result.get_value_vector(), dtype=np.float64)
@@ -123,8 +189,8 @@ def solve_wind(
     success: float,
     drift: str = "perpendicular",
     direction: Index3 | None = None,
-    **kw: Any,
-) -> dict[str, Any]:
+    **kw: Unpack[RegionOptions],
+) -> RegionPolicy:
     """The wind policy from `start` (see the module doc); plain data out."""
     sf, gf = space.flat(start), space.flat(goal)
 
@@ -141,10 +207,10 @@ def solve_prob_drone(
     start: Index3,
     goal: Index3,
     *,
-    chain: Any,
+    chain: Sequence[Sequence[Outcome]],
     safety: int,
-    **kw: Any,
-) -> dict[str, Any]:
+    **kw: Unpack[RegionOptions],
+) -> RegionPolicy:
     """The policy past a probabilistic drone (`verifly.model.explicit.drone`), keyed (x, k)."""
     from verifly.model.explicit.drone import build_drone_mdp
 
@@ -161,7 +227,7 @@ def solve_region(
     space: FreeSpace,
     start: Index3,
     goal: Index3,
-    build: Any,
+    build: Build,
     *,
     progress: bool,
     precision: float = 1e-10,
@@ -171,7 +237,7 @@ def solve_region(
     gap: float = DEFAULT_GAP,
     radius: int = DEFAULT_RADIUS,
     timeout: float = 120.0,
-) -> dict[str, Any]:
+) -> RegionPolicy:
     """Bracket, policy and evaluation (module doc) on the models `build(region)` gives.
 
     `build` returns (mdp, the region's padded flat points, K): state s is point s // K
@@ -181,17 +247,16 @@ def solve_region(
     sf, gf = space.flat(start), space.flat(goal)
     env, desc = topological_environment(precision)
     coarse = _fast_environment(choose_precision)
-    common = dict(tie=float(tie), precision=desc, pmax_precision=float(promise),
-                  objective=OBJECTIVE)  # fmt: skip
     dg = bfs(space, gf, stop=sf)
     if dg[sf] == UNREACHED:
         ph.done("bfs")
-        return dict(pmax=0.0, pmax_lower=0.0, probability=0.0, expected_moves=math.inf,
+        return RegionPolicy(pmax=0.0, pmax_lower=0.0, probability=0.0, expected_moves=math.inf,
                     rmin=math.inf, policy={}, run=[], run_reaches_goal=False, states=0,
                     transitions=0, choices=0, kept_choices=0, timings=ph.timings,
                     pmax_shortfall=0.0,
                     scope="goal not connected to the start (graph search: no move or drift "
-                    "leads there)", **common)  # fmt: skip
+                    "leads there)", tie=float(tie), precision=desc,
+                    pmax_precision=float(promise), objective=OBJECTIVE)  # fmt: skip
     path = descend(space, dg, sf)
     ph.done("bfs")
     envs = _Environments(env, desc, coarse, precision, choose_precision)
@@ -213,7 +278,7 @@ def solve_region(
     on_grid = np.asarray([s for s in run if s < n_points * br.kk], dtype=np.int64)
     path_points = [tuple(p) for p in space.indices(br.cells[on_grid // br.kk]).tolist()]
     ph.done("policy")
-    return dict(
+    return RegionPolicy(
         pmax=br.hi,
         pmax_lower=p_pol,
         probability=p_pol,
@@ -229,7 +294,11 @@ def solve_region(
         kept_choices=pol["kept"],
         timings=ph.timings,
         scope=scope,
-        **{**common, "precision": br.desc, "tie": pol["tie"], "tie_kind": pol["tie_kind"]},
+        precision=br.desc,
+        tie=pol["tie"],
+        tie_kind=pol["tie_kind"],
+        pmax_precision=float(promise),
+        objective=OBJECTIVE,
     )
 
 
@@ -253,9 +322,9 @@ class _Environments:
     """Storm's two solver settings: sound (`env`, described by `desc`), and plain value
     iteration for values that only choose (`coarse`)."""
 
-    env: Any
+    env: stormpy.Environment
     desc: str
-    coarse: Any
+    coarse: stormpy.Environment
     precision: float
     choose_precision: float
 
@@ -264,7 +333,7 @@ def _bracket(
     space: FreeSpace,
     sf: int,
     path: list[int],
-    build: Any,
+    build: Build,
     radius: int,
     gap: float,
     envs: _Environments,
@@ -304,8 +373,8 @@ def _bracket(
 
 
 def _controller_policy(
-    space: FreeSpace, br: _Bracket, pol: dict[str, Any], progress: bool
-) -> dict[Any, Any]:
+    space: FreeSpace, br: _Bracket, pol: _RegionPolicy, progress: bool
+) -> dict[PolicyKey, Index3]:
     """What the controller needs: a move (the next point) for every state the policy can
     reach, keyed by point, or by (point, progress) past another drone."""
     sub, chain, chosen, stop = pol["sub"], pol["chain"], pol["chosen"], pol["stop"]
@@ -319,7 +388,7 @@ def _controller_policy(
     nxt = points + deltas[moves]
     at = map(tuple, points.tolist())
     if progress:
-        keys: Any = zip(at, (states % kk).tolist(), strict=True)
+        keys: Iterator[PolicyKey] = zip(at, (states % kk).tolist(), strict=True)
     else:
         keys = at
     return dict(zip(keys, map(tuple, nxt.tolist()), strict=True))
@@ -332,9 +401,9 @@ def _policy(
     tie: float,
     promise: float,
     v_error: float,
-    coarse: Any,
-    env: Any,
-) -> dict[str, Any]:
+    coarse: stormpy.Environment,
+    env: stormpy.Environment,
+) -> _RegionPolicy:
     """The lexicographic policy on `mdp` from Pmax values `v` (within `v_error`, relative,
     of the truth), and its own values (env).
 
@@ -351,7 +420,7 @@ def _policy(
     stop = mdp.mask(GOAL) | mdp.mask(CRASH) | mdp.mask(OUT) | (v == 0.0)
     labels = dict(mdp.labels, **{STOP: np.flatnonzero(stop)})
 
-    def one_pass(tol: np.ndarray) -> dict[str, Any]:
+    def one_pass(tol: np.ndarray) -> _RegionPass:
         keep = (q >= vs - tol[owner]) | (q >= qmax[owner]) | (counts[owner] == 1)
         sub = restrict(mdp, keep, labels)
         rvals = state_values(sparse_to_storm(sub), f'R{{"moves"}}min=? [ F "{STOP}" ]', coarse)
@@ -359,9 +428,11 @@ def _policy(
         chain = induced(sub, chosen, labels)
         cmodel = sparse_to_storm(chain)
         p_pol = float(state_values(cmodel, f'Pmax=? [ F "{GOAL}" ]', env)[mdp.init])
-        return dict(sub=sub, chain=chain, cmodel=cmodel, chosen=chosen, kept=int(keep.sum()),
+        return _RegionPass(sub=sub, chain=chain, cmodel=cmodel, chosen=chosen, kept=int(keep.sum()),
                     rmin=float(rvals[mdp.init]), probability=p_pol)  # fmt: skip
 
     best = attain(tie_schedule(v, tie, 4.0 * v_error), one_pass, hi, promise)
     e_pol = float(state_values(best["cmodel"], f'R{{"moves"}}max=? [ F "{STOP}" ]', env)[mdp.init])
-    return dict(best, stop=stop, expected_moves=e_pol if math.isfinite(e_pol) else math.inf)
+    return _RegionPolicy(
+        **best, stop=stop, expected_moves=e_pol if math.isfinite(e_pol) else math.inf
+    )

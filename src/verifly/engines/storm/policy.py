@@ -48,14 +48,15 @@ import os
 import tarfile
 import tempfile
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, NotRequired
 
 import numpy as np
 
+from verifly.engines.base import PolicyData
 from verifly.engines.storm.child import run_storm
 from verifly.engines.storm.text import (
     DEFAULT_PRECISION,
@@ -63,9 +64,12 @@ from verifly.engines.storm.text import (
     _storm_message,
     parse_and_build,
 )
-from verifly.engines.storm.ties import OBJECTIVE, PMAX_PRECISION, attain, tie_schedule
+from verifly.engines.storm.ties import OBJECTIVE, PMAX_PRECISION, TiePass, attain, tie_schedule
 from verifly.errors import EngineError
 from verifly.model.prism_model import PrismModel
+
+if TYPE_CHECKING:
+    import stormpy  # no stubs: its objects are Any to mypy, named for the reader
 
 GOAL, CRASH, STOP = "goal", "crash", "stop"
 REWARD = "moves"
@@ -73,7 +77,9 @@ POLICY_PRECISION = 1e-10
 TIE_TOLERANCE = 1e-6
 
 
-def _one_step_values(model: Any, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _one_step_values(
+    model: stormpy.models.SparseMdp, v: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """(row-group starts, `sum_t P(row, t) v(t)` for every row) of Storm's matrix.
 
     stormpy has no bulk accessor for a sparse matrix, and reading it entry by entry
@@ -90,7 +96,7 @@ def _one_step_values(model: Any, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]
         sio.export_to_umb(model, name, options=opts)
         with tarfile.open(name) as tar:
 
-            def array(member: str, dtype: Any) -> np.ndarray:
+            def array(member: str, dtype: type[np.generic]) -> np.ndarray:
                 f = tar.extractfile(member)
                 assert f is not None
                 return np.frombuffer(f.read(), dtype=dtype)
@@ -113,7 +119,7 @@ def _scratch() -> str | None:
     return "/dev/shm" if os.path.isdir("/dev/shm") and os.access("/dev/shm", os.W_OK) else None
 
 
-def _valuation(model: Any, state: int) -> dict[str, int]:
+def _valuation(model: stormpy.models.SparseMdp, state: int) -> dict[str, int]:
     raw = json.loads(str(model.state_valuations.to_json(state)))
     return {k: int(v) for k, v in raw.items()}
 
@@ -140,9 +146,38 @@ class TextPolicy:
     pmax_precision: float  # the promise: pmax - probability at most this
     objective: str
 
-    def as_dict(self) -> dict[str, Any]:
+    def as_dict(self) -> PolicyData:
         """The engine interface's plain data (`Engine.solve_policy`)."""
-        return {f.name: getattr(self, f.name) for f in fields(self)}
+        return PolicyData(
+            pmax=self.pmax,
+            probability=self.probability,
+            expected_moves=self.expected_moves,
+            rmin=self.rmin,
+            policy=self.policy,
+            run=self.run,
+            run_reaches_goal=self.run_reaches_goal,
+            states=self.states,
+            transitions=self.transitions,
+            choices=self.choices,
+            kept_choices=self.kept_choices,
+            timings=self.timings,
+            precision=self.precision,
+            tie=self.tie,
+            tie_kind=self.tie_kind,
+            pmax_precision=self.pmax_precision,
+            objective=self.objective,
+        )
+
+
+class _TextPass(TiePass):
+    """One tie pass on Storm's own model (`_lexicographic`)."""
+
+    smodel: stormpy.models.SparseMdp  # the sub-MDP of the kept choices
+    sched: stormpy.models.Scheduler  # Storm's Rmin scheduler on it
+    rvals: list[float]
+    induced: stormpy.models.SparseMdp  # the sub-MDP with only the scheduler's choices
+    sinit: int
+    kept: NotRequired[int]  # choices kept (set by the pass)
 
 
 @dataclass(frozen=True)
@@ -169,7 +204,7 @@ def solve_policy_file(
     precision: float = DEFAULT_PRECISION,
     tie: float = TIE_TOLERANCE,
     promise: float = PMAX_PRECISION,
-    progress: Any = None,
+    progress: Callable[[str], None] | None = None,
 ) -> TextPolicy:
     """The lexicographic policy of a PRISM file (see the module doc); plain data out."""
     import stormpy
@@ -202,7 +237,7 @@ def solve_policy_file(
     phase("expected moves")
     with _timed(timings, "expected_moves"):
 
-        def one_pass(tol: np.ndarray) -> dict[str, Any]:
+        def one_pass(tol: np.ndarray) -> _TextPass:
             # Single-choice and v = 0 states keep everything; elsewhere the near-optimal rows.
             keep_rows = (rows.counts[rows.row_state] == 1) | (rows.row_value == 0.0)
             keep_rows |= rows.one_step >= rows.row_value - tol[rows.row_state]
@@ -241,7 +276,9 @@ def solve_policy_file(
     )
 
 
-def _check_pmax(model: Any, prop: Any, env: Any) -> tuple[list[float], Any]:
+def _check_pmax(
+    model: stormpy.models.SparseMdp, prop: stormpy.logic.Property, env: stormpy.Environment
+) -> tuple[list[float], stormpy.models.Scheduler]:
     """Step 1: `Pmax=? [ F "goal" ]` in every state, and Storm's scheduler for it."""
     import stormpy
 
@@ -252,7 +289,9 @@ def _check_pmax(model: Any, prop: Any, env: Any) -> tuple[list[float], Any]:
     return list(pres.get_value_vector()), pres.get_scheduler()
 
 
-def _max_prob_rows(model: Any, values: np.ndarray, pmax_sched: Any) -> _MaxProbRows:
+def _max_prob_rows(
+    model: stormpy.models.SparseMdp, values: np.ndarray, pmax_sched: stormpy.models.Scheduler
+) -> _MaxProbRows:
     """Step 2's per-row data: one-step values against v, and Storm's own Pmax rows."""
     group, one_step = _one_step_values(model, values)
     counts = np.diff(group)
@@ -264,7 +303,7 @@ def _max_prob_rows(model: Any, values: np.ndarray, pmax_sched: Any) -> _MaxProbR
     return _MaxProbRows(counts, row_state, values[row_state], one_step, pmax_rows)
 
 
-def _policy_moves(induced: Any, sinit: int, env: Any) -> float:
+def _policy_moves(induced: stormpy.models.SparseMdp, sinit: int, env: stormpy.Environment) -> float:
     """The chosen policy's own expected moves to `stop`, on its induced chain."""
     import stormpy
 
@@ -277,7 +316,7 @@ def _policy_moves(induced: Any, sinit: int, env: Any) -> float:
 
 
 def _walk_policy(
-    smodel: Any, sched: Any, sinit: int
+    smodel: stormpy.models.SparseMdp, sched: stormpy.models.Scheduler, sinit: int
 ) -> tuple[list[tuple[dict[str, int], str]], dict[int, list[tuple[float, int]]]]:
     """(valuation, action) in every state the policy reaches, and each one's successors.
 
@@ -306,7 +345,10 @@ def _walk_policy(
 
 
 def _likeliest_run(
-    succ: dict[int, list[tuple[float, int]]], sinit: int, sgoal: Any, scrash: Any
+    succ: dict[int, list[tuple[float, int]]],
+    sinit: int,
+    sgoal: stormpy.datastructures.BitVector,
+    scrash: stormpy.datastructures.BitVector,
 ) -> list[int]:
     """The likeliest run to the goal under the policy (Dijkstra on -log p).
 
@@ -339,15 +381,15 @@ def _likeliest_run(
 
 
 def _lexicographic(
-    model: Any,
+    model: stormpy.models.SparseMdp,
     keep_rows: np.ndarray,
-    everything: Any,
-    goal: Any,
-    crash: Any,
+    everything: stormpy.datastructures.BitVector,
+    goal: stormpy.datastructures.BitVector,
+    crash: stormpy.datastructures.BitVector,
     v: list[float],
     init: int,
-    env: Any,
-) -> dict[str, Any]:
+    env: stormpy.Environment,
+) -> _TextPass:
     """One tie pass (`policy_ties`): the sub-MDP of `keep_rows`, Storm's Rmin scheduler
     on it, and that policy's own probability of the goal (sound, on its induced chain)."""
     import stormpy
@@ -388,7 +430,7 @@ def _lexicographic(
         p_pol = stormpy.model_checking(induced, ev_p, environment=env).get_value_vector()
     except RuntimeError as exc:
         raise EngineError(f"Storm could not evaluate the policy: {_storm_message(exc)}") from None
-    return dict(smodel=smodel, sched=sched, rvals=rvals, induced=induced, sinit=sinit,
+    return _TextPass(smodel=smodel, sched=sched, rvals=rvals, induced=induced, sinit=sinit,
                 rmin=float(rvals[sinit]), probability=float(p_pol[sinit]))  # fmt: skip
 
 
@@ -401,7 +443,7 @@ def solve_policy_text(
     tie: float = TIE_TOLERANCE,
     promise: float = PMAX_PRECISION,
     isolate: bool = True,
-) -> dict[str, Any]:
+) -> PolicyData:
     """Write the model and compute its policy (see the module doc); plain data out."""
     model_path, _ = model.write(Path(workdir))
     t0 = time.perf_counter()

@@ -30,9 +30,9 @@ from __future__ import annotations
 import json
 import math
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, TypedDict
 
 from verifly.engines.base import (
     Capabilities,
@@ -43,6 +43,9 @@ from verifly.engines.base import (
 )
 from verifly.engines.storm.child import run_storm
 from verifly.errors import EngineError
+
+if TYPE_CHECKING:
+    import stormpy  # no stubs: its objects are Any to mypy, named for the reader
 
 GOAL_LABEL = "goal"
 DEFAULT_PRECISION = 1e-6
@@ -72,7 +75,7 @@ def _storm_message(exc: BaseException) -> str:
     return text or type(exc).__name__
 
 
-def _environment(precision: float) -> tuple[Any, str]:
+def _environment(precision: float) -> tuple[stormpy.Environment, str]:
     import stormpy
     import stormpy.environments as envs
 
@@ -87,7 +90,9 @@ def _environment(precision: float) -> tuple[Any, str]:
     return env, desc
 
 
-def valuations(model_path: str, model: Any, states: Sequence[int]) -> list[dict[str, int]]:
+def valuations(
+    model_path: str, model: stormpy.models.SparseModel, states: Sequence[int]
+) -> list[dict[str, int]]:
     """The variables' values in `states` of a model Storm built from `model_path`.
 
     Where no command of the file can ever fire (a check model whose first move is
@@ -118,7 +123,12 @@ def _initial_values(model_path: str) -> dict[str, int]:
     return values
 
 
-def _follow(model: Any, result: Any, is_reward: bool, values: Sequence[float]) -> list[int]:
+def _follow(
+    model: stormpy.models.SparseModel,
+    result: stormpy.CheckResult,
+    is_reward: bool,
+    values: Sequence[float],
+) -> list[int]:
     """States along the scheduler's run from the initial state.
 
     Stops at a goal state, on a state seen before (Storm's self-loop on a deadlock, or a
@@ -156,10 +166,10 @@ def parse_and_build(
     properties: str,
     labels: Sequence[str],
     timings: dict[str, float],
-    phase: Any,
+    phase: Callable[[str], None],
     *,
     all_labels: bool = False,
-) -> tuple[Any, list[Any], Any]:
+) -> tuple[stormpy.io.PrismProgram, list[stormpy.logic.Property], stormpy.models.SparseModel]:
     """Parse a PRISM file and its properties and build the sparse model for them.
 
     Checks that the model has each of `labels`; keeps state valuations and choice
@@ -198,13 +208,26 @@ def parse_and_build(
     return program, props, model
 
 
+class TextSolution(TypedDict):
+    """What `solve_file` found (plain data: it crosses from Storm's child process)."""
+
+    value: float
+    run: list[dict[str, int]]
+    states: int
+    transitions: int
+    choices: int
+    timings: dict[str, float]
+    precision: str
+    message: str
+
+
 def solve_file(
     model_path: str,
     properties: Sequence[str],
     *,
     precision: float = DEFAULT_PRECISION,
-    progress: Any = None,
-) -> dict[str, Any]:
+    progress: Callable[[str], None] | None = None,
+) -> TextSolution:
     """Parse, build and check a PRISM file with Storm; plain data out (crosses processes).
 
     `properties[0]` is the objective. Raises `EngineError` with Storm's message.

@@ -27,11 +27,23 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Iterable, Iterator
-from typing import Any
+from typing import NotRequired, TypedDict, TypeVar
 
 import numpy as np
 
 PMAX_PRECISION = 2e-6
+
+
+class TiePass(TypedDict):
+    """What one tie pass found; each solver's pass adds its own keys (its models)."""
+
+    probability: float  # the policy's own probability of the goal (sound)
+    rmin: float  # its fewest expected moves at the start
+    tie: NotRequired[float]  # set by `attain`: the pass's tie
+    tie_kind: NotRequired[str]  # "relative" or "absolute"
+
+
+P = TypeVar("P", bound=TiePass)
 TIE_SHRINK = 10.0
 OBJECTIVE = (
     "max probability of reaching the goal safely within pmax_precision (choices within "
@@ -60,10 +72,10 @@ def tie_schedule(
 
 def attain(
     passes: Iterable[tuple[str, float, np.ndarray]],
-    one_pass: Callable[[np.ndarray], dict[str, Any]],
+    one_pass: Callable[[np.ndarray], P],
     pmax: float,
     promise: float,
-) -> dict[str, Any]:
+) -> P:
     """The first pass whose policy keeps `pmax - probability <= promise`.
 
     `one_pass(tol)` returns at least `probability` (the policy's own, sound) and `rmin`
@@ -71,12 +83,12 @@ def attain(
     choice that makes progress (the values are too coarse for its tie): the passes stop
     there. If none keeps the promise, the pass of highest probability is returned.
     """
-    best: dict[str, Any] | None = None
+    best: P | None = None
     for kind, tie, tol in passes:
         got = one_pass(tol)
         if best is not None and not math.isfinite(got["rmin"]):
             break
-        got.update(tie=float(tie), tie_kind=kind)
+        got["tie"], got["tie_kind"] = float(tie), kind
         if best is None or got["probability"] > best["probability"]:
             best = got
         if pmax - got["probability"] <= promise:
