@@ -14,7 +14,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, TypedDict
 
 from verifly.engines.base import Engine, EngineResult, PrismModel
 from verifly.errors import EngineError
@@ -34,6 +34,7 @@ from verifly.planning.result import MIN_TIME_STEPS, MIN_TIME_STEPS_BATTERY, Sche
 from verifly.world import Index3, World
 
 if TYPE_CHECKING:
+    from verifly.engines.storm.mission import TimedPath
     from verifly.wavefront import FreeSpace
 
 
@@ -61,11 +62,49 @@ def _note(message: str, mission: Mission) -> str:
     return message
 
 
+class _Fields(TypedDict):
+    """The `SchedulePlan` fields every route fills the same way (`_fields`)."""
+
+    encoding: str
+    kind: str
+    objective: str
+    start: Index3
+    goal: Index3
+    start_step: int
+    battery_capacity: int | None
+    battery_start: int | None
+    features: tuple[str, ...]
+
+
+class _Named(_Fields):
+    """`_Fields` and the engine and model file of one explicit route."""
+
+    engine: str
+    model_file: str
+
+
+class _Solved(_Named):
+    """`_Named` and the size and time of the route's one answer."""
+
+    states: int
+    transitions: int
+    timings: dict[str, float]
+
+
+class _Reached(TypedDict):
+    reachable: bool
+    value: float
+    time_steps: int
+    battery_left: int | None
+    probability: float
+    expected_moves: float
+
+
 def _fields(
     encoding: str, s: Index3, goal: Index3, start_step: int, mission: Mission, level: int | None
-) -> dict[str, Any]:
+) -> _Fields:
     """The `SchedulePlan` fields every route fills the same way."""
-    return dict(
+    return _Fields(
         encoding=encoding,
         kind="mission",
         objective=MIN_TIME_STEPS_BATTERY if mission.battery else MIN_TIME_STEPS,
@@ -78,9 +117,9 @@ def _fields(
     )
 
 
-def _reached(steps: int, path: Sequence[Index3], level: int | None) -> dict[str, Any]:
+def _reached(steps: int, path: Sequence[Index3], level: int | None) -> _Reached:
     """The fields of a plan that reaches the goal in `steps` time steps."""
-    return dict(
+    return _Reached(
         reachable=True,
         value=float(steps),
         time_steps=steps,
@@ -144,7 +183,9 @@ def plan_text(
     common = _fields("lean", s, goal, start_step, mission, level)
     model_file = str(workdir / f"{model.name}.pm")
 
-    def unreachable(message: str, result: EngineResult | None, **more: Any) -> SchedulePlan:
+    def unreachable(
+        message: str, result: EngineResult | None, battery_limited: bool = False
+    ) -> SchedulePlan:
         return SchedulePlan(
             reachable=False, path=(), path_ned=(),
             engine=result.engine if result else engine.name,
@@ -152,7 +193,8 @@ def plan_text(
             transitions=result.transitions if result else 0,
             timings=timings(result, generate, clock.total()), model_file=model_file,
             precision=result.precision if result else "",
-            value=result.value if result else math.inf, message=message, **common, **more,
+            value=result.value if result else math.inf, message=message, **common,
+            battery_limited=battery_limited,
         )  # fmt: skip
 
     problem = blocked_ends(world, s, goal) or _too_close(mission, s, start_step)
@@ -243,14 +285,14 @@ def plan_explicit(
         lambda ex: solve_costs(ex, space, cost, s, goal, timeout=left),
         timeout=left,
     )
-    common: dict[str, Any] = dict(
-        _fields("explicit", s, goal, start_step, mission, level),
-        engine=result.engine,
-        states=result.states,
-        transitions=result.transitions,
-        timings=explicit_timings(result.timings, generate, clock.total()),
-        model_file=str(model_path),
-    )
+    common: _Solved = {
+        **_fields("explicit", s, goal, start_step, mission, level),
+        "engine": result.engine,
+        "states": result.states,
+        "transitions": result.transitions,
+        "timings": explicit_timings(result.timings, generate, clock.total()),
+        "model_file": str(model_path),
+    }
     steps = round(result.value) if result.finite else None
     precision = result.precision
     if level is not None and steps is not None:
@@ -304,18 +346,21 @@ def _known_drones_explicit(
     from verifly.engines.storm.mission import solve_known_drones
 
     goal = world.goal_index
-    common: dict[str, Any] = dict(_fields("explicit", s, goal, start_step, mission, level),
-                  engine="storm", model_file=model_file)  # fmt: skip
+    common: _Named = {**_fields("explicit", s, goal, start_step, mission, level),
+                      "engine": "storm", "model_file": model_file}  # fmt: skip
 
-    def took(out: dict[str, Any] | None) -> dict[str, float]:
+    def took(out: TimedPath | None) -> dict[str, float]:
         return explicit_timings(out["timings"] if out else {}, generate, clock.total())
 
-    def unreachable(message: str, out: dict[str, Any] | None, **more: Any) -> SchedulePlan:
+    def unreachable(
+        message: str, out: TimedPath | None, battery_limited: bool = False
+    ) -> SchedulePlan:
         return SchedulePlan(reachable=False, path=(), path_ned=(),
                             states=out["states"] if out else 0,
                             transitions=out["transitions"] if out else 0, timings=took(out),
                             precision=out["precision"] if out else "", value=math.inf,
-                            message=message, **common, **more)  # fmt: skip
+                            message=message, battery_limited=battery_limited,
+                            **common)  # fmt: skip
 
     problem = blocked_ends(world, s, goal) or _too_close(mission, s, start_step)
     if problem:

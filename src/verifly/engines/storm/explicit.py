@@ -84,7 +84,7 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import Literal, TypedDict
 
 import numpy as np
 
@@ -124,12 +124,30 @@ DEFAULT_PRECISION = 1e-6
 LEAN_NAMES = ("x", "y", "z")
 
 
+class LowerBound(TypedDict, total=False):
+    """The certificate's proof that no path is shorter (empty: no proof)."""
+
+    lower_bound: int
+    lower_method: str  # "geometric", "potential" or "storm"
+    lower_result: str
+    lower_model: str  # with "storm": the ball Storm checked
+    lower_property: str
+
+
+class Reuse(TypedDict, total=False):
+    """What a replan can reuse: every `ExplicitResult` of one solve carries it."""
+
+    space: FreeSpace
+    ranges: dict[int, tuple[Index3, Index3]]
+    world_key: WorldKey
+
+
 @dataclass
 class ExplicitResult(EngineResult):
     """An `EngineResult` plus what a replan can reuse and what Storm was asked."""
 
     path: list[Index3] = field(default_factory=list)
-    certificate: dict[str, Any] = field(default_factory=dict)
+    certificate: dict[str, object] = field(default_factory=dict)  # written to the plan's JSON
     space: FreeSpace | None = None
     ranges: dict[int, tuple[Index3, Index3]] = field(default_factory=dict)
     world_key: WorldKey | None = None
@@ -259,9 +277,7 @@ class ExplicitStormEngine(Engine):
             if not world.grid.contains(p):
                 raise ValueError(f"{what} {p} is outside the grid {world.shape}")
         space = free_space(world, previous)
-        extra: dict[str, Any] = dict(
-            space=space, ranges=_ranges(world), world_key=_world_key(world)
-        )
+        extra: Reuse = dict(space=space, ranges=_ranges(world), world_key=_world_key(world))
         ph.done("mask")
         if not (space.is_free(s) and space.is_free(g)):
             blocked = " and ".join(
@@ -276,7 +292,7 @@ class ExplicitStormEngine(Engine):
 
     # -- the two routes ----------------------------------------------------------------
     def _corridor(
-        self, space: FreeSpace, s: Index3, g: Index3, ph: Phases, extra: dict[str, Any]
+        self, space: FreeSpace, s: Index3, g: Index3, ph: Phases, extra: Reuse
     ) -> ExplicitResult:
         """A path on the corridor of shortest paths, then a proof that none is shorter;
         the full route when either fails (it also certifies unreachability)."""
@@ -313,7 +329,7 @@ class ExplicitStormEngine(Engine):
         g: Index3,
         dist: _Distances,
         ph: Phases,
-        extra: dict[str, Any],
+        extra: Reuse,
     ) -> ExplicitResult:
         """Storm's fewest moves on the points of shortest paths (a tube round one of them
         when there are too many)."""
@@ -339,7 +355,7 @@ class ExplicitStormEngine(Engine):
         dist: _Distances,
         ph: Phases,
         out: ExplicitResult,
-    ) -> tuple[dict[str, Any], str | None]:
+    ) -> tuple[LowerBound, str | None]:
         """(certificate that no path is shorter than d, None) or ({}, why it failed).
 
         Geometric when d is the L1 distance; else Storm on a ball of the points within
@@ -369,7 +385,7 @@ class ExplicitStormEngine(Engine):
         ok = potential_ok(space, dist.dg, dist.sf, dist.gf, d)
         ph.done("check_lower")
         if not ok:
-            return {}, "potential check of the lower bound failed; solved in full"
+            return LowerBound(), "potential check of the lower bound failed; solved in full"
         return {
             "lower_bound": d,
             "lower_method": "potential",
@@ -378,7 +394,7 @@ class ExplicitStormEngine(Engine):
         }, None
 
     def _full(
-        self, space: FreeSpace, s: Index3, g: Index3, ph: Phases, extra: dict[str, Any]
+        self, space: FreeSpace, s: Index3, g: Index3, ph: Phases, extra: Reuse
     ) -> ExplicitResult:
         reach = reachable_mask(space, s, g)
         ph.done("bfs")
@@ -393,7 +409,7 @@ class ExplicitStormEngine(Engine):
         mdp: ExplicitMdp,
         d: int | None,
         ph: Phases,
-        extra: dict[str, Any],
+        extra: Reuse,
         *,
         scope: str,
     ) -> ExplicitResult:
@@ -433,7 +449,7 @@ class ExplicitStormEngine(Engine):
             value_ok = value_ok and moves == d
         corridor = bool(scope)
         scope = scope or "the full model"
-        certificate: dict[str, Any] = {
+        certificate: dict[str, object] = {
             "method": "corridor" if corridor else "full",
             "property": formula,
             "model": f"{scope}: {mdp.states} states, {mdp.choices} choices",
@@ -457,7 +473,7 @@ class ExplicitStormEngine(Engine):
         s: Index3,
         g: Index3,
         ph: Phases,
-        extra: dict[str, Any],
+        extra: Reuse,
     ) -> ExplicitResult:
         mdp = build(space, reach, s, g, leak=True)
         ph.done("build")
@@ -469,7 +485,7 @@ class ExplicitStormEngine(Engine):
         ph.done("check")
         if escapes or mdp.goal is not None:
             raise EngineError(f"reachable set from {s} is not closed ({formula} holds)")
-        certificate = {"method": "unreachable", "property": formula, "result": "false",
+        certificate: dict[str, object] = {"method": "unreachable", "property": formula, "result": "false",
                        "model": f"reachable set with exit: {mdp.states} states"}  # fmt: skip
         return ExplicitResult(self.name, math.inf, [], mdp.states, mdp.choices, ph.timings,
                               precision=f"exact: Storm graph analysis, {formula} false "
@@ -498,7 +514,7 @@ def _storm_lower(
     region: np.ndarray,
     ph: Phases,
     out: ExplicitResult,
-) -> tuple[dict[str, Any], str | None]:
+) -> tuple[LowerBound, str | None]:
     """Storm's proof that no run of d-1 moves leaves the ball `B & E` toward the goal;
     the ball's size is added to `out`'s."""
     ball = build(space, ball_mask, s, g, leak=True, exits=region)
@@ -510,7 +526,7 @@ def _storm_lower(
     shorter = bool(result[ball.start])
     ph.done("check_lower")
     if shorter:
-        return {}, f"lower-bound check failed ({formula} holds); solved in full"
+        return LowerBound(), f"lower-bound check failed ({formula} holds); solved in full"
     out.states += ball.states
     out.transitions += ball.choices
     return {

@@ -30,12 +30,12 @@ certificate says so (`battery`).
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, TypedDict
 
 import numpy as np
 
 from verifly.engines.storm.checks import Phases, interval_environment, tube
-from verifly.engines.storm.explicit import ExplicitResult, ExplicitStormEngine
+from verifly.engines.storm.explicit import ExplicitResult, ExplicitStormEngine, Reuse
 from verifly.errors import EngineError
 from verifly.model.explicit.costs import weighted_distances, weighted_potential_ok
 from verifly.model.explicit.grid import STAY, ExplicitMdp, build, reachable_mask
@@ -44,6 +44,8 @@ from verifly.wavefront import UNREACHED, FreeSpace, bfs
 from verifly.world import Index3
 
 if TYPE_CHECKING:
+    import stormpy  # no stubs: its objects are Any to mypy, named for the reader
+
     from verifly.model.explicit.sparse import SparseMdp
 
 
@@ -78,7 +80,7 @@ def solve_costs(
 ) -> ExplicitResult:
     """The certified cheapest path from `s` to `g` when entering q costs `cost[q]` steps."""
     ph = Phases(timeout)
-    extra: dict[str, Any] = dict(space=space)
+    extra: Reuse = dict(space=space)
     sf, gf = space.flat(s), space.flat(g)
     if not (space.free[sf] and space.free[gf]):
         return ExplicitResult(engine.name, math.inf, [], 0, 0, ph.timings,
@@ -122,6 +124,18 @@ def solve_costs(
     return out
 
 
+class TimedPath(TypedDict):
+    """What `solve_known_drones` found: the fewest time steps and their run."""
+
+    steps: int | None  # None: no run reaches the goal
+    positions: list[Index3]
+    states: int
+    transitions: int
+    timings: dict[str, float]
+    bound: int | None  # the bound U the optimum was found within
+    precision: str
+
+
 def solve_known_drones(
     space: FreeSpace,
     drones: list[KnownDrone],
@@ -132,7 +146,7 @@ def solve_known_drones(
     precision: float = 1e-6,
     slack: int = 8,
     timeout: float = 120.0,
-) -> dict[str, Any]:
+) -> TimedPath:
     """Fewest time steps past drones on known routes (`verifly.model.explicit.timed`).
 
     The bound U starts at the static distance plus `slack` and doubles its slack until
@@ -153,7 +167,7 @@ def solve_known_drones(
     widest = last + (int(reached.max()) if reached.size else 0) + 1
     env, desc = interval_environment(precision)
     if dg[sf] == UNREACHED:
-        return dict(steps=None, positions=[], states=0, transitions=0, timings=ph.timings,
+        return TimedPath(steps=None, positions=[], states=0, transitions=0, timings=ph.timings,
                     precision="exact: the goal is not connected to the start", bound=None)  # fmt: skip
     mdp, layers, r, bound = _bounded_values(
         space, drones, ds, dg, sf, gf, start_step, slack, widest, env, ph
@@ -166,7 +180,7 @@ def solve_known_drones(
         else f"the states on runs of at most U = {bound} steps ({mdp.states} states)"
     )
     if not math.isfinite(v):
-        return dict(steps=None, positions=[], states=mdp.states, transitions=mdp.branches,
+        return TimedPath(steps=None, positions=[], states=mdp.states, transitions=mdp.branches,
                     timings=ph.timings, bound=bound,
                     precision=f"{desc}; Rmin infinite on {scope}")  # fmt: skip
     state, positions = _greedy_run(space, mdp, layers, r, bound)
@@ -174,7 +188,7 @@ def solve_known_drones(
     if not mdp.mask(GOAL)[state] or abs(steps - v) > 0.5:
         raise EngineError(f"the scheduler's run takes {steps} steps, Storm's value is {v:g}")
     ph.done("run")
-    return dict(
+    return TimedPath(
         steps=steps,
         positions=positions,
         states=mdp.states,
@@ -196,7 +210,7 @@ def _bounded_values(
     start_step: int,
     slack: int,
     widest: int,
-    env: Any,
+    env: stormpy.Environment,
     ph: Phases,
 ) -> tuple[SparseMdp, list[np.ndarray], np.ndarray, int]:
     """(timed MDP, its layers, Storm's Rmin values, bound U) for the first U that holds
