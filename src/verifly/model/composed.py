@@ -16,7 +16,6 @@ be refused is input that makes no sense (a battery level outside its capacity), 
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any
 
 from verifly.model.features import Mission
 from verifly.model.missions import (
@@ -160,7 +159,7 @@ def build_composed_model(
     )
 
 
-def composition_summary(mission: Mission) -> dict[str, Any]:
+def composition_summary(mission: Mission) -> dict[str, object]:
     """JSON-ready: features, objective, stochastic."""
     return {
         "features": list(mission.names),

@@ -23,9 +23,12 @@ from collections.abc import Iterator, Mapping
 from contextlib import contextmanager, suppress
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    import stormpy  # no stubs: its objects are Any to mypy, named for the reader
 
 _CHUNK = 1 << 20  # elements converted per write: big arrays are streamed, never copied whole
 
@@ -89,13 +92,13 @@ class UmbModel:
     reward: Content | None = None
     reward_name: str = "moves"
 
-    def index(self) -> dict[str, Any]:
+    def index(self) -> dict[str, object]:
         aps = {
             name: {"alias": name, "applies-to": ["states"], "type": {"size": 1, "type": "bool"}}
             for name in self.labels
             if name != "init"
         }
-        annotations: dict[str, Any] = {"aps": aps}
+        annotations: dict[str, object] = {"aps": aps}
         if self.reward is not None:
             annotations["rewards"] = {
                 self.reward_name: {
@@ -147,7 +150,7 @@ class UmbModel:
     def write(self, path: Path) -> Path:
         return write_tar(path, self.members())
 
-    def to_storm(self) -> Any:
+    def to_storm(self) -> stormpy.models.SparseModel:
         """The model as a stormpy sparse model, through a temporary archive."""
         with scratch_file() as path:
             return load_umb(self.write(path))
@@ -193,7 +196,7 @@ def scratch_file(suffix: str = ".umb") -> Iterator[Path]:
             os.unlink(name)
 
 
-def load_umb(path: Path) -> Any:
+def load_umb(path: Path) -> stormpy.models.SparseModel:
     """Storm's sparse model of a UMB archive (no valuations, no choice labels)."""
     import stormpy
     from stormpy.developer import storage

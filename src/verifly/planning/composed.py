@@ -25,7 +25,7 @@ import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, SupportsFloat, SupportsIndex
+from typing import SupportsFloat, SupportsIndex, TypedDict
 
 from verifly.engines.base import Engine, PrismModel
 from verifly.errors import EngineUnavailable, UnreachableGoal
@@ -40,6 +40,26 @@ from verifly.triples import index3
 from verifly.world import Index3, World
 
 PolicyRow = tuple[Mapping[str, int], str]  # (state valuation, action to take there)
+
+
+class _Shared(TypedDict):
+    """The `ComposedPlan` fields every route fills the same way."""
+
+    objective: str
+    objective_text: str
+    stochastic: bool
+    features: tuple[str, ...]
+    description: tuple[str, ...]
+    start: Index3
+    goal: Index3
+
+
+class _Where(TypedDict):
+    """Where a re-plan stands: `plan`'s `start`, `start_step` and `progress`."""
+
+    start: Index3
+    start_step: int
+    progress: Sequence[int] | None
 
 
 @dataclass(frozen=True)
@@ -79,7 +99,7 @@ class ComposedPlan:
     pmax: float | None = None
     probability: float | None = None
     expected_time_steps: float | None = None
-    extra: Mapping[str, Any] = field(default_factory=dict)
+    extra: Mapping[str, object] = field(default_factory=dict)
 
     def action_at(self, valuation: Mapping[str, int]) -> str | None:
         """The policy's action in a state, None if the policy never reaches it.
@@ -98,7 +118,7 @@ class ComposedPlan:
             raise UnreachableGoal(self.message or "the goal cannot be reached")
         return self
 
-    def to_dict(self) -> dict[str, Any]:
+    def to_dict(self) -> dict[str, object]:
         em = self.expected_time_steps
         return {
             "reachable": self.reachable,
@@ -191,7 +211,7 @@ def plan_composed(
     level = battery_level
     if c.battery is not None and level is None:
         level = c.battery.capacity
-    common: dict[str, Any] = dict(
+    common = _Shared(
         objective=objective(c), objective_text=objective_text(c), stochastic=c.stochastic,
         features=c.names, description=tuple(describe(c, world, battery_level=level)),
         start=s, goal=world.goal_index,
@@ -221,7 +241,7 @@ def plan_composed(
     if not reachable:
         message = "the goal cannot be reached safely"
         if c.battery is not None:
-            where = dict(start=s, start_step=start_step, progress=progress)
+            where = _Where(start=s, start_step=start_step, progress=progress)
             shortfall = _battery_shortfall(world, c, where, level, solver, Path(workdir),
                                            timeout, t0)  # fmt: skip
             message, limited = shortfall or (message, False)
@@ -266,7 +286,7 @@ def _point(valuation: Mapping[str, int], start: Index3) -> Index3:
 def _battery_shortfall(
     world: World,
     c: Mission,
-    where: dict[str, Any],
+    where: _Where,
     level: int | None,
     solver: Engine,
     workdir: Path,
@@ -306,7 +326,7 @@ def _deterministic(
     engine: Engine,
     workdir: Path,
     timeout: float,
-    common: dict[str, Any],
+    common: _Shared,
 ) -> ComposedPlan:
     """The fewest time steps on the lean text model (`planning.schedule`), so the file
     written is the file solved."""

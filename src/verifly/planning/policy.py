@@ -23,9 +23,9 @@ from __future__ import annotations
 import time
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, TypedDict, Unpack
 
-from verifly.engines.base import Engine, PrismModel
+from verifly.engines.base import Engine, PolicyData, PrismModel
 from verifly.errors import EngineUnavailable
 from verifly.model.features import Mission
 from verifly.model.missions import build_stochastic_model
@@ -34,6 +34,21 @@ from verifly.moves import ACTION_DELTAS as _DELTA
 from verifly.planning.common import ned_path
 from verifly.planning.result import PolicyKey, PolicyPlan
 from verifly.world import Index3, World
+
+if TYPE_CHECKING:
+    from verifly.engines.storm.explicit_policy import RegionPolicy
+
+
+class _Common(TypedDict):
+    """The `PolicyPlan` fields both routes fill the same way."""
+
+    encoding: str
+    kind: str
+    start: Index3
+    goal: Index3
+    route: tuple[Index3, ...]
+    model_file: str
+    features: tuple[str, ...]
 
 
 def _pos(v: Mapping[str, int]) -> Index3:
@@ -60,7 +75,7 @@ def _blocked(
 
 
 def _unreachable(
-    message: str, engine: str, generate: float, t0: float, **common: Any
+    message: str, engine: str, generate: float, t0: float, **common: Unpack[_Common]
 ) -> PolicyPlan:
     return PolicyPlan(
         reachable=False, probability=0.0, expected_moves=None, path=(), path_ned=(),
@@ -79,7 +94,7 @@ def _needs_policies(engine: Engine) -> None:
         )
 
 
-def _promise(out: Mapping[str, Any]) -> float | None:
+def _promise(out: PolicyData | RegionPolicy) -> float | None:
     """What the engine promised of the policy: pmax - probability at most this."""
     v = out.get("pmax_precision")
     return None if v is None else float(v)
@@ -109,7 +124,7 @@ def plan_text(
     s = _start(model)
     goal = world.goal_index
     generate = time.perf_counter() - t0
-    common: dict[str, Any] = dict(
+    common = _Common(
         encoding=str(model.meta["encoding"]), kind=kind, start=s, goal=goal, route=route,
         model_file=str(workdir / f"{model.name}.pm"), features=mission.names,
     )  # fmt: skip
@@ -177,9 +192,9 @@ def plan_explicit(
     s = _start(model)
     goal = world.goal_index
     generate = time.perf_counter() - t0
-    common: dict[str, Any] = dict(encoding="explicit", kind=kind, start=s, goal=goal,
-                                  route=route, model_file=str(model_path),
-                                  features=mission.names)  # fmt: skip
+    common = _Common(encoding="explicit", kind=kind, start=s, goal=goal,
+                     route=route, model_file=str(model_path),
+                     features=mission.names)  # fmt: skip
     blocked = _blocked(world, s, goal, mission, route)
     if blocked:
         return _unreachable(blocked, "storm", generate, t0, **common)

@@ -24,7 +24,6 @@ import json
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any
 
 from verifly.world import Index3, Vec3
 
@@ -72,7 +71,7 @@ class Plan:
     time_steps: int | None = None
     # What the run that made it adds (`verifly.plan`, `verifly plan`): `scenario`, `out`,
     # `engine_reason`, `world`. Empty for a plan made by `planning.plan` itself.
-    run: Mapping[str, Any] = field(default_factory=dict, repr=False, compare=False, kw_only=True)
+    run: Mapping[str, object] = field(default_factory=dict, repr=False, compare=False, kw_only=True)
 
     @property
     def length(self) -> int | None:
@@ -99,7 +98,7 @@ class Plan:
         """The drone's grid point at every time step from the start to arrival."""
         return self.path
 
-    def kind_fields(self) -> dict[str, Any]:
+    def kind_fields(self) -> dict[str, object]:
         """The JSON of the fields a kind adds; a plain plan is a schedule without waits."""
         return {
             "waits": list(self.waits),
@@ -119,13 +118,13 @@ class Plan:
             "extra": {},
         }
 
-    def to_dict(self, *, policy: bool = True, run: bool = False) -> dict[str, Any]:
+    def to_dict(self, *, policy: bool = True, run: bool = False) -> dict[str, object]:
         """JSON-ready, the same keys for every kind (see the module doc and the schema).
 
         `policy=False` leaves a policy's rows out (`policy` null), as the run summary does;
         `run=True` adds the keys of `run`, as `verifly plan --json` prints them.
         """
-        d: dict[str, Any] = {
+        d: dict[str, object] = {
             "reachable": self.reachable,
             "kind": self.kind,
             "objective": self.objective,
@@ -187,7 +186,7 @@ class SchedulePlan(Plan):
             out.extend([p] * (w + 1))
         return tuple(out)
 
-    def kind_fields(self) -> dict[str, Any]:
+    def kind_fields(self) -> dict[str, object]:
         d = super().kind_fields()
         d.update(
             waits=list(self.waits),
@@ -222,19 +221,19 @@ class PolicyPlan(Plan):
     pmax_shortfall: float | None = None
     pmax_precision: float | None = None  # the promise: pmax_shortfall <= pmax_precision
     features: tuple[str, ...] = ()
-    extra: Mapping[str, Any] = field(default_factory=dict)
+    extra: Mapping[str, object] = field(default_factory=dict)
 
     def next_move(
         self, position: Index3, progress: int | None = None, other: Index3 | None = None
     ) -> Index3 | None:
         return next_move(self.policy, position, progress, other)
 
-    def kind_fields(self) -> dict[str, Any]:
+    def kind_fields(self) -> dict[str, object]:
         d = super().kind_fields()
         rows = []
         for key, nxt in self.policy.items():
             if isinstance(key[0], tuple):
-                row: dict[str, Any] = {"at": list(key[0]), "progress": int(key[1])}
+                row: dict[str, object] = {"at": list(key[0]), "progress": int(key[1])}
                 if len(key) > 2:
                     row["other_at"] = [int(c) for c in key[2]]
             else:

@@ -29,7 +29,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -39,6 +39,9 @@ from verifly.model.prism_model import PrismModel
 from verifly.moves import WAIT_CODE
 from verifly.wavefront import UNREACHED, FreeSpace, bfs
 from verifly.world import Index3, World
+
+if TYPE_CHECKING:
+    import stormpy  # no stubs: its objects are Any to mypy, named for the reader
 
 STAY = WAIT_CODE  # `move` of the goal's and the exit's self-loop; 0..5 are the lean moves
 GOAL_LABEL = "goal"
@@ -267,6 +270,8 @@ def umb_file(mdp: ExplicitMdp, *, rewards: bool = True, chain: bool = False) -> 
         yield write_umb(mdp, path, rewards=rewards, chain=chain)
 
 
-def to_storm(mdp: ExplicitMdp, *, rewards: bool = True, chain: bool = False) -> Any:
+def to_storm(
+    mdp: ExplicitMdp, *, rewards: bool = True, chain: bool = False
+) -> stormpy.models.SparseModel:
     """The model as a stormpy sparse MDP (or its graph as a DTMC, see `umb_model`)."""
     return umb_model(mdp, rewards=rewards, chain=chain).to_storm()

@@ -15,12 +15,15 @@ policy induces (`induced`), and the states it can reach (`reachable`).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from verifly.model import csr
 from verifly.model.csr import UmbModel
+
+if TYPE_CHECKING:
+    import stormpy  # no stubs: its objects are Any to mypy, named for the reader
 
 REWARD = "moves"
 
@@ -123,7 +126,7 @@ def _ranges(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
 
 
 # -- to Storm ------------------------------------------------------------------------------
-def sparse_to_storm(mdp: SparseMdp) -> Any:
+def sparse_to_storm(mdp: SparseMdp) -> stormpy.models.SparseModel:
     """The model as a stormpy sparse MDP, through a temporary UMB archive."""
     return UmbModel(
         mdp.states,
