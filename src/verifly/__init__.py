@@ -29,7 +29,7 @@ from __future__ import annotations
 import importlib
 import sys
 import types
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 from verifly.errors import (
     EngineError,
@@ -85,7 +85,7 @@ _LAZY = {
 
 if not TYPE_CHECKING:  # a type checker reads the imports above, and knows no other name
 
-    def __getattr__(name: str) -> Any:
+    def __getattr__(name: str) -> object:
         module = _LAZY.get(name)
         if module is None:
             raise AttributeError(f"module 'verifly' has no attribute {name!r}")

@@ -31,7 +31,6 @@ import tempfile
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
 
 from verifly.engines.storm.child import Progress, run_in_child
 from verifly.errors import EngineError, VeriflyError
@@ -65,7 +64,7 @@ class CrossCheck:
     tolerance: float = 0.0
     agree: bool = True
 
-    def to_dict(self) -> dict[str, Any]:
+    def to_dict(self) -> dict[str, object]:
         return asdict(self)
 
     def value(self, method: str) -> float | None:

@@ -23,7 +23,7 @@ import re
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import Annotated, Literal
 
 from pydantic import (
     AllowInfNan,
@@ -480,7 +480,7 @@ def load_scenario(path: str | Path, *, max_states: int | None = None) -> Scenari
 
 
 def scenario_from_dict(
-    data: dict[str, Any],  # parsed TOML: checked by the pydantic model below
+    data: dict[str, object],  # parsed TOML: checked by the pydantic model below
     *,
     source: str = "<scenario>",
     base_dir: str | Path = ".",

@@ -9,7 +9,7 @@ from __future__ import annotations
 import json
 from functools import cache
 from importlib import resources
-from typing import Any, Literal
+from typing import Literal
 
 import jsonschema
 
@@ -17,14 +17,14 @@ Part = Literal["plan", "check", "summary"]
 
 
 @cache
-def schema() -> dict[str, Any]:
+def schema() -> dict[str, object]:
     """The whole schema (its parts under `$defs`)."""
     text = resources.files("verifly").joinpath("data/plan.schema.json").read_text("utf-8")
-    out: dict[str, Any] = json.loads(text)
+    out: dict[str, object] = json.loads(text)
     return out
 
 
-def validate(document: Any, part: Part) -> None:
+def validate(document: object, part: Part) -> None:
     """Raise `jsonschema.ValidationError` (naming the key) unless `document` fits `part`."""
     whole = schema()
     jsonschema.Draft202012Validator.check_schema(whole)

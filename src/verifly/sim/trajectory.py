@@ -23,7 +23,7 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass
 from pathlib import Path
-from typing import IO, Any
+from typing import IO
 
 Vec3 = tuple[float, float, float]
 
@@ -52,24 +52,24 @@ class TrajectoryRecorder:
             self._file = self.path.open("w", encoding="utf-8", buffering=1)
         self._keep = keep
         self.samples: dict[str, list[TrajectorySample]] = {}
-        self.events: list[dict[str, Any]] = []
+        self.events: list[dict[str, object]] = []
 
     def sample(self, t: float, vehicle: str, pos: Vec3, vel: Vec3, ns: int | None = None) -> None:
         s = TrajectorySample(round(t, 6), vehicle, _r(pos), _r(vel), ns)
         if self._keep:
             self.samples.setdefault(vehicle, []).append(s)
-        obj: dict[str, Any] = {"t": s.t}
+        obj: dict[str, object] = {"t": s.t}
         if ns is not None:
             obj["ns"] = ns
         self._write({**obj, "vehicle": vehicle, "pos": list(s.pos), "vel": list(s.vel)})
 
-    def event(self, t: float, kind: str, ns: int | None = None, **data: Any) -> None:
+    def event(self, t: float, kind: str, ns: int | None = None, **data: object) -> None:
         obj = {"t": round(t, 6), **({} if ns is None else {"ns": ns}), "event": kind, **data}
         if self._keep:
             self.events.append(obj)
         self._write(obj)
 
-    def _write(self, obj: dict[str, Any]) -> None:
+    def _write(self, obj: dict[str, object]) -> None:
         if self._file is not None:
             self._file.write(json.dumps(obj) + "\n")
 

@@ -20,7 +20,6 @@ import tomllib
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 from pydantic import BaseModel
 
@@ -36,7 +35,7 @@ class Task:
 
     key: str
     seed: int
-    params: tuple[tuple[str, Any], ...]  # the --vary values of this variant, in order
+    params: tuple[tuple[str, object], ...]  # the --vary values of this variant, in order
     scenario: Scenario
     plan_only: bool = False
     gusts: str = "model"
@@ -54,7 +53,7 @@ class SweepSpec:
     """A validated sweep: the variants (scenario per parameter set) and the seeds."""
 
     source: str
-    variants: tuple[tuple[tuple[tuple[str, Any], ...], Scenario], ...]
+    variants: tuple[tuple[tuple[tuple[str, object], ...], Scenario], ...]
     seeds: tuple[int, ...]
     vary_keys: tuple[str, ...] = ()
     plan_only: bool = False
@@ -82,7 +81,7 @@ class SweepSpec:
 
 
 def task_key(
-    spec: SweepSpec, params: Sequence[tuple[str, Any]], seed: int, scenario: Scenario
+    spec: SweepSpec, params: Sequence[tuple[str, object]], seed: int, scenario: Scenario
 ) -> str:
     """Same resolved scenario (object files read), variant, seed and mode: same key (a
     Dask key and a row id), wherever the file was named from."""
@@ -137,7 +136,7 @@ def _split_values(text: str) -> list[str]:
     return parts
 
 
-def _toml_value(key: str, text: str) -> Any:
+def _toml_value(key: str, text: str) -> object:
     try:
         return tomllib.loads(f"v = {text}")["v"]
     except tomllib.TOMLDecodeError:
@@ -177,9 +176,9 @@ def _check_key(key: str) -> None:
         model = nxt
 
 
-def parse_vary(items: Sequence[str]) -> list[tuple[str, list[Any]]]:
+def parse_vary(items: Sequence[str]) -> list[tuple[str, list[object]]]:
     """`KEY=V1,V2` options as (key, values); unknown keys fail here, naming the key."""
-    out: list[tuple[str, list[Any]]] = []
+    out: list[tuple[str, list[object]]] = []
     for item in items:
         key, sep, rest = item.partition("=")
         key = key.strip()
@@ -192,7 +191,7 @@ def parse_vary(items: Sequence[str]) -> list[tuple[str, list[Any]]]:
     return out
 
 
-def _set(data: dict[str, Any], key: str, value: Any) -> dict[str, Any]:
+def _set(data: dict[str, object], key: str, value: object) -> dict[str, object]:
     out = json.loads(json.dumps(data))  # a deep copy of plain TOML data
     node = out
     parts = key.split(".")

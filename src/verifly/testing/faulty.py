@@ -38,7 +38,6 @@ import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
 
 from verifly.engines.base import (
     Capabilities,
@@ -91,7 +90,7 @@ class FaultyEngine(Engine):
         self.stripped = 0
         self._routes: dict[tuple[str, str], list[int]] = {}
 
-    def report(self) -> dict[str, Any]:
+    def report(self) -> dict[str, object]:
         """What the drill did: totals, and calls / faults per (model name, route)."""
         with self._lock:
             routes = [

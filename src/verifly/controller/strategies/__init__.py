@@ -14,8 +14,6 @@ controller asks the strategy.
 
 from __future__ import annotations
 
-from typing import Any
-
 from verifly.controller.strategies.base import FlightStrategy
 from verifly.controller.strategies.composed import ComposedStrategy
 from verifly.controller.strategies.path import PathStrategy
@@ -24,7 +22,7 @@ from verifly.controller.strategies.timed import TimedStrategy
 from verifly.planning import PolicyPlan, SchedulePlan
 
 
-def strategy_for(plan: Any) -> FlightStrategy:
+def strategy_for(plan: object) -> FlightStrategy:
     """The strategy that flies `plan`: a policy, a timed schedule, or a plain path."""
     if isinstance(plan, PolicyPlan):
         if plan.kind == "composed":

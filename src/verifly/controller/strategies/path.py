@@ -18,7 +18,7 @@ it flies a segment, the checker's braking horizon (`Checker.braking`) says where
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any, ClassVar
+from typing import TYPE_CHECKING, ClassVar
 
 from verifly.controller.flight import ARRIVE_TOLERANCE, dist, segment_end
 from verifly.controller.strategies.base import Decision, FlightStrategy
@@ -51,14 +51,14 @@ class PathStrategy(FlightStrategy):
     def count_step(self, pilot: Pilot) -> None:
         """A move along the path ended at its point (lock held): the clock's share."""
 
-    def step_figures(self, pilot: Pilot) -> dict[str, Any]:
+    def step_figures(self, pilot: Pilot) -> dict[str, object]:
         """What a step event adds (lock held)."""
         return {}
 
     def after_step(self, pilot: Pilot) -> None:
         """After a step event (lock held): e.g. the battery spent."""
 
-    def arrival_figures(self, pilot: Pilot) -> dict[str, Any]:
+    def arrival_figures(self, pilot: Pilot) -> dict[str, object]:
         return {}
 
     def decide(self, pilot: Pilot) -> Decision | None:
@@ -170,7 +170,9 @@ class PathStrategy(FlightStrategy):
             return state.path.index(state.commit), None  # stopping there already
         return self.commit_point(state)
 
-    def new_plan(self, checker: Checker, snap: World, start: Index3) -> tuple[Any, dict[str, Any]]:
+    def new_plan(
+        self, checker: Checker, snap: World, start: Index3
+    ) -> tuple[object, dict[str, object]]:
         ctx = checker.ctx
         new = plan(
             snap,
@@ -183,5 +185,5 @@ class PathStrategy(FlightStrategy):
         )
         return new, {}
 
-    def summary(self, state: MissionState, ctx: MissionContext) -> dict[str, Any]:
+    def summary(self, state: MissionState, ctx: MissionContext) -> dict[str, object]:
         return {"mode": self.name, "step_duration": None, "time_steps": state.steps_flown}
