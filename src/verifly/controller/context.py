@@ -12,7 +12,7 @@ import threading
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 from verifly.controller.state import MissionState
 from verifly.controller.strategies.base import FlightStrategy
@@ -23,7 +23,9 @@ from verifly.world import Box
 
 if TYPE_CHECKING:
     from verifly.controller.failsafe import Failsafe
+    from verifly.discovery import SceneSource, VoxelSource
     from verifly.engines.base import Engine
+    from verifly.model.features import Mission
 
 READ_RETRIES = 2  # unanswered clock readings in a row a running move tolerates
 
@@ -43,7 +45,7 @@ class MissionContext:
     engine_timeout: float
     encoding: str = "lean"
     collision_stamp: int = 0  # the vehicle's collision time stamp before the mission
-    source: Any = None  # SceneSource or VoxelSource: how the watcher reads the scene
+    source: SceneSource | VoxelSource | None = None  # how the watcher reads the scene
     known: dict[str, Box] = field(default_factory=dict)  # last reading of the source
     ids: dict[str, int] = field(default_factory=dict)  # source name -> world object id
     # Every object name the scene lists, for the audit (a real AirSim); None where the
@@ -53,7 +55,7 @@ class MissionContext:
     failsafe: Failsafe | None = None  # None: no failsafes
     # How the plan is flown: `strategies.strategy_for(plan)`, picked once.
     strategy: FlightStrategy = field(default_factory=PathStrategy)
-    features: Any = None  # mission.MissionFeatures when the scenario has any
+    features: Mission | None = None  # when the scenario has any
     step_duration: float = 1.0  # simulated seconds per mission time step
     battery_capacity: int | None = None
     plan_wall: float = 0.0  # wall seconds the last engine call took (re-plan lead time)

@@ -62,6 +62,7 @@ from verifly.worldbuild import DiscoveredWorld, discover_world, world_summary
 
 if TYPE_CHECKING:
     from verifly.engines.base import Engine
+    from verifly.planning.result import Plan
     from verifly.scenario import Scenario
 
 log = logging.getLogger("verifly.controller")
@@ -310,9 +311,10 @@ class _Run:
             )
         return ctx
 
-    def plan_first(self, ctx: MissionContext) -> Any:
+    def plan_first(self, ctx: MissionContext) -> Plan:
         """Plan with the world as discovered and pick the strategy from that plan, once."""
         state, clock, features = self.state, self.state.clock, ctx.features
+        assert features is not None  # the context sets them from the scenario
         t_plan = clock.wall()
         plan = planning.plan(
             state.world.copy(),
@@ -348,7 +350,7 @@ class _Run:
         self.show_new()
         return plan
 
-    def fly(self, ctx: MissionContext, plan: Any) -> None:
+    def fly(self, ctx: MissionContext, plan: Plan) -> None:
         """Start the loops on the first plan and wait for the first stop reason."""
         state, opts = self.state, self.opts
         with state.cond:

@@ -35,10 +35,13 @@ import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import IO, Any
+from typing import IO, TYPE_CHECKING, Any
 
 from verifly.simclient import NS, Telemetry, to_ns
 from verifly.world import Index3, World
+
+if TYPE_CHECKING:
+    from verifly.controller.timing import StepClock
 
 # Why a mission stopped, and the exit code each maps to (see verifly.errors.ExitCode).
 OUTCOMES = (
@@ -231,7 +234,7 @@ class MissionState:
         # timed plans and policies: see verifly.controller.strategies
         self.plan: Any = None  # a planning.Plan; only its strategy reads its kind's fields
         self.requests_served = 0
-        self.step_clock: Any = None  # StepClock once the pilot started the steps
+        self.step_clock: StepClock | None = None  # once the pilot started the steps
         self.time_step = 0  # mission time steps begun (moves and waits alike)
         self.waits_flown = 0  # steps the drone hovered (plan waits, holds)
         self.replan_requests = 0  # the pilot's asks for a new plan (off the policy)

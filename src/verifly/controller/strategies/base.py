@@ -38,6 +38,7 @@ if TYPE_CHECKING:
     from verifly.controller.context import MissionContext
     from verifly.controller.pilot import Pilot
     from verifly.controller.state import MissionState
+    from verifly.planning.result import Plan
     from verifly.simclient import Telemetry
     from verifly.world import Index3, World
 
@@ -124,16 +125,18 @@ class FlightStrategy(ABC):
         )
 
     @abstractmethod
-    def new_plan(self, checker: Checker, snap: World, start: Index3) -> tuple[Any, dict[str, Any]]:
+    def new_plan(
+        self, checker: Checker, snap: World, start: Index3
+    ) -> tuple[Plan, dict[str, object]]:
         """A new plan from `start`, and what the replan event adds (no lock)."""
 
     # -- the failsafe and the report ------------------------------------------------------
 
-    def untrusted(self, world: World, plan: Any, start: Index3 | None) -> list[str]:
+    def untrusted(self, world: World, plan: Plan, start: Index3 | None) -> list[str]:
         """`trust.verify_path`'s problems with the moves `plan` commands ([]: fly it)."""
         return verify_path(world, plan.path, start, world.goal_index)
 
-    def figures(self, plan: Any) -> dict[str, Any]:
+    def figures(self, plan: Plan) -> dict[str, Any]:
         """What a plan promises besides its path, for the events (JSON-ready)."""
         out: dict[str, Any] = {}
         for key in ("probability", "expected_moves", "battery_left", "time_steps", "start_step"):

@@ -17,13 +17,14 @@ from typing import TYPE_CHECKING, Any, ClassVar
 
 from verifly.controller.strategies.base import Decision, FlightStrategy
 from verifly.controller.strategies.timed import replan_mission
-from verifly.planning import progress_of
+from verifly.planning import PolicyPlan, progress_of
 from verifly.trust import verify_path
 
 if TYPE_CHECKING:
     from verifly.controller.checker import Checker
     from verifly.controller.pilot import Pilot
     from verifly.controller.state import MissionState
+    from verifly.planning.result import Plan
     from verifly.simclient import Telemetry
     from verifly.world import Index3, World
 
@@ -120,14 +121,16 @@ class PolicyStrategy(FlightStrategy):
         k = s.path.index(here) if here in s.path else 0
         return k, None
 
-    def new_plan(self, checker: Checker, snap: World, start: Index3) -> tuple[Any, dict[str, Any]]:
+    def new_plan(
+        self, checker: Checker, snap: World, start: Index3
+    ) -> tuple[Plan, dict[str, object]]:
         with checker.state.cond:
             step = checker.state.time_step
         return replan_mission(checker.ctx, snap, start, step=step, battery_level=None, start_step=0)
 
-    def untrusted(self, world: World, plan: Any, start: Index3 | None) -> list[str]:
+    def untrusted(self, world: World, plan: Plan, start: Index3 | None) -> list[str]:
         """Every move the policy commands, wherever the drone is (and the other drone)."""
-        if not plan.policy:
+        if not isinstance(plan, PolicyPlan) or not plan.policy:
             return super().untrusted(world, plan, start)
         problems: list[str] = []
         for p, q in plan.policy.items():

@@ -27,6 +27,7 @@ if TYPE_CHECKING:
     from verifly.controller.context import MissionContext
     from verifly.controller.pilot import Pilot
     from verifly.controller.state import MissionState
+    from verifly.planning.result import Plan
     from verifly.world import Index3, World
 
 
@@ -39,7 +40,7 @@ def replan_mission(
     battery_level: int | None,
     start_step: int,
     progress: Sequence[int] | None = None,
-) -> tuple[Any, dict[str, Any]]:
+) -> tuple[Plan, dict[str, object]]:
     """`planning.plan` from `start`, timed (`ctx.plan_wall`: the next re-plan's lead);
     `progress`: the probabilistic drones' (a composed policy)."""
     clock = ctx.state.clock
@@ -157,7 +158,9 @@ class TimedStrategy(PathStrategy):
         lead = ctx.plan_wall * s.clock.clock_speed * 2.0 / ctx.step_duration
         return max(s.time_step, s.step_clock.next_step(now)) + 1 + math.ceil(lead)
 
-    def new_plan(self, checker: Checker, snap: World, start: Index3) -> tuple[Any, dict[str, Any]]:
+    def new_plan(
+        self, checker: Checker, snap: World, start: Index3
+    ) -> tuple[Plan, dict[str, object]]:
         with checker.state.cond:
             step = self.start_step(checker)
         cap = checker.ctx.battery_capacity
@@ -168,7 +171,7 @@ class TimedStrategy(PathStrategy):
 
     # -- the report -----------------------------------------------------------------------
 
-    def figures(self, plan: Any) -> dict[str, Any]:
+    def figures(self, plan: Plan) -> dict[str, Any]:
         out = super().figures(plan)
         out["waits"], out["times"] = list(plan.waits), list(plan.times)
         return out

@@ -62,9 +62,11 @@ if TYPE_CHECKING:
     import stormpy  # no stubs: its objects are Any to mypy, named for the reader
 
     from verifly.model.stochastic import Outcome
-    from verifly.planning.result import PolicyKey
 
 STOP = "stop"
+# A policy key: a point, or (point, progress) past another drone; spelled as
+# `planning.result.PolicyKey` (whose third form, with the drone's point, is not made here).
+PolicyKey = Index3 | tuple[Index3, int] | tuple[Index3, int, Index3]
 
 Build = Callable[[np.ndarray], tuple[SparseMdp, np.ndarray, int]]
 """A region's model: (mdp, the region's padded flat points, K), see `solve_region`."""
