@@ -35,10 +35,11 @@ import time
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, TypeVar
+from typing import TYPE_CHECKING, TypedDict, TypeVar
 
 from verifly import options
 from verifly.errors import ExitCode, InputError
+from verifly.jsondata import JsonObject
 from verifly.scenario import Scenario, load_scenario
 from verifly.scenarios import resolve
 
@@ -60,6 +61,18 @@ Address = str | tuple[str, int]  # "HOST:PORT" (or the pair `options.address` ma
 OnEvent = Callable[["Event", "MissionState"], None]  # `fly` calls it with every event
 
 T = TypeVar("T")
+
+
+class _MissionKeywords(TypedDict):
+    """The `MissionOptions` that `fly` sets the same way on either simulator."""
+
+    discovery: str | None
+    write_objects: Path | None
+    hold_timeout: float
+    threaded: bool
+    gust_seed: int | None
+
+
 V = TypeVar("V")
 
 
@@ -255,7 +268,7 @@ def fly(
         # Testing the failsafes by hand: the resolved engine, misbehaving on cue.
         chosen = drill = from_spec(chosen, fault_engine)
     folder = report_folder(_path(out))
-    common: dict[str, Any] = dict(
+    common = _MissionKeywords(
         discovery=discovery,
         write_objects=objects,
         hold_timeout=hold,
@@ -313,7 +326,7 @@ def _fly(
     address: tuple[str, int] | None,
     clock_speed: float | None,
     fault_sim_speed: float | None,
-    common: dict[str, Any],
+    common: _MissionKeywords,
     on_event: OnEvent | None,
 ) -> MissionResult:
     from verifly.controller import MissionOptions, client_factory, run_mission
@@ -373,12 +386,12 @@ class CheckReport:
     objects: int  # obstacles discovered
     events: int  # scripted world changes
     vehicles: tuple[str, ...]
-    world: dict[str, Any]  # `worldbuild.world_summary`: fingerprint, blocked, objects
+    world: JsonObject  # `worldbuild.world_summary`: fingerprint, blocked, objects
     model: tuple[str, ...]  # what the model contains, one line per feature, then objective
     cross_check: CrossCheck | None = None  # with `cross_check=True`
 
-    def to_dict(self) -> dict[str, Any]:
-        d: dict[str, Any] = {
+    def to_dict(self) -> JsonObject:
+        d: JsonObject = {
             "scenario": self.scenario,
             "grid": list(self.grid),
             "grid_points": self.grid_points,
@@ -451,7 +464,7 @@ class SweepResult:
     """A sweep's rows, its verdict on the guarantee, and where it is written."""
 
     rows: pa.Table  # this sweep's rows of OUT/results (columns: `sweep.table.SCHEMA`)
-    summary: dict[str, Any]  # OUT/summary.json: per variant, rates, intervals, p-values
+    summary: JsonObject  # OUT/summary.json: per variant, rates, intervals, p-values
     run: SweepRun  # how the run went: counts, lost tasks, interrupted, wall time
     out: Path
 

@@ -53,6 +53,7 @@ from verifly.discovery import (
     populate,
 )
 from verifly.errors import InputError, SimulatorError
+from verifly.jsondata import JsonObject
 from verifly.simclient import AirSimClient
 from verifly.world import Box, World
 
@@ -199,7 +200,7 @@ def world_for(
     ).world
 
 
-def world_summary(world: World) -> dict[str, Any]:
+def world_summary(world: World) -> JsonObject:
     """What identifies the world a plan was made in (JSON-ready)."""
     return {
         "fingerprint": world.fingerprint(),

@@ -15,12 +15,12 @@ from __future__ import annotations
 import argparse
 import sys
 from collections.abc import Iterable
-from typing import Any
 
 from verifly import api
 from verifly.cli import options
 from verifly.discovery import SOURCES
 from verifly.errors import ExitCode
+from verifly.jsondata import JsonObject
 from verifly.model import ENCODINGS
 from verifly.options import address
 
@@ -64,7 +64,7 @@ def _point(p: Iterable[object]) -> str:  # a point as the JSON holds it
     return "(" + ", ".join(f"{c:g}" if isinstance(c, float) else str(c) for c in p) + ")"
 
 
-def render_text(d: dict[str, Any]) -> str:
+def render_text(d: JsonObject) -> str:
     """Human output, from the same dict `--json` prints."""
     t = d["timings"]
     if d["reachable"] and d["moves"] is None:

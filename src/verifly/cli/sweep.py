@@ -20,6 +20,7 @@ from typing import TYPE_CHECKING, Any
 from verifly import api
 from verifly.cli import options
 from verifly.errors import ExitCode
+from verifly.jsondata import JsonObject
 
 if TYPE_CHECKING:
     from verifly.sweep import SweepRun
@@ -128,7 +129,7 @@ class _Bar:
         if self.progress is not None:
             self.progress.__exit__(*exc)
 
-    def __call__(self, row: dict[str, Any], run: SweepRun) -> None:
+    def __call__(self, row: JsonObject, run: SweepRun) -> None:
         rate = (
             f"success {run.successes}/{run.rows_so_far} = {run.rate:.3f}"
             if run.rate is not None

@@ -33,10 +33,10 @@ import math
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
+from verifly.jsondata import JsonObject
 from verifly.triples import Index3, Vec3
 
 STEP_M = 0.02  # the finest spacing the recorded line is walked in
@@ -103,7 +103,7 @@ class Audit:
     samples: int = 0
     source: str = ""
 
-    def to_dict(self) -> dict[str, Any]:
+    def to_dict(self) -> JsonObject:
         return asdict(self)
 
 
@@ -392,7 +392,7 @@ def _down(metres: float) -> float:
 
 
 def certified_paths(
-    events: Sequence[dict[str, Any]], to_ned: Callable[[Index3], Vec3], zero_ns: int | None
+    events: Sequence[JsonObject], to_ned: Callable[[Index3], Vec3], zero_ns: int | None
 ) -> list[CertifiedPath]:
     """The first plan's and every re-plan's path, with when it was published (ns)."""
     out = []
@@ -405,7 +405,7 @@ def certified_paths(
 
 
 def listed_objects(
-    events: Sequence[dict[str, Any]], to_ned: Callable[[Vec3], Vec3], zero_ns: int | None
+    events: Sequence[JsonObject], to_ned: Callable[[Vec3], Vec3], zero_ns: int | None
 ) -> list[SceneObject]:
     """The scene as the controller listed it (a real AirSim): the whole listing at the
     start (a `scene` event), each object the listing gained or lost later (`scene`
@@ -415,7 +415,7 @@ def listed_objects(
     """
     scene = _SceneHistory()
 
-    def put(name: str, box: dict[str, Any], at: int | None) -> None:
+    def put(name: str, box: JsonObject, at: int | None) -> None:
         a, b = to_ned(_vec(box["min"])), to_ned(_vec(box["max"]))
         lo = (min(a[0], b[0]), min(a[1], b[1]), min(a[2], b[2]))
         hi = (max(a[0], b[0]), max(a[1], b[1]), max(a[2], b[2]))

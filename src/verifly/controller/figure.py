@@ -11,12 +11,25 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, TypedDict
 
 import numpy as np
 
 from verifly.controller.run_reader import MissionPicture, ObstacleTrack, Sample
 from verifly.world import Vec3, ned_to_unreal
+
+if TYPE_CHECKING:
+    from matplotlib.artist import Artist
+    from matplotlib.axes import Axes
+    from matplotlib.figure import Figure
+    from mpl_toolkits.mplot3d import Axes3D  # no stubs: Any to mypy, named for the reader
+
+
+class _Style(TypedDict):
+    face: str
+    edge: str
+    alpha: float
+
 
 PATH_COLOURS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#9467bd", "#8c564b", "#e377c2", "#17becf")
 
@@ -39,7 +52,7 @@ def _faces(lo: np.ndarray, hi: np.ndarray) -> list[list[tuple[float, float, floa
 
 
 def _speed_timeline(
-    ax: Any, samples: Sequence[Sample], zero_s: float | None, velocity: float | None
+    ax: Axes, samples: Sequence[Sample], zero_s: float | None, velocity: float | None
 ) -> None:
     """Speed over simulated time since take-off: segments show as plateaus, stops as dips."""
     t0 = zero_s if zero_s is not None else (samples[0][0] if samples else 0.0)
@@ -61,15 +74,15 @@ def _speed_timeline(
 class _Views:
     """The figure's axes and the box of operation (metres) every drawing step shares."""
 
-    ax3: Any  # 3D view
-    top: Any  # x-y
-    side: Any  # x-z
+    ax3: Axes3D  # 3D view
+    top: Axes  # x-y
+    side: Axes  # x-z
     lo: np.ndarray  # the box of operation's lower corner
     hi: np.ndarray  # and its upper one
     alpha_cm: float  # grid spacing
 
     @property
-    def flat(self) -> tuple[tuple[Any, tuple[int, int]], ...]:
+    def flat(self) -> tuple[tuple[Axes, tuple[int, int]], ...]:
         """The two 2D views with the axes (x-y, x-z) each shows."""
         return ((self.top, (0, 1)), (self.side, (0, 2)))
 
@@ -146,7 +159,7 @@ def _draw_box_of_operation(views: _Views) -> None:
         )
 
 
-def _obstacle_style(ob: ObstacleTrack) -> dict[str, Any]:
+def _obstacle_style(ob: ObstacleTrack) -> _Style:
     """Red for an obstacle that appeared in flight, grey for one known at take-off."""
     if ob.appeared is not None:
         return {"face": "#d62728", "edge": "#8b0000", "alpha": 0.35}
@@ -188,7 +201,7 @@ def _draw_obstacle(views: _Views, ob: ObstacleTrack) -> None:
     _label_obstacle(views.top, ob, lo, hi)
 
 
-def _label_obstacle(top: Any, ob: ObstacleTrack, lo: np.ndarray, hi: np.ndarray) -> None:
+def _label_obstacle(top: Axes, ob: ObstacleTrack, lo: np.ndarray, hi: np.ndarray) -> None:
     """Its name in the top view: beside it with the time it appeared, or in its middle."""
     if ob.appeared is not None:
         when = ob.appeared_rel
@@ -216,11 +229,13 @@ def _label_obstacle(top: Any, ob: ObstacleTrack, lo: np.ndarray, hi: np.ndarray)
         )
 
 
-def _draw_paths(views: _Views, paths: Sequence[tuple[str, Sequence[Any]]]) -> list[Any]:
+def _draw_paths(
+    views: _Views, paths: Sequence[tuple[str, Sequence[Sequence[int]]]]
+) -> list[Artist]:
     """Every planned path, dashed, one colour each; their legend entries."""
     from matplotlib.lines import Line2D
 
-    handles: list[Any] = []
+    handles: list[Artist] = []
     for n, (label, pts) in enumerate(paths):
         colour = PATH_COLOURS[n % len(PATH_COLOURS)]
         p = np.array([views.grid_m(q) for q in pts])
@@ -234,7 +249,7 @@ def _draw_paths(views: _Views, paths: Sequence[tuple[str, Sequence[Any]]]) -> li
     return handles
 
 
-def _draw_trajectory(views: _Views, samples: Sequence[Sample], start_cm: Vec3) -> list[Any]:
+def _draw_trajectory(views: _Views, samples: Sequence[Sample], start_cm: Vec3) -> list[Artist]:
     """The flown trajectory, thick and black; its legend entry (none if nothing flew)."""
     from matplotlib.lines import Line2D
 
@@ -266,12 +281,12 @@ def _draw_marks(views: _Views, picture: MissionPicture, start_cm: Vec3, goal_cm:
         top.plot(q[0], q[1], "x", color="red", ms=14, mew=3)
 
 
-def _mark_handles(picture: MissionPicture) -> list[Any]:
+def _mark_handles(picture: MissionPicture) -> list[Artist]:
     """Legend entries for the marks and the obstacles' colours (stops, removals if any)."""
     from matplotlib.lines import Line2D
     from matplotlib.patches import Patch
 
-    handles: list[Any] = [
+    handles: list[Artist] = [
         Line2D([], [], marker="^", color="#2ca02c", mec="black", ls="", ms=10, label="start"),
         Line2D([], [], marker="*", color="gold", mec="black", ls="", ms=14, label="goal"),
         Patch(fc="#7f7f7f", ec="#404040", alpha=0.4, label="obstacle known at take-off"),
@@ -323,7 +338,7 @@ def _set_axes(views: _Views) -> None:
         ax.grid(True, lw=0.3, alpha=0.5)
 
 
-def _captions(fig: Any, title: str, subtitle: str, story: Sequence[str]) -> None:
+def _captions(fig: Figure, title: str, subtitle: str, story: Sequence[str]) -> None:
     """Title, subtitle and the story box (what happened, when)."""
     if story:
         fig.text(

@@ -11,7 +11,7 @@ import json
 import logging
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -27,12 +27,14 @@ from verifly.controller.figure import draw_figure
 from verifly.controller.flight import flight_figures
 from verifly.controller.run_reader import (
     MissionPicture,
+    Sample,
     picture_from_events,
     story_from_events,
     write_trajectory,
 )
 from verifly.discovery import tracking_tolerance_cm
 from verifly.errors import ExitCode
+from verifly.jsondata import JsonObject
 from verifly.simclient import NS
 
 if TYPE_CHECKING:
@@ -86,7 +88,7 @@ class MissionResult:
     max_tracking_error_m: float | None = None
     max_tracking_error_t: float | None = None
     tracking_tolerance_m: float | None = None
-    audit: dict[str, Any] | None = None
+    audit: JsonObject | None = None
     world_version: int = 0  # how many changes the world saw (discovery included)
     objects: list[str] = field(default_factory=list)  # obstacle names at the end
     threads_left: list[str] = field(default_factory=list)
@@ -101,7 +103,7 @@ class MissionResult:
     probability: float | None = None  # the first plan's guaranteed probability
     expected_moves: float | None = None
     # The first plan, as `verifly plan --json` prints it (its policy rows left out).
-    plan: dict[str, Any] | None = None
+    plan: JsonObject | None = None
     drifts: int = 0  # injected gusts that moved the drone to a neighbour
     off_policy: int = 0  # times the drone was where the policy had no move
     # How fast it flew, against the fastest its flown path allows.
@@ -120,13 +122,13 @@ class MissionResult:
         return Path(self.out_dir)
 
     @property
-    def summary(self) -> dict[str, Any]:
+    def summary(self) -> JsonObject:
         """The report's summary.json, read back: the keys of `to_dict()`."""
         text = (self.report_dir / "summary.json").read_text(encoding="utf-8")
-        doc: dict[str, Any] = json.loads(text)
+        doc: JsonObject = json.loads(text)
         return doc
 
-    def to_dict(self) -> dict[str, Any]:
+    def to_dict(self) -> JsonObject:
         return asdict(self)
 
 
@@ -186,13 +188,13 @@ def write_result(
 class _Flown:
     """What the mission's state held when it ended, read once under its lock."""
 
-    samples: list[Any]
+    samples: list[Sample]
     objects: list[str]
     world_version: int
 
 
 def _write_trajectory_files(
-    out: Path, samples: list[Any], trajectory_from_sim: bool
+    out: Path, samples: list[Sample], trajectory_from_sim: bool
 ) -> dict[str, str]:
     """The controller's telemetry on disk; the report's files so far, by role.
 
@@ -227,7 +229,7 @@ def _judge_audit(state: MissionState, audit: Audit, reason: str, code: int) -> t
 
 def _mission_result(
     state: MissionState,
-    events: list[dict[str, Any]],
+    events: list[JsonObject],
     flown: _Flown,
     audit: Audit,
     reason: str,
@@ -292,8 +294,8 @@ def _with_speed(
     result: MissionResult,
     scenario: Scenario,
     state: MissionState,
-    events: list[dict[str, Any]],
-    samples: list[Any],
+    events: list[JsonObject],
+    samples: list[Sample],
     ctx: MissionContext,
 ) -> MissionResult:
     """`result` with the flight's time and speed against the minimum-time bound."""
@@ -318,7 +320,7 @@ def _draw(
     result: MissionResult,
     pic: MissionPicture,
     story: list[str],
-    samples: list[Any],
+    samples: list[Sample],
     ctx: MissionContext | None,
     out: Path,
 ) -> Path:
@@ -373,8 +375,8 @@ def _figure_titles(
 def audit_mission(
     scenario: Scenario,
     state: MissionState,
-    events: list[dict[str, Any]],
-    samples: list[Any],
+    events: list[JsonObject],
+    samples: list[Sample],
     sim_folder: Path | None,
     mode: str,
 ) -> Audit:

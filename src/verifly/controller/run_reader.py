@@ -13,8 +13,8 @@ import json
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
+from verifly.jsondata import JsonObject
 from verifly.world import Box, Vec3
 
 Sample = tuple[float, Vec3, Vec3]  # (sim time stamp, NED position, NED velocity)
@@ -38,7 +38,7 @@ def write_trajectory(path: Path, samples: Iterable[Sample], vehicle: str = "Simp
     return path
 
 
-def read_events(path: Path) -> list[dict[str, Any]]:
+def read_events(path: Path) -> list[JsonObject]:
     return [json.loads(line) for line in path.read_text(encoding="utf-8").splitlines() if line]
 
 
@@ -63,7 +63,7 @@ class MissionPicture:
     collisions: list[Vec3] = field(default_factory=list)
 
 
-def picture_from_events(events: Sequence[dict[str, Any]]) -> MissionPicture:
+def picture_from_events(events: Sequence[JsonObject]) -> MissionPicture:
     pic = MissionPicture()
     live: dict[str, ObstacleTrack] = {}
     zero = next((e.get("sim_stamp") for e in events if e["kind"] == "takeoff"), None)
@@ -107,11 +107,11 @@ def picture_from_events(events: Sequence[dict[str, Any]]) -> MissionPicture:
     return pic
 
 
-def story_from_events(events: Sequence[dict[str, Any]], limit: int = 12) -> list[str]:
+def story_from_events(events: Sequence[JsonObject], limit: int = 12) -> list[str]:
     """A short timeline of the mission for the figure: what a person needs to follow it."""
     out: list[str] = []
 
-    def at(e: dict[str, Any]) -> str:
+    def at(e: JsonObject) -> str:
         t = e.get("sim_t")
         return f"{t:6.1f} s" if t is not None else "   -    "
 

@@ -35,8 +35,9 @@ import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import IO, TYPE_CHECKING, Any
+from typing import IO, TYPE_CHECKING, Any, TypedDict
 
+from verifly.jsondata import JsonObject
 from verifly.simclient import NS, Telemetry, to_ns
 from verifly.world import Index3, World
 
@@ -56,6 +57,14 @@ OUTCOMES = (
 )
 
 
+class OtherDrone(TypedDict):
+    """Where another drone is, as its traffic loop last moved it."""
+
+    step: int  # the time step it reached
+    point: Index3
+    progress: int  # its index along its route
+
+
 RESERVED_EVENT_KEYS = frozenset({"seq", "t", "sim_t", "sim_ns", "kind"})
 
 
@@ -67,10 +76,10 @@ class Event:
     t: float  # wall seconds since the mission started
     sim_t: float | None  # simulated seconds since take-off (at the newest reading)
     kind: str
-    data: dict[str, Any] = field(default_factory=dict)
+    data: JsonObject = field(default_factory=dict)
     sim_ns: int | None = None  # the same, in the simulator's integer nanoseconds
 
-    def to_dict(self) -> dict[str, Any]:
+    def to_dict(self) -> JsonObject:
         return {
             "seq": self.seq,
             "t": round(self.t, 4),
@@ -240,7 +249,7 @@ class MissionState:
         self.replan_requests = 0  # the pilot's asks for a new plan (off the policy)
         self.pilot_point: Index3 | None = None  # grid point of the last arrival
         # traffic
-        self.others: dict[str, dict[str, Any]] = {}  # name -> step, point, progress
+        self.others: dict[str, OtherDrone] = {}  # by name
         # anyone, once
         self.stop_reason: str | None = None
         self.stop_message = ""

@@ -5,15 +5,15 @@ from __future__ import annotations
 import json
 import math
 from pathlib import Path
-from typing import Any
 
+from verifly.jsondata import JsonObject
 from verifly.sweep.runner import SweepRun
 from verifly.sweep.spec import SweepSpec
 from verifly.sweep.stats import ALPHA, LEVEL, VariantVerdict, judge, verdict_dict
 from verifly.sweep.table import ResultTable, rows_of
 
 
-def summarise(spec: SweepSpec, run: SweepRun, out: Path) -> dict[str, Any]:
+def summarise(spec: SweepSpec, run: SweepRun, out: Path) -> JsonObject:
     """Judge every row of this sweep in the table (resumed ones included)."""
     keys = [t.key for t in spec.tasks()]
     rows = rows_of(ResultTable(out / "results").read(), keys)
@@ -58,7 +58,7 @@ def _pct(x: float | None, digits: int = 4) -> str:
     return "-" if x is None or not math.isfinite(x) else f"{x:.{digits}g}"
 
 
-def render_text(s: dict[str, Any]) -> str:
+def render_text(s: JsonObject) -> str:
     """The human summary, written from the same dict as summary.json."""
     head = f"verifly sweep {s['scenario']} ({s['mode']}): {s['rows']} of {s['tasks']} tasks"
     if s["resumed"]:
@@ -108,12 +108,12 @@ def render_text(s: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def write_summary(s: dict[str, Any], out: Path) -> None:
+def write_summary(s: JsonObject, out: Path) -> None:
     (out / "summary.json").write_text(json.dumps(s, indent=2) + "\n", encoding="utf-8")
     (out / "summary.txt").write_text(render_text(s) + "\n", encoding="utf-8")
 
 
-def draw(spec: SweepSpec, s: dict[str, Any], out: Path) -> Path:
+def draw(spec: SweepSpec, s: JsonObject, out: Path) -> Path:
     """Success rate vs certified probability per variant; moves against expected."""
     import matplotlib
 
@@ -170,7 +170,7 @@ def draw(spec: SweepSpec, s: dict[str, Any], out: Path) -> Path:
     return path
 
 
-def _restore(d: dict[str, Any]) -> dict[str, Any]:
+def _restore(d: JsonObject) -> JsonObject:
     d = dict(d)
     d["interval"] = tuple(d["interval"])
     d["moves_interval"] = tuple(d["moves_interval"]) if d["moves_interval"] else None

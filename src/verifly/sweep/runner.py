@@ -24,12 +24,13 @@ from pathlib import Path
 from typing import Any
 
 from verifly.errors import ExitCode, InputError, VeriflyError
+from verifly.jsondata import JsonObject
 from verifly.sweep.spec import SweepSpec, Task
 from verifly.sweep.table import ResultTable
 
 log = logging.getLogger("verifly.sweep")
 
-OnRow = Callable[[dict[str, Any], "SweepRun"], None]
+OnRow = Callable[[JsonObject, "SweepRun"], None]
 
 
 class ClusterError(VeriflyError):
@@ -202,7 +203,7 @@ def _keeping(task: Task, folder: Path) -> Task:
     return replace(task, keep_flight=str(folder))
 
 
-def _run(task: Task) -> dict[str, Any]:
+def _run(task: Task) -> JsonObject:
     from verifly.sweep.task import run_task
 
     return run_task(task)

@@ -20,9 +20,10 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
-from typing import Any
 
 from scipy import stats
+
+from verifly.jsondata import JsonObject
 
 ALPHA = 0.01
 LEVEL = 0.95
@@ -83,7 +84,7 @@ def _num(x: float) -> float | None:
     return None if x is None or not math.isfinite(x) else float(x)
 
 
-def judge_variant(rows: Sequence[dict[str, Any]], plan_only: bool = False) -> VariantVerdict:
+def judge_variant(rows: Sequence[JsonObject], plan_only: bool = False) -> VariantVerdict:
     """The verdict of one variant's rows (all of one `variant`)."""
     n = len(rows)
     ok = [r for r in rows if r["ok"]]
@@ -127,15 +128,15 @@ def judge_variant(rows: Sequence[dict[str, Any]], plan_only: bool = False) -> Va
     )
 
 
-def judge(rows: Sequence[dict[str, Any]], plan_only: bool = False) -> list[VariantVerdict]:
+def judge(rows: Sequence[JsonObject], plan_only: bool = False) -> list[VariantVerdict]:
     """One verdict per variant, in the order the variants first appear."""
-    groups: dict[str, list[dict[str, Any]]] = {}
+    groups: dict[str, list[JsonObject]] = {}
     for r in rows:
         groups.setdefault(r["variant"], []).append(r)
     return [judge_variant(g, plan_only) for g in groups.values()]
 
 
-def verdict_dict(v: VariantVerdict) -> dict[str, Any]:
+def verdict_dict(v: VariantVerdict) -> JsonObject:
     d = asdict(v)
     d["interval"] = list(v.interval)
     d["moves_interval"] = list(v.moves_interval) if v.moves_interval else None

@@ -16,10 +16,11 @@ import time
 import uuid
 from collections.abc import Iterable
 from pathlib import Path
-from typing import Any
 
 import pyarrow as pa
 import pyarrow.parquet as pq
+
+from verifly.jsondata import JsonObject
 
 SCHEMA = pa.schema(
     [
@@ -58,7 +59,7 @@ class ResultTable:
         self.folder = Path(folder)
         self.folder.mkdir(parents=True, exist_ok=True)
         self.batch, self.every = batch, every
-        self._pending: list[dict[str, Any]] = []
+        self._pending: list[JsonObject] = []
         self._last = time.monotonic()
         self.keys: set[str] = set(self.read().column("key").to_pylist()) if self.files() else set()
         self.duplicates = 0  # answers dropped because their key was already a row
@@ -66,7 +67,7 @@ class ResultTable:
     def files(self) -> list[Path]:
         return sorted(self.folder.glob("part-*.parquet"))
 
-    def add(self, row: dict[str, Any]) -> bool:
+    def add(self, row: JsonObject) -> bool:
         """Queue a row; False (and dropped) when its key is already in the table."""
         if row["key"] in self.keys:
             self.duplicates += 1
@@ -106,7 +107,7 @@ def unique_keys(table: pa.Table) -> pa.Table:
     return table if len(keep) == table.num_rows else table.take(keep)
 
 
-def rows_of(table: pa.Table, keys: Iterable[str] | None = None) -> list[dict[str, Any]]:
+def rows_of(table: pa.Table, keys: Iterable[str] | None = None) -> list[JsonObject]:
     """Rows as dicts, optionally only those whose key is in `keys`."""
     rows = table.to_pylist()
     if keys is None:

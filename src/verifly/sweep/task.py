@@ -29,8 +29,9 @@ import tempfile
 import time
 import traceback
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
+from verifly.jsondata import JsonObject
 from verifly.sweep.spec import Task
 
 if TYPE_CHECKING:  # for the hints only: the code imports engines where it uses them
@@ -77,7 +78,7 @@ def seeded(task: Task) -> Scenario:
     return sc
 
 
-def _base_row(task: Task) -> dict[str, Any]:
+def _base_row(task: Task) -> JsonObject:
     return {
         "key": task.key,
         "seed": task.seed,
@@ -105,7 +106,7 @@ def _base_row(task: Task) -> dict[str, Any]:
     }
 
 
-def run_task(task: Task) -> dict[str, Any]:
+def run_task(task: Task) -> JsonObject:
     """Run `task` and return its row; a failure of the task is a row, not an exception."""
     t0 = time.perf_counter()
     # A closed msgpack-rpc client leaves its read task pending on the thread's loop;
@@ -135,7 +136,7 @@ def run_task(task: Task) -> dict[str, Any]:
     return row
 
 
-def _plan(task: Task, sc: Scenario, engine: Engine, folder: Path, row: dict[str, Any]) -> None:
+def _plan(task: Task, sc: Scenario, engine: Engine, folder: Path, row: JsonObject) -> None:
     from verifly import planning
     from verifly.worldbuild import world_for
 
@@ -163,7 +164,7 @@ def _plan(task: Task, sc: Scenario, engine: Engine, folder: Path, row: dict[str,
     )
 
 
-def _fly(task: Task, sc: Scenario, engine: Engine, folder: Path, row: dict[str, Any]) -> None:
+def _fly(task: Task, sc: Scenario, engine: Engine, folder: Path, row: JsonObject) -> None:
     from verifly.controller import MissionOptions, client_factory, run_mission
     from verifly.discovery import mission_world
     from verifly.sim import Scene, Simulator
@@ -231,7 +232,7 @@ def _fly(task: Task, sc: Scenario, engine: Engine, folder: Path, row: dict[str, 
     )
 
 
-def _first_plan(events: Path) -> dict[str, Any]:
+def _first_plan(events: Path) -> JsonObject:
     try:
         with events.open(encoding="utf-8") as f:
             for line in f:
@@ -243,13 +244,13 @@ def _first_plan(events: Path) -> dict[str, Any]:
     return {}
 
 
-def _certain(plan_event: dict[str, Any]) -> float | None:
+def _certain(plan_event: JsonObject) -> float | None:
     """A deterministic plan's guarantee: 1 when it reached the goal, else 0."""
     if not plan_event:
         return None
     return 1.0 if plan_event.get("reachable") else 0.0
 
 
-def _length(plan_event: dict[str, Any]) -> float | None:
+def _length(plan_event: JsonObject) -> float | None:
     length = plan_event.get("length")
     return float(length) if plan_event.get("reachable") and length is not None else None

@@ -19,9 +19,10 @@ from __future__ import annotations
 import math
 import random
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 from verifly.errors import ScenarioError
+from verifly.jsondata import JsonObject
 
 if TYPE_CHECKING:
     from verifly.controller.result import MissionResult
@@ -33,14 +34,14 @@ ROUTES = ("plain", "battery", "known_drone", "wind")
 ALPHAS = (25, 50, 75, 100, 150, 200)
 
 
-def _box(lo: list[float], hi: list[float], name: str) -> dict[str, Any]:
+def _box(lo: list[float], hi: list[float], name: str) -> JsonObject:
     return {"name": name, "min": [round(v, 1) for v in lo], "max": [round(v, 1) for v in hi]}
 
 
 def _obstacles(rng: random.Random, origin: list[float], upper: list[float], alpha: float,
-               n: list[int], radius: float) -> list[dict[str, Any]]:  # fmt: skip
+               n: list[int], radius: float) -> list[JsonObject]:  # fmt: skip
     """Boxes of every kind the rule must get right (module doc), named for the scene."""
-    out: list[dict[str, Any]] = []
+    out: list[JsonObject] = []
 
     def name(kind: str) -> str:
         return f"TemplateCube_{kind}_{len(out)}"
@@ -98,7 +99,7 @@ def _obstacles(rng: random.Random, origin: list[float], upper: list[float], alph
     return out
 
 
-def safety_world(seed: int, route: str = "plain") -> dict[str, Any]:
+def safety_world(seed: int, route: str = "plain") -> JsonObject:
     """A random scenario (a mapping, as TOML parses it) for `route` (module doc)."""
     if route not in ROUTES:
         raise ValueError(f"route must be one of {ROUTES}, got {route!r}")
@@ -116,7 +117,7 @@ def safety_world(seed: int, route: str = "plain") -> dict[str, Any]:
     y_start = rng.choice([0, n[1] - 1, rng.randrange(n[1])])  # boundary rows, often
     y_goal = rng.choice([0, n[1] - 1, rng.randrange(n[1])])
     start, goal = point(0, y_start), point(n[0] - 1, y_goal)
-    data: dict[str, Any] = {
+    data: JsonObject = {
         "name": f"safety_{route}_{seed}",
         "description": "a random world probing the box-to-grid rule at the box's faces",
         "discretization_factor": alpha,
@@ -157,7 +158,7 @@ def load_safety_world(seed: int, route: str = "plain") -> Scenario | None:
     from verifly.world import Box
 
     data = safety_world(seed, route)
-    keep: list[dict[str, Any]] = []
+    keep: list[JsonObject] = []
     for obj in data["objects"]:
         trial = {**data, "objects": [*keep, obj]}
         try:
