@@ -77,7 +77,7 @@ if TYPE_CHECKING:
     from verifly.controller.checker import Checker
     from verifly.controller.loop import Loop
     from verifly.controller.state import MissionState
-    from verifly.planning.result import Plan
+    from verifly.controller.strategies.base import FlightPlan
     from verifly.scenario import FailsafeSettings
     from verifly.simclient import ClientFactory, Telemetry
     from verifly.world import Index3, World
@@ -207,7 +207,7 @@ class Failsafe:
             s.cond.notify_all()
         return True
 
-    def admit(self, plan: Plan, start: Index3) -> bool:
+    def admit(self, plan: FlightPlan, start: Index3) -> bool:
         """Trust-check a plan before the checker publishes it (lock held); True: publish.
 
         A refused plan holds the drone and is planned again after `engine_hold`.
@@ -221,7 +221,7 @@ class Failsafe:
         self.trusted.add(s.path_id + 1)
         return True
 
-    def admit_first(self, plan: Plan) -> None:
+    def admit_first(self, plan: FlightPlan) -> None:
         """Trust-check the first plan before take-off; raises `EngineError` to refuse it."""
         with self.state.cond:
             start = getattr(plan, "start", None)

@@ -61,8 +61,8 @@ from verifly.simclient import ClientFactory, Telemetry, to_ns
 from verifly.worldbuild import DiscoveredWorld, discover_world, world_summary
 
 if TYPE_CHECKING:
+    from verifly.controller.strategies.base import FlightPlan
     from verifly.engines.base import Engine
-    from verifly.planning.result import Plan
     from verifly.scenario import Scenario
 
 log = logging.getLogger("verifly.controller")
@@ -311,7 +311,7 @@ class _Run:
             )
         return ctx
 
-    def plan_first(self, ctx: MissionContext) -> Plan:
+    def plan_first(self, ctx: MissionContext) -> FlightPlan:
         """Plan with the world as discovered and pick the strategy from that plan, once."""
         state, clock, features = self.state, self.state.clock, ctx.features
         assert features is not None  # the context sets them from the scenario
@@ -350,7 +350,7 @@ class _Run:
         self.show_new()
         return plan
 
-    def fly(self, ctx: MissionContext, plan: Plan) -> None:
+    def fly(self, ctx: MissionContext, plan: FlightPlan) -> None:
         """Start the loops on the first plan and wait for the first stop reason."""
         state, opts = self.state, self.opts
         with state.cond:

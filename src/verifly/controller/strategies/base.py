@@ -27,8 +27,8 @@ from __future__ import annotations
 
 import math
 from abc import ABC, abstractmethod
-from collections.abc import Sequence
-from typing import TYPE_CHECKING, Any, ClassVar
+from collections.abc import Mapping, Sequence
+from typing import TYPE_CHECKING, Any, ClassVar, Protocol
 
 from verifly.planning import check
 from verifly.trust import verify_path
@@ -38,11 +38,43 @@ if TYPE_CHECKING:
     from verifly.controller.context import MissionContext
     from verifly.controller.pilot import Pilot
     from verifly.controller.state import MissionState
-    from verifly.planning.result import Plan
     from verifly.simclient import Telemetry
     from verifly.world import Index3, World
 
-Decision = tuple["Index3", str]  # (grid point to fly to, how: step | rejoin | return)
+Decision = tuple["Index3", str]
+
+
+class FlightPlan(Protocol):
+    """What the controller reads of any plan (every `planning` plan has it); a strategy
+    reads its own kind's fields, and only `strategy_for` asks which kind it is."""
+
+    @property
+    def reachable(self) -> bool: ...
+    @property
+    def path(self) -> tuple[Index3, ...]: ...
+    @property
+    def start(self) -> Index3: ...
+    @property
+    def goal(self) -> Index3: ...
+    @property
+    def engine(self) -> str: ...
+    @property
+    def states(self) -> int: ...
+    @property
+    def timings(self) -> Mapping[str, float]: ...
+    @property
+    def model_file(self) -> str: ...
+    @property
+    def message(self) -> str: ...
+    @property
+    def length(self) -> int | None: ...
+    @property
+    def waits(self) -> tuple[int, ...]: ...
+    @property
+    def times(self) -> tuple[int, ...]: ...
+    def to_dict(
+        self, *, policy: bool = True, run: bool = False
+    ) -> dict[str, object]: ...  # (grid point to fly to, how: step | rejoin | return)
 
 
 class FlightStrategy(ABC):
@@ -127,16 +159,16 @@ class FlightStrategy(ABC):
     @abstractmethod
     def new_plan(
         self, checker: Checker, snap: World, start: Index3
-    ) -> tuple[Plan, dict[str, object]]:
+    ) -> tuple[FlightPlan, dict[str, object]]:
         """A new plan from `start`, and what the replan event adds (no lock)."""
 
     # -- the failsafe and the report ------------------------------------------------------
 
-    def untrusted(self, world: World, plan: Plan, start: Index3 | None) -> list[str]:
+    def untrusted(self, world: World, plan: FlightPlan, start: Index3 | None) -> list[str]:
         """`trust.verify_path`'s problems with the moves `plan` commands ([]: fly it)."""
         return verify_path(world, plan.path, start, world.goal_index)
 
-    def figures(self, plan: Plan) -> dict[str, Any]:
+    def figures(self, plan: FlightPlan) -> dict[str, Any]:
         """What a plan promises besides its path, for the events (JSON-ready)."""
         out: dict[str, Any] = {}
         for key in ("probability", "expected_moves", "battery_left", "time_steps", "start_step"):

@@ -48,7 +48,7 @@ if TYPE_CHECKING:
     from verifly.controller.context import MissionContext
     from verifly.controller.pilot import Pilot
     from verifly.controller.state import MissionState
-    from verifly.planning.result import Plan
+    from verifly.controller.strategies.base import FlightPlan
     from verifly.simclient import Telemetry
     from verifly.world import Index3, World
 
@@ -241,7 +241,7 @@ class ComposedStrategy(FlightStrategy):
 
     def new_plan(
         self, checker: Checker, snap: World, start: Index3
-    ) -> tuple[Plan, dict[str, object]]:
+    ) -> tuple[FlightPlan, dict[str, object]]:
         """As a schedule's: from the step the new plan will start at (the next one, plus
         the engine's lead), on the battery left then (`TimedStrategy.start_step`), with
         each probabilistic drone where it was last seen on its route."""
@@ -256,7 +256,7 @@ class ComposedStrategy(FlightStrategy):
 
     # -- the failsafe and the report ------------------------------------------------------
 
-    def untrusted(self, world: World, plan: Plan, start: Index3 | None) -> list[str]:
+    def untrusted(self, world: World, plan: FlightPlan, start: Index3 | None) -> list[str]:
         """Every move the policy commands, from the point of its row."""
         rows = rows_of(plan)
         if not rows:
@@ -294,7 +294,7 @@ def state_of(
     return out
 
 
-def _plan_step(plan: Plan) -> int:
+def _plan_step(plan: FlightPlan) -> int:
     """The time step a plan starts at (a re-plan's `start_step`; 0 for the first)."""
     extra = getattr(plan, "extra", None) or {}
     return int(extra.get("start_step", 0) or 0)

@@ -29,7 +29,7 @@ if TYPE_CHECKING:
     from verifly.controller.context import MissionContext
     from verifly.controller.pilot import Pilot
     from verifly.controller.state import MissionState
-    from verifly.planning.result import Plan
+    from verifly.controller.strategies.base import FlightPlan
     from verifly.simclient import Telemetry
     from verifly.world import Index3, World
 
@@ -173,7 +173,7 @@ class PathStrategy(FlightStrategy):
 
     def new_plan(
         self, checker: Checker, snap: World, start: Index3
-    ) -> tuple[Plan, dict[str, object]]:
+    ) -> tuple[FlightPlan, dict[str, object]]:
         ctx = checker.ctx
         new = plan(
             snap,

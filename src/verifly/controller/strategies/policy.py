@@ -17,14 +17,14 @@ from typing import TYPE_CHECKING, Any, ClassVar
 
 from verifly.controller.strategies.base import Decision, FlightStrategy
 from verifly.controller.strategies.timed import replan_mission
-from verifly.planning import PolicyPlan, progress_of
+from verifly.planning import progress_of
 from verifly.trust import verify_path
 
 if TYPE_CHECKING:
     from verifly.controller.checker import Checker
     from verifly.controller.pilot import Pilot
     from verifly.controller.state import MissionState
-    from verifly.planning.result import Plan
+    from verifly.controller.strategies.base import FlightPlan
     from verifly.simclient import Telemetry
     from verifly.world import Index3, World
 
@@ -123,14 +123,14 @@ class PolicyStrategy(FlightStrategy):
 
     def new_plan(
         self, checker: Checker, snap: World, start: Index3
-    ) -> tuple[Plan, dict[str, object]]:
+    ) -> tuple[FlightPlan, dict[str, object]]:
         with checker.state.cond:
             step = checker.state.time_step
         return replan_mission(checker.ctx, snap, start, step=step, battery_level=None, start_step=0)
 
-    def untrusted(self, world: World, plan: Plan, start: Index3 | None) -> list[str]:
+    def untrusted(self, world: World, plan: Any, start: Index3 | None) -> list[str]:
         """Every move the policy commands, wherever the drone is (and the other drone)."""
-        if not isinstance(plan, PolicyPlan) or not plan.policy:
+        if not plan.policy:  # a PolicyPlan's (`plan: Any`: the controller names no kind)
             return super().untrusted(world, plan, start)
         problems: list[str] = []
         for p, q in plan.policy.items():

@@ -27,7 +27,7 @@ if TYPE_CHECKING:
     from verifly.controller.context import MissionContext
     from verifly.controller.pilot import Pilot
     from verifly.controller.state import MissionState
-    from verifly.planning.result import Plan
+    from verifly.controller.strategies.base import FlightPlan
     from verifly.world import Index3, World
 
 
@@ -40,7 +40,7 @@ def replan_mission(
     battery_level: int | None,
     start_step: int,
     progress: Sequence[int] | None = None,
-) -> tuple[Plan, dict[str, object]]:
+) -> tuple[FlightPlan, dict[str, object]]:
     """`planning.plan` from `start`, timed (`ctx.plan_wall`: the next re-plan's lead);
     `progress`: the probabilistic drones' (a composed policy)."""
     clock = ctx.state.clock
@@ -160,7 +160,7 @@ class TimedStrategy(PathStrategy):
 
     def new_plan(
         self, checker: Checker, snap: World, start: Index3
-    ) -> tuple[Plan, dict[str, object]]:
+    ) -> tuple[FlightPlan, dict[str, object]]:
         with checker.state.cond:
             step = self.start_step(checker)
         cap = checker.ctx.battery_capacity
@@ -171,7 +171,7 @@ class TimedStrategy(PathStrategy):
 
     # -- the report -----------------------------------------------------------------------
 
-    def figures(self, plan: Plan) -> dict[str, Any]:
+    def figures(self, plan: FlightPlan) -> dict[str, Any]:
         out = super().figures(plan)
         out["waits"], out["times"] = list(plan.waits), list(plan.times)
         return out
