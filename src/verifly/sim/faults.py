@@ -32,14 +32,21 @@ import math
 import random
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Awaitable, Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Protocol
 
 if TYPE_CHECKING:
     from verifly.sim.physics import SimWorld
 
 Verdict = tuple[bool, float]  # (drop the reply, delay in wall seconds)
+
+
+class Responder(Protocol):
+    """What a msgpack-rpc responder does: send the reply (a result or an error)."""
+
+    async def set_result(self, value: object, error: object = None) -> None: ...
+    async def set_error(self, error: object, value: object = None) -> None: ...
 
 
 @dataclass
@@ -73,7 +80,7 @@ class Faults:
         self._acted: set[tuple[str, str]] = set()  # (vehicle, action) since that request
         self.stats = FaultStats()
         # Set by the simulator while it serves: how to reach its loop and connections.
-        self._schedule: Callable[[Callable[[], Any]], None] | None = None
+        self._schedule: Callable[[Callable[[], object]], None] | None = None
         self._close_streams: Callable[[], int] | None = None
 
     # -- settings -----------------------------------------------------------------------
@@ -223,17 +230,19 @@ class Faults:
 class FaultyResponder:
     """Wraps a msgpack-rpc responder: the reply is dropped or sent late, as drawn."""
 
-    def __init__(self, inner: Any, verdict: Verdict, sleep: Callable[[float], Any]) -> None:
+    def __init__(
+        self, inner: Responder, verdict: Verdict, sleep: Callable[[float], Awaitable[object]]
+    ) -> None:
         self._inner = inner
         self._drop, self._delay = verdict
         self._sleep = sleep
 
-    async def set_result(self, value: Any, error: Any = None) -> None:
+    async def set_result(self, value: object, error: object = None) -> None:
         if self._drop:
             return
         if self._delay > 0:
             await self._sleep(self._delay)
         await self._inner.set_result(value, error)
 
-    async def set_error(self, error: Any, value: Any = None) -> None:
+    async def set_error(self, error: object, value: object = None) -> None:
         await self.set_result(value, error)

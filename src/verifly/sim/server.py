@@ -47,11 +47,12 @@ import tornado.netutil
 import tornado.tcpserver
 from msgpackrpc import message as rpc_message
 from msgpackrpc.transport import tcp as rpc_tcp
+from tornado.iostream import IOStream
 
 from verifly.sim.api import API_METHODS, AirSimApi
 from verifly.sim.clock import Pacer
 from verifly.sim.errors import SimulatorError
-from verifly.sim.faults import Faults, FaultyResponder
+from verifly.sim.faults import Faults, FaultyResponder, Responder
 from verifly.sim.physics import SimWorld
 from verifly.sim.scene import Scene, SceneBox, SimConfig, Vec3
 from verifly.sim.trajectory import TrajectoryRecorder, TrajectorySample
@@ -100,7 +101,7 @@ def is_loopback(host: str) -> bool:
 class _Connection(rpc_tcp.ServerSocket):
     """A client connection that survives bad input instead of dying silently."""
 
-    def __init__(self, stream: Any, transport: Any, peer: str) -> None:
+    def __init__(self, stream: IOStream, transport: _Listener, peer: str) -> None:
         self._peer = peer
         super().__init__(stream, transport)
         # The library's unpacker would buffer up to msgpack's default (100 MiB) and then
@@ -131,7 +132,7 @@ class _Connection(rpc_tcp.ServerSocket):
                 return
             await self.on_message(msg)
 
-    async def on_message(self, msg: Any) -> None:
+    async def on_message(self, msg: object) -> None:
         server = self._transport._server
         if isinstance(msg, list) and len(msg) == 4 and msg[0] == rpc_message.REQUEST:
             await server.on_request(self, msg[1], msg[2], msg[3])
@@ -151,7 +152,7 @@ class _TCPServer(tornado.tcpserver.TCPServer):
         super().__init__()
         self._transport = transport
 
-    def handle_stream(self, stream: Any, address: Any) -> None:
+    def handle_stream(self, stream: IOStream, address: object) -> None:
         peer = f"{address[0]}:{address[1]}" if isinstance(address, tuple) else str(address)
         faults = self._transport.faults
         if faults is not None and faults.refusing():
@@ -174,12 +175,12 @@ class _Listener:
 
     def __init__(self, sockets: list[socket.socket], faults: Faults | None = None) -> None:
         self._sockets = sockets
-        self._server: Any = None
+        self._server: msgpackrpc.Server = None  # set by `listen`
         self._tcp: _TCPServer | None = None
-        self.streams: set[Any] = set()
+        self.streams: set[IOStream] = set()
         self.faults = faults
 
-    def listen(self, server: Any) -> None:
+    def listen(self, server: msgpackrpc.Server) -> None:
         self._server = server
         self._tcp = _TCPServer(self)
         self._tcp.add_sockets(self._sockets)
@@ -202,10 +203,10 @@ class _RpcServer(msgpackrpc.Server):
 
     def __init__(
         self,
-        table: dict[str, Callable[..., Any]],
-        lock: Any,
-        loop: Any,
-        builder: Any,
+        table: dict[str, Callable[..., object]],
+        lock: threading.RLock,
+        loop: msgpackrpc.Loop,
+        builder: types.SimpleNamespace,
         faults: Faults | None = None,
         now: Callable[[], float] | None = None,
     ):
@@ -216,7 +217,7 @@ class _RpcServer(msgpackrpc.Server):
         self._faults = faults
         self._now = now
 
-    async def dispatch(self, method: Any, param: Any, responder: Any) -> None:
+    async def dispatch(self, method: Any, param: Any, responder: Responder) -> None:
         if self._faults is not None and self._now is not None:
             with self._lock:
                 verdict = self._faults.on_request(self._now())
@@ -265,7 +266,7 @@ class _RpcError(Exception):
     pass
 
 
-def _short(param: Any) -> str:
+def _short(param: object) -> str:
     text = repr(tuple(param)) if isinstance(param, list | tuple) else repr(param)
     return text if len(text) <= 200 else text[:197] + "..."
 
@@ -552,7 +553,7 @@ class Simulator:
             with contextlib.suppress(RuntimeError):  # the loop is closing
                 kick()
 
-    def _schedule(self, fn: Callable[..., Any], *args: Any) -> None:
+    def _schedule(self, fn: Callable[..., object], *args: object) -> None:
         """Run `fn(*args)` (may be a coroutine function) on the server loop; thread-safe."""
         io = self._io
         if io is None or self._stopped.is_set():
@@ -669,7 +670,7 @@ class Simulator:
             name = w.vehicle(vehicle).name
             return list(w.recorder.samples.get(name, []))
 
-    def events(self, kind: str | None = None) -> list[dict[str, Any]]:
+    def events(self, kind: str | None = None) -> list[dict[str, object]]:
         """Recorded happenings (`command`, `done` with `ok` and `took`, `collision`,
         `scene`), as in the trajectory file; optionally only one kind."""
         w = self._w()
