@@ -28,7 +28,7 @@ from __future__ import annotations
 import math
 from abc import ABC, abstractmethod
 from collections.abc import Mapping, Sequence
-from typing import TYPE_CHECKING, Any, ClassVar, Protocol
+from typing import TYPE_CHECKING, ClassVar, Protocol, TypedDict
 
 from verifly.planning import check
 from verifly.trust import verify_path
@@ -38,10 +38,19 @@ if TYPE_CHECKING:
     from verifly.controller.context import MissionContext
     from verifly.controller.pilot import Pilot
     from verifly.controller.state import MissionState
+    from verifly.planning import CheckResult
     from verifly.simclient import Telemetry
     from verifly.world import Index3, World
 
 Decision = tuple["Index3", str]
+
+
+class FlightSummary(TypedDict, total=False):
+    """The `MissionResult` fields a strategy fills: how the plan was flown."""
+
+    mode: str
+    step_duration: float | None  # simulated seconds per time step (None: no step clock)
+    time_steps: int
 
 
 class FlightPlan(Protocol):
@@ -129,7 +138,7 @@ class FlightStrategy(ABC):
     def landed(self, pilot: Pilot, target: Index3, kind: str, ok: bool, tel: Telemetry) -> None:
         """A move ended (lock held): record where the drone is and what it has flown."""
 
-    def arrival_figures(self, pilot: Pilot) -> dict[str, Any]:
+    def arrival_figures(self, pilot: Pilot) -> dict[str, object]:
         """What the arrival event says besides the point and the moves (lock held)."""
         return {"time_steps": pilot.state.time_step}
 
@@ -143,7 +152,9 @@ class FlightStrategy(ABC):
         """Where a re-check starts when the drone is not flying a segment (lock held)."""
         return self.commit_point(state)
 
-    def check(self, checker: Checker, snap: World, k: int, remaining: Sequence[Index3]) -> Any:
+    def check(
+        self, checker: Checker, snap: World, k: int, remaining: Sequence[Index3]
+    ) -> CheckResult:
         """The engine's check of the rest of the path from path index `k` (no lock): the
         path check model."""
         ctx = checker.ctx
@@ -168,9 +179,9 @@ class FlightStrategy(ABC):
         """`trust.verify_path`'s problems with the moves `plan` commands ([]: fly it)."""
         return verify_path(world, plan.path, start, world.goal_index)
 
-    def figures(self, plan: FlightPlan) -> dict[str, Any]:
+    def figures(self, plan: FlightPlan) -> dict[str, object]:
         """What a plan promises besides its path, for the events (JSON-ready)."""
-        out: dict[str, Any] = {}
+        out: dict[str, object] = {}
         for key in ("probability", "expected_moves", "battery_left", "time_steps", "start_step"):
             v = getattr(plan, key, None)
             if isinstance(v, float) and not math.isfinite(v):
@@ -178,7 +189,7 @@ class FlightStrategy(ABC):
             out[key] = v
         return out
 
-    def summary(self, state: MissionState, ctx: MissionContext) -> dict[str, Any]:
+    def summary(self, state: MissionState, ctx: MissionContext) -> FlightSummary:
         """The summary's `MissionResult` fields about how the plan was flown."""
         return {
             "mode": self.name,

@@ -29,7 +29,7 @@ if TYPE_CHECKING:
     from verifly.controller.context import MissionContext
     from verifly.controller.pilot import Pilot
     from verifly.controller.state import MissionState
-    from verifly.controller.strategies.base import FlightPlan
+    from verifly.controller.strategies.base import FlightPlan, FlightSummary
     from verifly.simclient import Telemetry
     from verifly.world import Index3, World
 
@@ -186,5 +186,5 @@ class PathStrategy(FlightStrategy):
         )
         return new, {}
 
-    def summary(self, state: MissionState, ctx: MissionContext) -> dict[str, object]:
+    def summary(self, state: MissionState, ctx: MissionContext) -> FlightSummary:
         return {"mode": self.name, "step_duration": None, "time_steps": state.steps_flown}

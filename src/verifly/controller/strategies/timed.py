@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from typing import TYPE_CHECKING, Any, ClassVar
+from typing import TYPE_CHECKING, ClassVar
 
 from verifly.controller.strategies.base import FlightStrategy
 from verifly.controller.strategies.path import PathStrategy
@@ -27,7 +27,8 @@ if TYPE_CHECKING:
     from verifly.controller.context import MissionContext
     from verifly.controller.pilot import Pilot
     from verifly.controller.state import MissionState
-    from verifly.controller.strategies.base import FlightPlan
+    from verifly.controller.strategies.base import FlightPlan, FlightSummary
+    from verifly.planning import CheckResult
     from verifly.world import Index3, World
 
 
@@ -110,7 +111,7 @@ class TimedStrategy(PathStrategy):
     def count_step(self, pilot: Pilot) -> None:
         pilot.state.time_step = pilot.move_step + 1
 
-    def step_figures(self, pilot: Pilot) -> dict[str, Any]:
+    def step_figures(self, pilot: Pilot) -> dict[str, object]:
         return {
             "step": pilot.state.time_step,
             "battery_left": pilot.battery_left(),
@@ -120,7 +121,7 @@ class TimedStrategy(PathStrategy):
     def after_step(self, pilot: Pilot) -> None:
         pilot.spend()
 
-    def arrival_figures(self, pilot: Pilot) -> dict[str, Any]:
+    def arrival_figures(self, pilot: Pilot) -> dict[str, object]:
         return {"time_steps": pilot.state.time_step, "battery_left": pilot.battery_left()}
 
     # -- the checker ----------------------------------------------------------------------
@@ -128,7 +129,9 @@ class TimedStrategy(PathStrategy):
     def check_from(self, state: MissionState) -> tuple[int, Index3 | None]:
         return self.commit_point(state)
 
-    def check(self, checker: Checker, snap: World, k: int, remaining: Sequence[Index3]) -> Any:
+    def check(
+        self, checker: Checker, snap: World, k: int, remaining: Sequence[Index3]
+    ) -> CheckResult:
         """The mission check of the rest: its waits, the battery left, its time step."""
         s, ctx = checker.state, checker.ctx
         plan = s.plan
@@ -171,10 +174,10 @@ class TimedStrategy(PathStrategy):
 
     # -- the report -----------------------------------------------------------------------
 
-    def figures(self, plan: FlightPlan) -> dict[str, Any]:
+    def figures(self, plan: FlightPlan) -> dict[str, object]:
         out = super().figures(plan)
         out["waits"], out["times"] = list(plan.waits), list(plan.times)
         return out
 
-    def summary(self, state: MissionState, ctx: MissionContext) -> dict[str, Any]:
+    def summary(self, state: MissionState, ctx: MissionContext) -> FlightSummary:
         return FlightStrategy.summary(self, state, ctx)  # on the step clock
