@@ -49,6 +49,15 @@ PUBLIC_MODULES = {
     "verifly.scenario",
     "verifly.planning.result",
     "verifly.controller.result",
+    # The types those signatures hand a user: Event, MissionState, CrossCheck, SweepRun,
+    # JsonObject, the options' checks, the world's Index3 / Vec3 / World.
+    "verifly.controller.state",
+    "verifly.crosscheck",
+    "verifly.jsondata",
+    "verifly.options",
+    "verifly.scenarios",
+    "verifly.sweep.runner",
+    "verifly.world",
 }
 
 

@@ -21,12 +21,15 @@ import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING
 
 from verifly.errors import ExitCode, InputError, VeriflyError
 from verifly.jsondata import JsonObject
 from verifly.sweep.spec import SweepSpec, Task
 from verifly.sweep.table import ResultTable
+
+if TYPE_CHECKING:
+    from distributed import Client, Future, LocalCluster
 
 log = logging.getLogger("verifly.sweep")
 
@@ -72,7 +75,7 @@ def warm_worker() -> str:
 @contextlib.contextmanager
 def connect(
     scheduler: str | None = None, workers: int | None = None, timeout: float = 10.0
-) -> Iterator[Any]:
+) -> Iterator[Client]:
     """A Dask client: to `scheduler`, or to a fresh loopback LocalCluster of `workers`."""
     from distributed import Client, LocalCluster
 
@@ -128,7 +131,7 @@ def _ctrl_c_not_inherited() -> Iterator[None]:
         signal.signal(signal.SIGINT, old)
 
 
-def _local_cluster(cls: Any, n: int) -> Any:
+def _local_cluster(cls: type[LocalCluster], n: int) -> LocalCluster:
     return cls(
         n_workers=n,
         threads_per_worker=1,
@@ -143,7 +146,7 @@ def _local_cluster(cls: Any, n: int) -> Any:
 
 def run_sweep(
     spec: SweepSpec,
-    client: Any,
+    client: Client,
     out: Path,
     *,
     on_row: OnRow | None = None,
@@ -165,7 +168,7 @@ def run_sweep(
     run.successes = sum(1 for r in previous if r["ok"])
     todo: list[Task] = [t for t in tasks if t.key not in table.keys]
     run.skipped = len(tasks) - len(todo)
-    futures: list[Any] = []
+    futures: list[Future[JsonObject]] = []
     try:
         run.workers = len(client.scheduler_info(n_workers=-1).get("workers", {}))
         if warm and todo:
