@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
 
 from verifly.controller.context import MissionContext
 from verifly.controller.flight import dist, stop_distance
@@ -115,7 +114,7 @@ class Checker(Loop):
         ahead = next((i + n for n, d in enumerate(at) if d > along), j)
         return Braking(stop=stop, ahead=ahead, speed=speed, distance=reach)
 
-    def block(self, k: int, version: int, first_blocked: Index3 | None, **more: Any) -> None:
+    def block(self, k: int, version: int, first_blocked: Index3 | None, **more: object) -> None:
         """Hold the drone at path point `k` (lock held): the pilot starts no move."""
         s = self.state
         if not s.blocked:

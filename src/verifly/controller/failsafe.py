@@ -258,7 +258,7 @@ class Failsafe:
     def _reached(self, stamp: int) -> bool:
         return self.state.clock.reached(stamp)
 
-    def emit(self, kind: str, action: str, **data: Any) -> None:
+    def emit(self, kind: str, action: str, **data: object) -> None:
         self.state.emit("failsafe", failsafe=kind, action=action, **data)
 
     def holding(self) -> bool:
@@ -412,7 +412,7 @@ class Failsafe:
             self.engine_since + to_ns(self.hold_timeout)
         )
 
-    def refuse(self, problems: list[str], **data: Any) -> None:
+    def refuse(self, problems: list[str], **data: object) -> None:
         with self.state.cond:
             self.refused += 1
             self.state.emit("plan_refused", problems=problems, **data)
@@ -501,7 +501,7 @@ class Failsafe:
 
     # -- figures -------------------------------------------------------------------------
 
-    def summary(self) -> dict[str, Any]:
+    def summary(self) -> dict[str, object]:
         with self.state.cond:
             outs = [
                 {

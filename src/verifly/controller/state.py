@@ -274,7 +274,7 @@ class MissionState:
 
     # -- events -------------------------------------------------------------------------
 
-    def emit(self, kind: str, /, **data: Any) -> Event:
+    def emit(self, kind: str, /, **data: object) -> Event:
         """Record an event (takes the lock; callers may already hold it)."""
         clash = RESERVED_EVENT_KEYS.intersection(data)
         if clash:  # they would overwrite the event's own fields in events.jsonl

@@ -15,7 +15,7 @@ from __future__ import annotations
 import math
 import random
 from collections.abc import Callable, Sequence
-from typing import Any
+from typing import TYPE_CHECKING
 
 from verifly.controller.context import MissionContext
 from verifly.controller.loop import Loop
@@ -23,6 +23,9 @@ from verifly.moves import MOVES
 from verifly.simclient import NS
 from verifly.triples import index3
 from verifly.world import Index3, Vec3
+
+if TYPE_CHECKING:
+    from verifly.scenario import OtherDroneSpec
 
 
 class DroneChain:
@@ -85,7 +88,7 @@ class DroneChain:
 class Traffic(Loop):
     """Flies one other drone along its route (or chain), one grid point per step."""
 
-    def __init__(self, ctx: MissionContext, spec: Any, *, seed: int = 0) -> None:
+    def __init__(self, ctx: MissionContext, spec: OtherDroneSpec, *, seed: int = 0) -> None:
         super().__init__(ctx)
         self.name = f"traffic-{spec.name}"
         self.spec = spec

@@ -49,6 +49,8 @@ if TYPE_CHECKING:
     from verifly.controller.pilot import Pilot
     from verifly.controller.state import MissionState
     from verifly.controller.strategies.base import FlightPlan
+    from verifly.model.costs import CostArea
+    from verifly.model.features import Mission
     from verifly.simclient import Telemetry
     from verifly.world import Index3, World
 
@@ -228,7 +230,7 @@ class ComposedStrategy(FlightStrategy):
         )
         pilot.spend()
 
-    def arrival_figures(self, pilot: Pilot) -> dict[str, Any]:
+    def arrival_figures(self, pilot: Pilot) -> dict[str, object]:
         return {"time_steps": pilot.state.time_step, "battery_left": pilot.battery_left()}
 
     # -- the checker ----------------------------------------------------------------------
@@ -274,7 +276,7 @@ class ComposedStrategy(FlightStrategy):
 
 
 def state_of(
-    features: Any, here: Index3, step: int, capacity: int | None, seen: Observed
+    features: Mission | None, here: Index3, step: int, capacity: int | None, seen: Observed
 ) -> dict[str, int]:
     """The composed model's state (`model.composed`'s variable names) at time step `step`
     with our drone at `here`: not crashed, the waits owed, battery `capacity - step`, the
@@ -300,6 +302,6 @@ def _plan_step(plan: FlightPlan) -> int:
     return int(extra.get("start_step", 0) or 0)
 
 
-def _areas(ctx: MissionContext, world: World) -> Any:
+def _areas(ctx: MissionContext, world: World) -> tuple[CostArea, ...]:
     areas = tuple(getattr(ctx.features, "cost_areas", ()))
     return cost_areas_of(world, areas) if areas else ()

@@ -25,6 +25,7 @@ if TYPE_CHECKING:
     from verifly.controller.pilot import Pilot
     from verifly.controller.state import MissionState
     from verifly.controller.strategies.base import FlightPlan
+    from verifly.scenario import OtherDroneSpec
     from verifly.simclient import Telemetry
     from verifly.world import Index3, World
 
@@ -140,7 +141,7 @@ class PolicyStrategy(FlightStrategy):
         return problems
 
 
-def _other_spec(pilot: Pilot) -> Any:
+def _other_spec(pilot: Pilot) -> OtherDroneSpec | None:
     """The probabilistic drone the policy shares the clock with, or None."""
     drones = getattr(pilot.ctx.features, "probabilistic_drones", ())
     return drones[0] if drones else None
