@@ -77,6 +77,7 @@ if TYPE_CHECKING:
     from verifly.controller.checker import Checker
     from verifly.controller.loop import Loop
     from verifly.controller.state import MissionState
+    from verifly.controller.strategies.base import FlightPlan
     from verifly.scenario import FailsafeSettings
     from verifly.simclient import ClientFactory, Telemetry
     from verifly.world import Index3, World
@@ -206,7 +207,7 @@ class Failsafe:
             s.cond.notify_all()
         return True
 
-    def admit(self, plan: Any, start: Index3) -> bool:
+    def admit(self, plan: FlightPlan, start: Index3) -> bool:
         """Trust-check a plan before the checker publishes it (lock held); True: publish.
 
         A refused plan holds the drone and is planned again after `engine_hold`.
@@ -220,7 +221,7 @@ class Failsafe:
         self.trusted.add(s.path_id + 1)
         return True
 
-    def admit_first(self, plan: Any) -> None:
+    def admit_first(self, plan: FlightPlan) -> None:
         """Trust-check the first plan before take-off; raises `EngineError` to refuse it."""
         with self.state.cond:
             start = getattr(plan, "start", None)
@@ -257,7 +258,7 @@ class Failsafe:
     def _reached(self, stamp: int) -> bool:
         return self.state.clock.reached(stamp)
 
-    def emit(self, kind: str, action: str, **data: Any) -> None:
+    def emit(self, kind: str, action: str, **data: object) -> None:
         self.state.emit("failsafe", failsafe=kind, action=action, **data)
 
     def holding(self) -> bool:
@@ -411,7 +412,7 @@ class Failsafe:
             self.engine_since + to_ns(self.hold_timeout)
         )
 
-    def refuse(self, problems: list[str], **data: Any) -> None:
+    def refuse(self, problems: list[str], **data: object) -> None:
         with self.state.cond:
             self.refused += 1
             self.state.emit("plan_refused", problems=problems, **data)
@@ -500,7 +501,7 @@ class Failsafe:
 
     # -- figures -------------------------------------------------------------------------
 
-    def summary(self) -> dict[str, Any]:
+    def summary(self) -> dict[str, object]:
         with self.state.cond:
             outs = [
                 {

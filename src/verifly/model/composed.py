@@ -16,7 +16,6 @@ be refused is input that makes no sense (a battery level outside its capacity), 
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any
 
 from verifly.model.features import Mission
 from verifly.model.missions import (
@@ -163,7 +162,7 @@ def build_composed_model(
     return build_stochastic_composition(world, parts, features=mission.names, name=name)
 
 
-def composition_summary(mission: Mission) -> dict[str, Any]:
+def composition_summary(mission: Mission) -> dict[str, object]:
     """JSON-ready: features, objective, stochastic."""
     return {
         "features": list(mission.names),

@@ -63,7 +63,7 @@ def _blocked(
 
 
 def _unreachable(
-    message: str, engine: str, generate: float, t0: float, **common: Any
+    message: str, engine: str, generate: float, t0: float, **common: Unpack[_Common]
 ) -> PolicyPlan:
     return PolicyPlan(
         reachable=False, probability=0.0, expected_moves=None, path=(), path_ned=(),
@@ -106,7 +106,7 @@ def plan_text(
     s = _start(model)
     goal = world.goal_index
     generate = time.perf_counter() - t0
-    common: dict[str, Any] = dict(
+    common = _Common(
         encoding=str(model.meta["encoding"]), kind=kind, start=s, goal=goal, route=route,
         model_file=str(workdir / f"{model.name}.pm"), features=mission.names,
     )  # fmt: skip
@@ -204,9 +204,9 @@ def plan_explicit(
     s = _start(model)
     goal = world.goal_index
     generate = time.perf_counter() - t0
-    common: dict[str, Any] = dict(encoding="explicit", kind=kind, start=s, goal=goal,
-                                  route=route, model_file=str(model_path),
-                                  features=mission.names)  # fmt: skip
+    common = _Common(encoding="explicit", kind=kind, start=s, goal=goal,
+                     route=route, model_file=str(model_path),
+                     features=mission.names)  # fmt: skip
     blocked = _blocked(world, s, goal, mission, route)
     if blocked:
         return _unreachable(blocked, "storm", generate, t0, **common)

@@ -27,8 +27,8 @@ from __future__ import annotations
 
 import math
 from abc import ABC, abstractmethod
-from collections.abc import Sequence
-from typing import TYPE_CHECKING, Any, ClassVar
+from collections.abc import Mapping, Sequence
+from typing import TYPE_CHECKING, ClassVar, Protocol, TypedDict
 
 from verifly.planning import check
 from verifly.trust import verify_path
@@ -38,10 +38,52 @@ if TYPE_CHECKING:
     from verifly.controller.context import MissionContext
     from verifly.controller.pilot import Pilot
     from verifly.controller.state import MissionState
+    from verifly.planning import CheckResult
     from verifly.simclient import Telemetry
     from verifly.world import Index3, World
 
-Decision = tuple["Index3", str]  # (grid point to fly to, how: step | rejoin | return)
+Decision = tuple["Index3", str]
+
+
+class FlightSummary(TypedDict, total=False):
+    """The `MissionResult` fields a strategy fills: how the plan was flown."""
+
+    mode: str
+    step_duration: float | None  # simulated seconds per time step (None: no step clock)
+    time_steps: int
+
+
+class FlightPlan(Protocol):
+    """What the controller reads of any plan (every `planning` plan has it); a strategy
+    reads its own kind's fields, and only `strategy_for` asks which kind it is."""
+
+    @property
+    def reachable(self) -> bool: ...
+    @property
+    def path(self) -> tuple[Index3, ...]: ...
+    @property
+    def start(self) -> Index3: ...
+    @property
+    def goal(self) -> Index3: ...
+    @property
+    def engine(self) -> str: ...
+    @property
+    def states(self) -> int: ...
+    @property
+    def timings(self) -> Mapping[str, float]: ...
+    @property
+    def model_file(self) -> str: ...
+    @property
+    def message(self) -> str: ...
+    @property
+    def length(self) -> int | None: ...
+    @property
+    def waits(self) -> tuple[int, ...]: ...
+    @property
+    def times(self) -> tuple[int, ...]: ...
+    def to_dict(
+        self, *, policy: bool = True, run: bool = False
+    ) -> dict[str, object]: ...  # (grid point to fly to, how: step | rejoin | return)
 
 
 class FlightStrategy(ABC):
@@ -96,7 +138,7 @@ class FlightStrategy(ABC):
     def landed(self, pilot: Pilot, target: Index3, kind: str, ok: bool, tel: Telemetry) -> None:
         """A move ended (lock held): record where the drone is and what it has flown."""
 
-    def arrival_figures(self, pilot: Pilot) -> dict[str, Any]:
+    def arrival_figures(self, pilot: Pilot) -> dict[str, object]:
         """What the arrival event says besides the point and the moves (lock held)."""
         return {"time_steps": pilot.state.time_step}
 
@@ -110,7 +152,9 @@ class FlightStrategy(ABC):
         """Where a re-check starts when the drone is not flying a segment (lock held)."""
         return self.commit_point(state)
 
-    def check(self, checker: Checker, snap: World, k: int, remaining: Sequence[Index3]) -> Any:
+    def check(
+        self, checker: Checker, snap: World, k: int, remaining: Sequence[Index3]
+    ) -> CheckResult:
         """The engine's check of the rest of the path from path index `k` (no lock): the
         path check model."""
         ctx = checker.ctx
@@ -124,18 +168,20 @@ class FlightStrategy(ABC):
         )
 
     @abstractmethod
-    def new_plan(self, checker: Checker, snap: World, start: Index3) -> tuple[Any, dict[str, Any]]:
+    def new_plan(
+        self, checker: Checker, snap: World, start: Index3
+    ) -> tuple[FlightPlan, dict[str, object]]:
         """A new plan from `start`, and what the replan event adds (no lock)."""
 
     # -- the failsafe and the report ------------------------------------------------------
 
-    def untrusted(self, world: World, plan: Any, start: Index3 | None) -> list[str]:
+    def untrusted(self, world: World, plan: FlightPlan, start: Index3 | None) -> list[str]:
         """`trust.verify_path`'s problems with the moves `plan` commands ([]: fly it)."""
         return verify_path(world, plan.path, start, world.goal_index)
 
-    def figures(self, plan: Any) -> dict[str, Any]:
+    def figures(self, plan: FlightPlan) -> dict[str, object]:
         """What a plan promises besides its path, for the events (JSON-ready)."""
-        out: dict[str, Any] = {}
+        out: dict[str, object] = {}
         for key in ("probability", "expected_moves", "battery_left", "time_steps", "start_step"):
             v = getattr(plan, key, None)
             if isinstance(v, float) and not math.isfinite(v):
@@ -143,7 +189,7 @@ class FlightStrategy(ABC):
             out[key] = v
         return out
 
-    def summary(self, state: MissionState, ctx: MissionContext) -> dict[str, Any]:
+    def summary(self, state: MissionState, ctx: MissionContext) -> FlightSummary:
         """The summary's `MissionResult` fields about how the plan was flown."""
         return {
             "mode": self.name,

@@ -48,6 +48,9 @@ if TYPE_CHECKING:
     from verifly.controller.context import MissionContext
     from verifly.controller.pilot import Pilot
     from verifly.controller.state import MissionState
+    from verifly.controller.strategies.base import FlightPlan
+    from verifly.model.costs import CostArea
+    from verifly.model.features import Mission
     from verifly.simclient import Telemetry
     from verifly.world import Index3, World
 
@@ -211,7 +214,7 @@ class ComposedStrategy(MeasuredFlight):
         self.emit_step(pilot, point, target, battery_left=pilot.battery_left())
         pilot.spend()
 
-    def arrival_figures(self, pilot: Pilot) -> dict[str, Any]:
+    def arrival_figures(self, pilot: Pilot) -> dict[str, object]:
         return {"time_steps": pilot.state.time_step, "battery_left": pilot.battery_left()}
 
     # -- the checker ----------------------------------------------------------------------
@@ -231,7 +234,7 @@ class ComposedStrategy(MeasuredFlight):
 
     # -- the failsafe and the report ------------------------------------------------------
 
-    def untrusted(self, world: World, plan: Any, start: Index3 | None) -> list[str]:
+    def untrusted(self, world: World, plan: FlightPlan, start: Index3 | None) -> list[str]:
         """Every move the policy commands, from the point of its row."""
         rows = rows_of(plan)
         if not rows:
@@ -249,7 +252,7 @@ class ComposedStrategy(MeasuredFlight):
 
 
 def state_of(
-    features: Any, here: Index3, step: int, capacity: int | None, seen: Observed
+    features: Mission | None, here: Index3, step: int, capacity: int | None, seen: Observed
 ) -> dict[str, int]:
     """The composed model's state (`model.composed`'s variable names) at time step `step`
     with our drone at `here`: not crashed, the waits owed, battery `capacity - step`, the
@@ -269,12 +272,12 @@ def state_of(
     return out
 
 
-def _plan_step(plan: Any) -> int:
+def _plan_step(plan: FlightPlan) -> int:
     """The time step a plan starts at (a re-plan's `start_step`; 0 for the first)."""
     extra = getattr(plan, "extra", None) or {}
     return int(extra.get("start_step", 0) or 0)
 
 
-def _areas(ctx: MissionContext, world: World) -> Any:
+def _areas(ctx: MissionContext, world: World) -> tuple[CostArea, ...]:
     areas = tuple(getattr(ctx.features, "cost_areas", ()))
     return cost_areas_of(world, areas) if areas else ()

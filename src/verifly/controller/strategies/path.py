@@ -18,7 +18,7 @@ it flies a segment, the checker's braking horizon (`Checker.braking`) says where
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any, ClassVar
+from typing import TYPE_CHECKING, ClassVar
 
 from verifly.controller.flight import ARRIVE_TOLERANCE, dist, segment_end
 from verifly.controller.strategies.base import Decision, FlightStrategy
@@ -29,6 +29,7 @@ if TYPE_CHECKING:
     from verifly.controller.context import MissionContext
     from verifly.controller.pilot import Pilot
     from verifly.controller.state import MissionState
+    from verifly.controller.strategies.base import FlightPlan, FlightSummary
     from verifly.simclient import Telemetry
     from verifly.world import Index3, World
 
@@ -51,14 +52,14 @@ class PathStrategy(FlightStrategy):
     def count_step(self, pilot: Pilot) -> None:
         """A move along the path ended at its point (lock held): the clock's share."""
 
-    def step_figures(self, pilot: Pilot) -> dict[str, Any]:
+    def step_figures(self, pilot: Pilot) -> dict[str, object]:
         """What a step event adds (lock held)."""
         return {}
 
     def after_step(self, pilot: Pilot) -> None:
         """After a step event (lock held): e.g. the battery spent."""
 
-    def arrival_figures(self, pilot: Pilot) -> dict[str, Any]:
+    def arrival_figures(self, pilot: Pilot) -> dict[str, object]:
         return {}
 
     def decide(self, pilot: Pilot) -> Decision | None:
@@ -170,7 +171,9 @@ class PathStrategy(FlightStrategy):
             return state.path.index(state.commit), None  # stopping there already
         return self.commit_point(state)
 
-    def new_plan(self, checker: Checker, snap: World, start: Index3) -> tuple[Any, dict[str, Any]]:
+    def new_plan(
+        self, checker: Checker, snap: World, start: Index3
+    ) -> tuple[FlightPlan, dict[str, object]]:
         ctx = checker.ctx
         new = plan(
             snap,
@@ -183,5 +186,5 @@ class PathStrategy(FlightStrategy):
         )
         return new, {}
 
-    def summary(self, state: MissionState, ctx: MissionContext) -> dict[str, Any]:
+    def summary(self, state: MissionState, ctx: MissionContext) -> FlightSummary:
         return {"mode": self.name, "step_duration": None, "time_steps": state.steps_flown}

@@ -104,7 +104,7 @@ class PolicyStrategy(MeasuredFlight):
 
     def untrusted(self, world: World, plan: Any, start: Index3 | None) -> list[str]:
         """Every move the policy commands, wherever the drone is (and the other drone)."""
-        if not plan.policy:
+        if not plan.policy:  # a PolicyPlan's (`plan: Any`: the controller names no kind)
             return super().untrusted(world, plan, start)
         problems: list[str] = []
         for p, q in plan.policy.items():
@@ -114,7 +114,7 @@ class PolicyStrategy(MeasuredFlight):
         return problems
 
 
-def _other_spec(pilot: Pilot) -> Any:
+def _other_spec(pilot: Pilot) -> OtherDroneSpec | None:
     """The probabilistic drone the policy shares the clock with, or None."""
     drones = getattr(pilot.ctx.features, "probabilistic_drones", ())
     return drones[0] if drones else None

@@ -83,7 +83,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import Literal, TypedDict
 
 import numpy as np
 
@@ -122,12 +122,30 @@ DEFAULT_PRECISION = 1e-6
 LEAN_NAMES = ("x", "y", "z")
 
 
+class LowerBound(TypedDict, total=False):
+    """The certificate's proof that no path is shorter (empty: no proof)."""
+
+    lower_bound: int
+    lower_method: str  # "geometric", "potential" or "storm"
+    lower_result: str
+    lower_model: str  # with "storm": the ball Storm checked
+    lower_property: str
+
+
+class Reuse(TypedDict, total=False):
+    """What a replan can reuse: every `ExplicitResult` of one solve carries it."""
+
+    space: FreeSpace
+    ranges: dict[int, tuple[Index3, Index3]]
+    world_key: WorldKey
+
+
 @dataclass
 class ExplicitResult(EngineResult):
     """An `EngineResult` plus what a replan can reuse and what Storm was asked."""
 
     path: list[Index3] = field(default_factory=list)
-    certificate: dict[str, Any] = field(default_factory=dict)
+    certificate: dict[str, object] = field(default_factory=dict)  # written to the plan's JSON
     space: FreeSpace | None = None
     ranges: dict[int, tuple[Index3, Index3]] = field(default_factory=dict)
     world_key: WorldKey | None = None
@@ -248,9 +266,7 @@ class ExplicitStormEngine(Engine):
             if not world.grid.contains(p):
                 raise ValueError(f"{what} {p} is outside the grid {world.shape}")
         space = free_space(world, previous)
-        extra: dict[str, Any] = dict(
-            space=space, ranges=_ranges(world), world_key=_world_key(world)
-        )
+        extra: Reuse = dict(space=space, ranges=_ranges(world), world_key=_world_key(world))
         ph.done("mask")
         if not (space.is_free(s) and space.is_free(g)):
             blocked = " and ".join(
@@ -265,7 +281,7 @@ class ExplicitStormEngine(Engine):
 
     # -- the two routes ----------------------------------------------------------------
     def _corridor(
-        self, space: FreeSpace, s: Index3, g: Index3, ph: Phases, extra: dict[str, Any]
+        self, space: FreeSpace, s: Index3, g: Index3, ph: Phases, extra: Reuse
     ) -> ExplicitResult:
         """A path on the corridor of shortest paths, then a proof that none is shorter;
         the full route when either fails (it also certifies unreachability)."""
@@ -345,7 +361,7 @@ class ExplicitStormEngine(Engine):
         ok = potential_ok(space, dist.dg, dist.sf, dist.gf, d)
         ph.done("check_lower")
         if not ok:
-            return {}, "potential check of the lower bound failed; solved in full"
+            return LowerBound(), "potential check of the lower bound failed; solved in full"
         return {
             "lower_bound": d,
             "lower_method": "potential",
@@ -354,7 +370,7 @@ class ExplicitStormEngine(Engine):
         }, None
 
     def _full(
-        self, space: FreeSpace, s: Index3, g: Index3, ph: Phases, extra: dict[str, Any]
+        self, space: FreeSpace, s: Index3, g: Index3, ph: Phases, extra: Reuse
     ) -> ExplicitResult:
         reach = reachable_mask(space, s, g)
         ph.done("bfs")
@@ -369,7 +385,7 @@ class ExplicitStormEngine(Engine):
         mdp: ExplicitMdp,
         d: int | None,
         ph: Phases,
-        extra: dict[str, Any],
+        extra: Reuse,
         *,
         scope: str,
     ) -> ExplicitResult:
@@ -409,7 +425,7 @@ class ExplicitStormEngine(Engine):
             value_ok = value_ok and moves == d
         corridor = bool(scope)
         scope = scope or "the full model"
-        certificate: dict[str, Any] = {
+        certificate: dict[str, object] = {
             "method": "corridor" if corridor else "full",
             "property": formula,
             "model": f"{scope}: {mdp.states} states, {mdp.choices} choices",
@@ -433,12 +449,12 @@ class ExplicitStormEngine(Engine):
         s: Index3,
         g: Index3,
         ph: Phases,
-        extra: dict[str, Any],
+        extra: Reuse,
     ) -> ExplicitResult:
         mdp, formula, escapes = _leaves(space, reach, s, g, ph, "check")
         if escapes or mdp.goal is not None:
             raise EngineError(f"reachable set from {s} is not closed ({formula} holds)")
-        certificate = {"method": "unreachable", "property": formula, "result": "false",
+        certificate: dict[str, object] = {"method": "unreachable", "property": formula, "result": "false",
                        "model": f"reachable set with exit: {mdp.states} states"}  # fmt: skip
         return ExplicitResult(self.name, math.inf, [], mdp.states, mdp.choices, ph.timings,
                               precision=f"exact: Storm graph analysis, {formula} false "
@@ -496,12 +512,12 @@ def _storm_lower(
     region: np.ndarray,
     ph: Phases,
     out: ExplicitResult,
-) -> tuple[dict[str, Any], str | None]:
+) -> tuple[LowerBound, str | None]:
     """Storm's proof that no run of d-1 moves leaves the ball `B & E` toward the goal;
     the ball's size is added to `out`'s."""
     ball, formula, shorter = _leaves(space, ball_mask, s, g, ph, "check_lower", d - 1, region)
     if shorter:
-        return {}, f"lower-bound check failed ({formula} holds); solved in full"
+        return LowerBound(), f"lower-bound check failed ({formula} holds); solved in full"
     out.states += ball.states
     out.transitions += ball.choices
     return {

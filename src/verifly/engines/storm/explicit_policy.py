@@ -37,14 +37,15 @@ moves and the likeliest run (the most probable branch at every step) are numpy.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, NotRequired, TypedDict, Unpack
 
 import numpy as np
 
 from verifly.engines.base import PolicyResult
 from verifly.engines.storm.checks import Phases, check, topological_environment, tube
-from verifly.engines.storm.ties import OBJECTIVE, PMAX_PRECISION, attain, tie_schedule
+from verifly.engines.storm.ties import OBJECTIVE, PMAX_PRECISION, TiePass, attain, tie_schedule
 from verifly.model.explicit.sparse import (
     SparseMdp,
     induced,
@@ -58,7 +59,72 @@ from verifly.moves import MOVE_DELTAS
 from verifly.wavefront import UNREACHED, FreeSpace, bfs, descend
 from verifly.world import Index3
 
+if TYPE_CHECKING:
+    import stormpy  # no stubs: its objects are Any to mypy, named for the reader
+
+    from verifly.model.stochastic import Outcome
+
 STOP = "stop"
+# A policy key: a point, or (point, progress) past another drone; spelled as
+# `planning.result.PolicyKey` (whose third form, with the drone's point, is not made here).
+PolicyKey = Index3 | tuple[Index3, int] | tuple[Index3, int, Index3]
+
+Build = Callable[[np.ndarray], tuple[SparseMdp, np.ndarray, int]]
+"""A region's model: (mdp, the region's padded flat points, K), see `solve_region`."""
+
+
+class RegionOptions(TypedDict, total=False):
+    """`solve_region`'s settings, which `solve_wind` and `solve_prob_drone` pass on."""
+
+    precision: float
+    choose_precision: float
+    tie: float
+    promise: float
+    gap: float
+    radius: int
+    timeout: float
+
+
+class RegionPolicy(TypedDict):
+    """What `solve_region` found: the policy, its own values, the bracket and its scope."""
+
+    pmax: float  # a sound upper bound on Pmax at the start
+    pmax_lower: float
+    probability: float  # the policy's own probability of the goal (sound, its chain)
+    pmax_shortfall: float
+    expected_moves: float
+    rmin: float
+    policy: dict[PolicyKey, Index3]  # the next point, per point (and progress)
+    run: list[Index3]  # the likeliest run's points
+    run_reaches_goal: bool
+    states: int
+    transitions: int
+    choices: int
+    kept_choices: int
+    timings: dict[str, float]
+    scope: str  # the region the model covers, in words
+    tie: float
+    tie_kind: NotRequired[str]
+    precision: str
+    pmax_precision: float
+    objective: str
+
+
+class _RegionPass(TiePass):
+    """One tie pass on a region's model (`_policy`)."""
+
+    sub: SparseMdp  # the kept choices
+    chain: SparseMdp  # the greedy policy's induced chain
+    cmodel: stormpy.models.SparseMdp  # that chain in Storm
+    chosen: np.ndarray
+    kept: int
+
+
+class _RegionPolicy(_RegionPass):
+    stop: np.ndarray
+    expected_moves: float
+
+
 DEFAULT_GAP = 1e-7
 DEFAULT_RADIUS = 8
 CHOOSE_PRECISION = 1e-12
@@ -79,7 +145,7 @@ def _closed(space: FreeSpace, region: np.ndarray) -> bool:
     )
 
 
-def _fast_environment(precision: float) -> Any:
+def _fast_environment(precision: float) -> stormpy.Environment:
     """Storm's plain value iteration: values that only *choose* (nothing certified by them)."""
     import stormpy
     import stormpy.environments as envs
@@ -91,7 +157,9 @@ def _fast_environment(precision: float) -> Any:
     return env
 
 
-def state_values(model: Any, formula: str, env: Any) -> np.ndarray:
+def state_values(
+    model: stormpy.models.SparseMdp, formula: str, env: stormpy.Environment
+) -> np.ndarray:
     """The value of `formula` in every state of `model`, checked in `env`."""
     result = check(model, formula, environment=env)
     return np.asarray(result.get_value_vector(), dtype=np.float64)
@@ -146,7 +214,7 @@ def solve_prob_drone(
     start: Index3,
     goal: Index3,
     *,
-    chain: Any,
+    chain: Sequence[Sequence[Outcome]],
     safety: int,
     **kw: Any,
 ) -> RegionPolicy:
@@ -166,7 +234,7 @@ def solve_region(
     space: FreeSpace,
     start: Index3,
     goal: Index3,
-    build: Any,
+    build: Build,
     *,
     progress: bool,
     precision: float = 1e-10,
@@ -261,9 +329,9 @@ class _Environments:
     """Storm's two solver settings: sound (`env`, described by `desc`), and plain value
     iteration for values that only choose (`coarse`)."""
 
-    env: Any
+    env: stormpy.Environment
     desc: str
-    coarse: Any
+    coarse: stormpy.Environment
     precision: float
     choose_precision: float
 
@@ -272,7 +340,7 @@ def _bracket(
     space: FreeSpace,
     sf: int,
     path: list[int],
-    build: Any,
+    build: Build,
     radius: int,
     gap: float,
     envs: _Environments,
@@ -312,8 +380,8 @@ def _bracket(
 
 
 def _controller_policy(
-    space: FreeSpace, br: _Bracket, pol: dict[str, Any], progress: bool
-) -> dict[Any, Any]:
+    space: FreeSpace, br: _Bracket, pol: _RegionPolicy, progress: bool
+) -> dict[PolicyKey, Index3]:
     """What the controller needs: a move (the next point) for every state the policy can
     reach, keyed by point, or by (point, progress) past another drone."""
     sub, chain, chosen, stop = pol["sub"], pol["chain"], pol["chosen"], pol["stop"]
@@ -327,7 +395,7 @@ def _controller_policy(
     nxt = points + deltas[moves]
     at = map(tuple, points.tolist())
     if progress:
-        keys: Any = zip(at, (states % kk).tolist(), strict=True)
+        keys: Iterator[PolicyKey] = zip(at, (states % kk).tolist(), strict=True)
     else:
         keys = at
     return dict(zip(keys, map(tuple, nxt.tolist()), strict=True))
@@ -340,9 +408,9 @@ def _policy(
     tie: float,
     promise: float,
     v_error: float,
-    coarse: Any,
-    env: Any,
-) -> dict[str, Any]:
+    coarse: stormpy.Environment,
+    env: stormpy.Environment,
+) -> _RegionPolicy:
     """The lexicographic policy on `mdp` from Pmax values `v` (within `v_error`, relative,
     of the truth), and its own values (env).
 
@@ -359,7 +427,7 @@ def _policy(
     stop = mdp.mask(GOAL) | mdp.mask(CRASH) | mdp.mask(OUT) | (v == 0.0)
     labels = dict(mdp.labels, **{STOP: np.flatnonzero(stop)})
 
-    def one_pass(tol: np.ndarray) -> dict[str, Any]:
+    def one_pass(tol: np.ndarray) -> _RegionPass:
         keep = (q >= vs - tol[owner]) | (q >= qmax[owner]) | (counts[owner] == 1)
         sub = restrict(mdp, keep, labels)
         rvals = state_values(sparse_to_storm(sub), f'R{{"moves"}}min=? [ F "{STOP}" ]', coarse)
@@ -367,9 +435,11 @@ def _policy(
         chain = induced(sub, chosen, labels)
         cmodel = sparse_to_storm(chain)
         p_pol = float(state_values(cmodel, f'Pmax=? [ F "{GOAL}" ]', env)[mdp.init])
-        return dict(sub=sub, chain=chain, cmodel=cmodel, chosen=chosen, kept=int(keep.sum()),
+        return _RegionPass(sub=sub, chain=chain, cmodel=cmodel, chosen=chosen, kept=int(keep.sum()),
                     rmin=float(rvals[mdp.init]), probability=p_pol)  # fmt: skip
 
     best = attain(tie_schedule(v, tie, 4.0 * v_error), one_pass, hi, promise)
     e_pol = float(state_values(best["cmodel"], f'R{{"moves"}}max=? [ F "{STOP}" ]', env)[mdp.init])
-    return dict(best, stop=stop, expected_moves=e_pol if math.isfinite(e_pol) else math.inf)
+    return _RegionPolicy(
+        **best, stop=stop, expected_moves=e_pol if math.isfinite(e_pol) else math.inf
+    )
