@@ -31,7 +31,9 @@ def test_the_audit_lists_the_whole_scene_itself(tmp_path: Path) -> None:
         "min": [300, 800, 0], "max": [360, 860, 250],
     }]  # fmt: skip
     sc = scenario_from_dict(data, source="lamp_airsim")
-    with Simulator(Scene.from_scenario(sc), port=0, clock_speed=10.0, out_dir=tmp_path / "sim") as sim:
+    with Simulator(
+        Scene.from_scenario(sc), port=0, clock_speed=10.0, out_dir=tmp_path / "sim"
+    ) as sim:
         result = run_mission(
             sc,
             client_factory=client_factory("127.0.0.1", sim.port),

@@ -54,30 +54,6 @@ the route functions that take it live beside it in the engine's package."""
 Process = Literal["in_process", "child"]
 
 
-class PolicyData(TypedDict):
-    """What `Engine.solve_policy` returns: the policy of maximal probability, then fewest
-    expected moves, its own values and the model's size (each engine's policy module
-    says how it finds them)."""
-
-    pmax: float  # the engine's Pmax at the initial state
-    probability: float  # the policy's own probability of the goal
-    expected_moves: float
-    rmin: float | None  # Rmin on the max-probability sub-MDP (None: PRISM printed none)
-    policy: list[tuple[dict[str, int], str]]  # (state valuation, action) where reachable
-    run: list[dict[str, int]]  # the likeliest run under the policy
-    run_reaches_goal: bool
-    states: int
-    transitions: int
-    choices: int
-    kept_choices: int  # choices left in the sub-MDP of maximal probability
-    timings: dict[str, float]
-    precision: str  # the solver settings, in words
-    tie: float  # the tie tolerance the policy was chosen with
-    tie_kind: NotRequired[str]  # "relative" or "absolute"
-    pmax_precision: NotRequired[float]  # the promise: pmax - probability at most this
-    objective: NotRequired[str]
-
-
 Route = Literal["explicit", "text"]
 ENCODINGS_WITH_EXPLICIT = ("auto", "explicit")
 

@@ -25,7 +25,7 @@ import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import SupportsFloat, SupportsIndex, TypedDict
+from typing import Any, SupportsFloat, SupportsIndex, TypedDict
 
 from verifly.engines.base import Engine, PrismModel, TextPolicy
 from verifly.errors import EngineUnavailable, UnreachableGoal

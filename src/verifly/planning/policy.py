@@ -23,7 +23,7 @@ from __future__ import annotations
 import time
 from collections.abc import Mapping
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, TypedDict, Unpack
 
 from verifly.engines.base import Engine, PolicyResult, PrismModel
 from verifly.errors import EngineUnavailable
@@ -37,6 +37,18 @@ from verifly.world import Index3, World
 
 if TYPE_CHECKING:
     from verifly.engines.storm.explicit_policy import RegionPolicy
+
+
+class _Common(TypedDict):
+    """The `PolicyPlan` fields both routes fill the same way."""
+
+    encoding: str
+    kind: str
+    start: Index3
+    goal: Index3
+    route: tuple[Index3, ...]
+    model_file: str
+    features: tuple[str, ...]
 
 
 def _pos(v: Mapping[str, int]) -> Index3:

@@ -15,7 +15,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, TypedDict
+from typing import TYPE_CHECKING, Any, TypedDict
 
 from verifly.engines.base import Engine, EngineResult, PrismModel
 from verifly.errors import EngineError
@@ -37,6 +37,7 @@ from verifly.world import Index3, World
 if TYPE_CHECKING:
     import numpy as np
 
+    from verifly.engines.storm.mission import TimedPath
     from verifly.wavefront import FreeSpace
 
 

@@ -45,7 +45,6 @@ from verifly.engines.base import (
     EngineResult,
     ExplicitRoute,
     ExplicitSolver,
-    PolicyData,
     PrismModel,
     R,
     TextPolicy,

@@ -23,6 +23,7 @@ from verifly.trust import verify_path
 if TYPE_CHECKING:
     from verifly.controller.checker import Checker
     from verifly.controller.pilot import Pilot
+    from verifly.scenario import OtherDroneSpec
     from verifly.simclient import Telemetry
     from verifly.world import Index3, World
 

@@ -311,7 +311,7 @@ class ExplicitStormEngine(Engine):
         )
         return out
 
-    def _plan_corridor(self, dist: _Distances, ph: Phases, extra: dict[str, Any]) -> ExplicitResult:
+    def _plan_corridor(self, dist: _Distances, ph: Phases, extra: Reuse) -> ExplicitResult:
         """Storm's fewest moves on the points of shortest paths (a tube round one of them
         when there are too many)."""
         space, s, g = dist.space, dist.s, dist.g
@@ -331,7 +331,7 @@ class ExplicitStormEngine(Engine):
 
     def _lower_bound(
         self, dist: _Distances, ph: Phases, out: ExplicitResult
-    ) -> tuple[dict[str, Any], str | None]:
+    ) -> tuple[LowerBound, str | None]:
         """(certificate that no path is shorter than d, None) or ({}, why it failed).
 
         Geometric when d is the L1 distance; else Storm on a ball of the points within

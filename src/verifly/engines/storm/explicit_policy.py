@@ -39,7 +39,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, NotRequired, TypedDict, Unpack
+from typing import TYPE_CHECKING, Any, TypedDict
 
 import numpy as np
 
@@ -83,31 +83,6 @@ class RegionOptions(TypedDict, total=False):
     gap: float
     radius: int
     timeout: float
-
-
-class RegionPolicy(TypedDict):
-    """What `solve_region` found: the policy, its own values, the bracket and its scope."""
-
-    pmax: float  # a sound upper bound on Pmax at the start
-    pmax_lower: float
-    probability: float  # the policy's own probability of the goal (sound, its chain)
-    pmax_shortfall: float
-    expected_moves: float
-    rmin: float
-    policy: dict[PolicyKey, Index3]  # the next point, per point (and progress)
-    run: list[Index3]  # the likeliest run's points
-    run_reaches_goal: bool
-    states: int
-    transitions: int
-    choices: int
-    kept_choices: int
-    timings: dict[str, float]
-    scope: str  # the region the model covers, in words
-    tie: float
-    tie_kind: NotRequired[str]
-    precision: str
-    pmax_precision: float
-    objective: str
 
 
 class _RegionPass(TiePass):

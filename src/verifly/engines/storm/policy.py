@@ -47,11 +47,11 @@ import os
 import tarfile
 import tempfile
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import TYPE_CHECKING, NotRequired
+from typing import TYPE_CHECKING, Any, NotRequired
 
 import numpy as np
 
@@ -71,6 +71,19 @@ if TYPE_CHECKING:
     import stormpy  # no stubs: its objects are Any to mypy, named for the reader
 
 GOAL, CRASH, STOP = "goal", "crash", "stop"
+
+
+class _TextPass(TiePass):
+    """One tie pass on Storm's own model (`_lexicographic`)."""
+
+    smodel: stormpy.models.SparseMdp  # the sub-MDP of the kept choices
+    sched: stormpy.models.Scheduler  # Storm's Rmin scheduler on it
+    rvals: list[float]
+    induced: stormpy.models.SparseMdp  # the sub-MDP with only the scheduler's choices
+    sinit: int
+    kept: NotRequired[int]  # choices kept (set by the pass)
+
+
 REWARD = "moves"
 POLICY_PRECISION = 1e-10
 TIE_TOLERANCE = 1e-6
@@ -322,7 +335,7 @@ def _lexicographic(
     v: list[float],
     init: int,
     env: Any,
-) -> dict[str, Any]:
+) -> _TextPass:
     """One tie pass (`engines.storm.ties`): the sub-MDP of `keep_rows`, Storm's Rmin scheduler
     on it, and that policy's own probability of the goal (sound, on its induced chain)."""
     import stormpy
