@@ -5,13 +5,16 @@ as a disjunction over boxes of grid indices. Fewer and simpler boxes mean shorte
 guards, so before writing them we coalesce World's per-object ranges: drop boxes
 inside others and merge pairs whose union is itself a box. The union of the result
 is exactly the union of the input (no point gained or lost), which the tests check
-against `World.blocked`.
+against `World.blocked`. `mask_boxes` does the same for a mask with no boxes behind it
+(a mesh's or a point cloud's, from `verifly.meshes`).
 """
 
 from __future__ import annotations
 
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
+
+import numpy as np
 
 from verifly.triples import index3
 from verifly.world import Index3
@@ -71,6 +74,69 @@ def coalesce(boxes: Iterable[IndexBox]) -> list[IndexBox]:
             if changed:
                 break
     return work
+
+
+def mask_boxes(mask: np.ndarray) -> list[IndexBox]:
+    """Disjoint inclusive index boxes whose union is exactly the True points of a 3-D mask.
+
+    Greedy and vectorised: maximal runs along z; runs of equal z extent on consecutive y
+    (same x) merged; then those slabs of equal y and z extent on consecutive x merged. A
+    block-shaped building is one box. Sorted by (lo, hi), so the model text is
+    reproducible.
+    """
+    m = np.asarray(mask, dtype=bool)
+    if m.ndim != 3:
+        raise ValueError(f"mask_boxes needs a 3-D mask, not shape {m.shape}")
+    starts = m.copy()
+    starts[:, :, 1:] &= ~m[:, :, :-1]
+    ends = m.copy()
+    ends[:, :, :-1] &= ~m[:, :, 1:]
+    x, y, z0 = np.nonzero(starts)  # both in C order: run r's start and end pair up
+    z1 = np.nonzero(ends)[2]
+    del starts, ends
+    x, (y0, y1), z0, z1 = _merge_consecutive(x, y, (z0, z1))
+    (x0, x1), y0, y1, z0, z1 = _merge_consecutive_x(x, y0, y1, z0, z1)
+    rows = np.stack([x0, y0, z0, x1, y1, z1], axis=1)
+    rows = rows[np.lexsort(rows.T[::-1])]
+    return [IndexBox(index3(r[:3]), index3(r[3:])) for r in rows.tolist()]
+
+
+def _runs(same_as_previous: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """First and last position of each run of a sorted sequence, from a continuation flag."""
+    first = np.flatnonzero(~same_as_previous)
+    last = np.append(first[1:] - 1, len(same_as_previous) - 1) if len(first) else first
+    return first, last
+
+
+def _merge_consecutive(
+    x: np.ndarray, y: np.ndarray, zs: tuple[np.ndarray, np.ndarray]
+) -> tuple[np.ndarray, tuple[np.ndarray, np.ndarray], np.ndarray, np.ndarray]:
+    """Merge z runs with equal (x, z0, z1) on consecutive y into (x, y0..y1, z0, z1)."""
+    z0, z1 = zs
+    order = np.lexsort((y, z1, z0, x))
+    x, y, z0, z1 = x[order], y[order], z0[order], z1[order]
+    cont = np.zeros(len(x), dtype=bool)
+    cont[1:] = (x[1:] == x[:-1]) & (z0[1:] == z0[:-1]) & (z1[1:] == z1[:-1]) & (y[1:] == y[:-1] + 1)
+    first, last = _runs(cont)
+    return x[first], (y[first], y[last]), z0[first], z1[first]
+
+
+def _merge_consecutive_x(
+    x: np.ndarray, y0: np.ndarray, y1: np.ndarray, z0: np.ndarray, z1: np.ndarray
+) -> tuple[tuple[np.ndarray, np.ndarray], np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Merge slabs with equal (y0, y1, z0, z1) on consecutive x into boxes."""
+    order = np.lexsort((x, z1, z0, y1, y0))
+    x, y0, y1, z0, z1 = x[order], y0[order], y1[order], z0[order], z1[order]
+    cont = np.zeros(len(x), dtype=bool)
+    cont[1:] = (
+        (y0[1:] == y0[:-1])
+        & (y1[1:] == y1[:-1])
+        & (z0[1:] == z0[:-1])
+        & (z1[1:] == z1[:-1])
+        & (x[1:] == x[:-1] + 1)
+    )
+    first, last = _runs(cont)
+    return (x[first], x[last]), y0[first], y1[first], z0[first], z1[first]
 
 
 def range_condition(var: str, lo: int, hi: int, domain: tuple[int, int]) -> str | None:
