@@ -315,6 +315,8 @@ def write_open_box(path: Path) -> None:
         ("comments.obj", lambda p: p.write_text("# nothing\n"), {}, "comments.obj: not a mesh"),
         ("noise.stl", lambda p: p.write_bytes(b"\x00\x01garbage" * 7), {}, "noise.stl: not a mesh"),
         ("noise.ply", lambda p: p.write_bytes(b"ply\nformat nonsense\n"), {}, "noise.ply: not a mesh"),
+        ("scan.ply", lambda p: trimesh.PointCloud(np.eye(3)).export(p), {},
+         "scan.ply: not a mesh: points but no triangles; use point_cloud"),
         ("notes.txt", lambda p: p.write_text("v 0 0 0\n"), {}, "notes.txt: not a mesh file"),
         ("box.obj", lambda p: trimesh.creation.box().export(p), {"units": "ft"},
          "box.obj: unknown units 'ft'"),

@@ -108,9 +108,8 @@ def load_mesh(
     if len(loaded.faces) == 0:
         if Path(path).stat().st_size == 0:
             raise ScenarioError(name, ["empty file: no triangles"])
-        if len(loaded.vertices):
-            reason = f"{len(loaded.vertices)} points but no triangles; a scan? use point_cloud"
-            raise ScenarioError(name, [f"not a mesh: {reason}"])
+        if isinstance(_load_quietly(path), trimesh.PointCloud):
+            raise ScenarioError(name, ["not a mesh: points but no triangles; use point_cloud"])
         raise ScenarioError(name, ["not a mesh: no triangles could be read from it"])
     problem = watertight_problem(loaded)
     if problem is not None:
@@ -208,6 +207,13 @@ def _frame(
 
 def _to_frame(v: np.ndarray, scale: float, rotate: np.ndarray, shift: np.ndarray) -> np.ndarray:
     return np.asarray((v * scale) @ rotate.T + shift, dtype=np.float64)
+
+
+def _load_quietly(path: str | Path) -> object:
+    try:
+        return trimesh.load(str(path), process=False)
+    except Exception:
+        return None
 
 
 def _first_line(exc: Exception) -> str:
