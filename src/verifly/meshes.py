@@ -61,13 +61,20 @@ import numpy as np
 import trimesh
 
 from verifly.errors import ScenarioError
-from verifly.world import Grid
+from verifly.objectfile import MESH_SUFFIXES
+from verifly.world import Box, Grid, Vec3
 
-__all__ = ["blocked_by_mesh", "blocked_by_points", "load_mesh", "load_point_cloud"]
+__all__ = [
+    "blocked_by_mesh",
+    "blocked_by_points",
+    "cell_boxes",
+    "load_mesh",
+    "load_point_cloud",
+    "solid_boxes",
+]
 
 UNITS = {"m": 100.0, "cm": 1.0, "mm": 0.1}  # centimetres per unit
 UPS = ("z", "y")
-MESH_SUFFIXES = (".obj", ".stl", ".ply", ".gltf", ".glb", ".off")
 CLOUD_SUFFIXES = (".ply", ".npy", ".xyz")
 # Elements per batched array (2 MB of float64): big enough that numpy's per-call cost
 # vanishes, small enough that a batch's temporaries stay in cache and memory is bounded.
@@ -221,6 +228,93 @@ def _first_line(exc: Exception) -> str:
     return text[0] if text else type(exc).__name__
 
 
+# -- boxes that cover the solid -----------------------------------------------------------
+def solid_boxes(
+    path: str | Path,
+    grid: Grid,
+    *,
+    kind: str = "mesh",
+    units: str = "m",
+    up: str = "z",
+    offset: Sequence[float] = (0.0, 0.0, 0.0),
+    pad: float = 0.0,
+) -> list[Box]:
+    """The boxes a scenario gets for a mesh file (`kind="mesh"`) or a scan ("points").
+
+    Loaded by `load_mesh` or `load_point_cloud` (`ScenarioError` naming the file), then
+    covered by `cell_boxes`. The one place a scenario turns a file into boxes, so
+    `plan`, `fly`, `check` and the simulator all get the same ones.
+    """
+    load = load_mesh if kind == "mesh" else load_point_cloud
+    return cell_boxes(load(path, units=units, up=up, offset=offset), grid, pad)
+
+
+def cell_boxes(solid: trimesh.Trimesh | np.ndarray, grid: Grid, pad: float = 0.0) -> list[Box]:
+    """Boxes of whole grid cells that together cover a closed mesh or an (N, 3) point cloud.
+
+    A cell is ``[i, i+1]^3`` in index space (centimetres ``origin + i * alpha``). A cell
+    meets the mesh iff its centre is within L-infinity distance ``alpha / 2`` of the
+    solid: `blocked_by_mesh` on the grid of cell centres with margin ``-alpha / 2``. The
+    rule is strict (``< alpha / 2``), so a cell that only touches the solid on its
+    boundary is left out; a solid is the closure of its interior, so the cells whose
+    interiors it enters still cover it (the difference has measure zero). A point lies in
+    the cell ``floor((p - origin) / alpha)``. The cells are merged by
+    `verifly.model.regions.mask_boxes` into disjoint boxes, sorted.
+
+    By the box rule (`verifly.world`) such a box blocks exactly the corners of its cells
+    (its faces lie on grid points). Those are exactly the points `blocked_by_mesh` blocks
+    at margin 0: a corner of a cell whose interior holds a point ``q`` of the solid is
+    closer than ``alpha`` to ``q``, and a grid point closer than ``alpha`` to the solid
+    has solid interior in the open cube of half-width ``alpha`` about it, so in one of
+    the eight cells it is a corner of. So the boxes cover the solid and block what the
+    solid blocks. In floating point, a face computed as ``origin + i * alpha`` may round
+    a hair past grid point ``i`` and block the next layer too: conservative by at most
+    one grid step, never less. Only cells within `pad` cm (plus two cells) of the box of
+    operation are looked at: farther parts of the solid block no grid point and stay
+    out of the drone's reach.
+    """
+    from verifly.model.regions import mask_boxes  # model/ imports slowly; meshes rarely
+
+    alpha = grid.alpha
+    o = np.asarray(grid.origin, dtype=np.float64)
+    n = np.asarray(grid.shape, dtype=np.int64)
+    reach = 2 + int(np.ceil(max(pad, 0.0) / alpha))
+    if isinstance(solid, trimesh.Trimesh):
+        if len(solid.faces) == 0:
+            return []
+        bounds = np.asarray(solid.bounds, dtype=np.float64)
+    else:
+        points = np.asarray(solid, dtype=np.float64).reshape(-1, 3)
+        if len(points) == 0:
+            return []
+        bounds = np.stack([points.min(axis=0), points.max(axis=0)])
+    # cells that may meet the solid's bounding box, clipped to the reach of the grid
+    lo = np.floor((bounds[0] - o) / alpha).astype(np.int64) - 1
+    hi = np.floor((bounds[1] - o) / alpha).astype(np.int64) + 1
+    lo, hi = np.maximum(lo, -reach), np.minimum(hi, n - 2 + reach)
+    if (lo > hi).any():
+        return []
+    shape = tuple(int(v) for v in hi - lo + 1)
+    if isinstance(solid, trimesh.Trimesh):
+        centres = Grid(alpha, _vec3(o + (lo + 0.5) * alpha), (shape[0], shape[1], shape[2]))
+        mask = blocked_by_mesh(solid, centres, -alpha / 2.0)
+    else:
+        mask = np.zeros(shape, dtype=bool)
+        cell = np.floor((points - o) / alpha).astype(np.int64) - lo
+        inside = ((cell >= 0) & (cell < np.asarray(shape))).all(axis=1)
+        mask[tuple(cell[inside].T)] = True
+    out = []
+    for b in mask_boxes(mask):
+        first = lo + np.asarray(b.lo)
+        last = lo + np.asarray(b.hi) + 1
+        out.append(Box(_vec3(o + first * alpha), _vec3(o + last * alpha)))
+    return out
+
+
+def _vec3(v: np.ndarray) -> Vec3:
+    return (float(v[0]), float(v[1]), float(v[2]))
+
+
 # -- the rule -----------------------------------------------------------------------------
 def blocked_by_points(points: np.ndarray, grid: Grid, margin: float = 0.0) -> np.ndarray:
     """Boolean (W, D, H) mask of the grid points a point cloud blocks.
@@ -228,7 +322,7 @@ def blocked_by_points(points: np.ndarray, grid: Grid, margin: float = 0.0) -> np
     Each point is a box of zero size: it blocks what `World` blocks for ``Box(q, q)``
     with the same margin.
     """
-    _check_margin(margin)
+    _check_margin(margin, grid.alpha)
     pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
     mask = np.zeros(grid.shape, dtype=bool)
     lo, hi = _index_range(pts, pts, grid, margin)
@@ -243,7 +337,7 @@ def blocked_by_mesh(mesh: trimesh.Trimesh, grid: Grid, margin: float = 0.0) -> n
     The mesh must bound a solid (`watertight_problem`; ValueError otherwise) and be in
     verifly's frame (`load_mesh`).
     """
-    _check_margin(margin)
+    _check_margin(margin, grid.alpha)
     problem = watertight_problem(mesh)
     if problem is not None:
         raise ValueError(f"blocked_by_mesh needs a closed mesh: {problem}")
@@ -254,9 +348,17 @@ def blocked_by_mesh(mesh: trimesh.Trimesh, grid: Grid, margin: float = 0.0) -> n
     return mask
 
 
-def _check_margin(margin: float) -> None:
-    if not (np.isfinite(margin) and margin >= 0):
-        raise ValueError(f"margin must be finite and >= 0, not {margin}")
+def _check_margin(margin: float, alpha: float) -> None:
+    """A margin shrinks the rule's cube to half-width ``alpha + margin``, which must be > 0.
+
+    A negative margin asks which points lie closer than ``alpha + margin`` (less than a
+    step): `cell_boxes` asks it of cell centres with ``-alpha / 2``. Both steps of the
+    voxelisation hold for any positive half-width (the surface test is the same
+    separating-axis test; a point it leaves free is outside the surface's reach, so its
+    winding number decides).
+    """
+    if not (np.isfinite(margin) and margin > -alpha):
+        raise ValueError(f"margin must be finite and > -alpha ({-alpha:g}), not {margin}")
 
 
 def _index_range(

@@ -18,6 +18,9 @@ from verifly.triples import vec3
 from verifly.world import Box
 
 FIELDS = ("x_min", "y_min", "z_min", "x_max", "y_max", "z_max")
+# A scenario's `objects_file` with one of these suffixes is a mesh (`verifly.meshes`),
+# with any other this line format.
+MESH_SUFFIXES = (".obj", ".stl", ".ply", ".gltf", ".glb", ".off")
 
 
 def parse_object_line(text: str, path: str, line_no: int) -> Box:

@@ -2,8 +2,10 @@
 
 A scenario is TOML. At top level it takes the seed's example-input names exactly
 (`discretization_factor`, `x_0 … z_max`, `start_*`, `goal_*`), all in Unreal centimetres
-with z up; obstacles come from `objects_file` (the seed's line format, relative to the
-scenario) and inline `[[objects]]` tables. Further sections (`[planning]`, `[sim]`,
+with z up; obstacles come from `objects_file` (the seed's line format, or a mesh by its
+suffix, relative to the scenario), `point_cloud` (a scan) and inline `[[objects]]`
+tables. A mesh or a scan becomes ordinary boxes here (`verifly.meshes.solid_boxes`: the
+grid cells that meet it), so everything downstream sees boxes only. Further sections (`[planning]`, `[sim]`,
 `[[vehicles]]`, `[[events]]`, `[fly]`, and the mission models `[battery]`,
 `[[cost_areas]]`, `[[other_drones]]`, `[wind]`) are optional; a model feature is off
 when its section is absent.
@@ -38,13 +40,19 @@ from pydantic import (
 
 from verifly.errors import ObjectFileError, ScenarioError
 from verifly.memory import grid_memory_problem
-from verifly.objectfile import read_object_file
+from verifly.objectfile import MESH_SUFFIXES, read_object_file
 from verifly.textfile import SCENARIO_LIMIT, UnreadableFile, read_text
 from verifly.world import Box, Grid, Vec3
 
 DEFAULT_OBJECT_PREFIX = "TemplateCube_Rounded_"
 DEFAULT_MAX_STATES = 20_000_000
 MAIN_VEHICLE = "SimpleFlight"  # AirSim's default multirotor name
+# How far outside the box of operation a mesh's cells are kept, beyond the safety margin
+# and the drone's radius: more than the tracking allowance `verifly.discovery` adds in
+# any wind it models below 15 m/s gusts, so no part that can block a grid point or touch
+# the drone is dropped.
+MESH_PAD_CM = 1000.0
+MESH_KEYS = ("mesh_units", "mesh_up", "mesh_offset")
 
 # Numbers are strict (no "12" for 12, no true for 1) and finite; TOML arrays become tuples.
 Num = Annotated[float, Strict(), AllowInfNan(False)]
@@ -297,6 +305,10 @@ class ScenarioFile(_Strict):
     name: Str | None = None
     description: Str | None = None
     objects_file: Str | None = None
+    point_cloud: Str | None = None
+    mesh_units: Literal["m", "cm", "mm"] = "m"
+    mesh_up: Literal["z", "y"] = "z"
+    mesh_offset: Triple = (0.0, 0.0, 0.0)  # cm, verifly's frame, added after units and up
     objects: list[ObjectSpec] = []
     box_safety_scaling: Num = Field(default=1.0, gt=0, le=100)
     safety_margin: Num = Field(default=0.0, ge=0)
@@ -495,10 +507,14 @@ def scenario_from_dict(
     ck = _Checks(text, [])
     limit = max_states if max_states is not None else raw.planning.max_states
     _check_axes(ck, raw, limit)
-    objects = _read_objects(ck, raw, Path(base_dir))
+    grid = None
     if not ck.problems:
         grid = Grid.from_bounds(raw.discretization_factor, _origin(raw), _upper(raw))
-        _check_grid(ck, raw, grid, objects, limit)
+        if not _check_grid_size(ck, grid, limit):
+            grid = None  # too big to voxelise a mesh on
+    objects = _read_objects(ck, raw, Path(base_dir), grid)
+    if grid is not None and not ck.problems:
+        _check_ends(ck, raw, grid, objects)
         if not ck.problems:
             _check_other_drones(ck, raw, grid)
     names = [MAIN_VEHICLE, *(v.name for v in raw.vehicles), *(d.name for d in raw.other_drones)]
@@ -508,7 +524,7 @@ def scenario_from_dict(
         )
     if ck.problems:
         raise ScenarioError(source, ck.problems)
-    return _resolve(raw, source, objects)
+    return _resolve(raw, source, objects, _fly_settings(raw))
 
 
 @dataclass
@@ -561,17 +577,36 @@ def _check_axes(ck: _Checks, raw: ScenarioFile, limit: int) -> None:
             )
 
 
-def _read_objects(ck: _Checks, raw: ScenarioFile, base_dir: Path) -> list[NamedBox]:
-    """The objects file's boxes, then the scenario's own; names made up where missing
-    must not repeat."""
+def _is_mesh(objects_file: str | None) -> bool:
+    return objects_file is not None and Path(objects_file).suffix.lower() in MESH_SUFFIXES
+
+
+def _read_objects(
+    ck: _Checks, raw: ScenarioFile, base_dir: Path, grid: Grid | None
+) -> list[NamedBox]:
+    """The objects file's boxes, the point cloud's, then the scenario's own; names made
+    up where missing must not repeat. A mesh or a scan needs the grid (None: a problem
+    with the grid is already reported, and it is not read)."""
     objects: list[NamedBox] = []
-    if raw.objects_file is not None:
+    if raw.objects_file is not None and not _is_mesh(raw.objects_file):
         obj_path = base_dir / raw.objects_file
         try:
             for box in read_object_file(obj_path):
                 objects.append(NamedBox(f"{DEFAULT_OBJECT_PREFIX}{len(objects)}", box.min, box.max))
         except ObjectFileError as exc:
             ck.problems.append(f"{ck.line('objects_file')}objects_file: {exc}")
+    solids = [("objects_file", raw.objects_file, "mesh") if _is_mesh(raw.objects_file) else None,
+              ("point_cloud", raw.point_cloud, "points") if raw.point_cloud else None]  # fmt: skip
+    for key, file, kind in (s for s in solids if s is not None):
+        if grid is not None and file is not None:
+            objects.extend(_solid_objects(ck, raw, key, base_dir / file, kind, grid))
+    if not any(solids):
+        for key in MESH_KEYS:
+            if key in raw.model_fields_set:
+                ck.problems.append(
+                    f"{ck.line(key)}{key}: applies to a mesh objects_file "
+                    f"({', '.join(MESH_SUFFIXES)}) or a point_cloud, and there is neither"
+                )
     for spec in raw.objects:
         name = spec.name or f"{DEFAULT_OBJECT_PREFIX}{len(objects)}"
         objects.append(NamedBox(name, spec.min, spec.max))
@@ -585,18 +620,53 @@ def _read_objects(ck: _Checks, raw: ScenarioFile, base_dir: Path) -> list[NamedB
     return objects
 
 
-def _check_grid(
-    ck: _Checks, raw: ScenarioFile, grid: Grid, objects: list[NamedBox], limit: int
-) -> None:
-    """The grid fits the limit and memory; start and goal are on it and not in an obstacle."""
+def _solid_objects(
+    ck: _Checks, raw: ScenarioFile, key: str, path: Path, kind: str, grid: Grid
+) -> list[NamedBox]:
+    """A mesh's or a scan's covering boxes, named `<stem>_0001` on (a problem if unusable)."""
+    from verifly.meshes import solid_boxes  # trimesh loads slowly: only when needed
+
+    pad = MESH_PAD_CM + raw.safety_margin + raw.sim.drone_radius
+    try:
+        boxes = solid_boxes(
+            path, grid, kind=kind, units=raw.mesh_units, up=raw.mesh_up,
+            offset=raw.mesh_offset, pad=pad,
+        )  # fmt: skip
+    except ScenarioError as exc:
+        ck.problems.append(f"{ck.line(key)}{key}: {exc}")
+        return []
+    stem = path.stem
+    return [NamedBox(f"{stem}_{i:04d}", b.min, b.max) for i, b in enumerate(boxes, start=1)]
+
+
+def _fly_settings(raw: ScenarioFile) -> FlySettings:
+    """`fly`, with `<stem>_<digits>` (a mesh's or a scan's box names) added to the
+    default object pattern, so scene discovery sees them. A pattern the file sets is
+    kept as it is (`verifly.worldbuild` warns about the objects it misses)."""
+    files = [raw.objects_file if _is_mesh(raw.objects_file) else None, raw.point_cloud]
+    extra = [re.escape(Path(f).stem) + r"_\d+" for f in files if f]
+    if not extra or "object_pattern" in raw.fly.model_fields_set:
+        return raw.fly
+    return raw.fly.model_copy(update={"object_pattern": "|".join([raw.fly.object_pattern, *extra])})
+
+
+def _check_grid_size(ck: _Checks, grid: Grid, limit: int) -> bool:
+    """The grid fits the limit and memory (else a problem, and False)."""
     if grid.size > limit:
         ck.problems.append(
             f"the grid has {grid.size:,} points ({grid.shape[0]} x {grid.shape[1]} x "
             f"{grid.shape[2]}), more than planning.max_states = {limit:,}; raise the limit "
             "or coarsen discretization_factor"
         )
-    elif (memory := grid_memory_problem(grid.size)) is not None:
+        return False
+    if (memory := grid_memory_problem(grid.size)) is not None:
         ck.problems.append(memory)
+        return False
+    return True
+
+
+def _check_ends(ck: _Checks, raw: ScenarioFile, grid: Grid, objects: list[NamedBox]) -> None:
+    """Start and goal are on the grid and not in an obstacle."""
     for label, point, key in (("start", _start(raw), "start_x"), ("goal", _goal(raw), "goal_x")):
         index = grid.nearest_index(point)
         if not grid.contains(index):
@@ -627,7 +697,7 @@ def _check_other_drones(ck: _Checks, raw: ScenarioFile, grid: Grid) -> None:
                 break
 
 
-def _resolve(raw: ScenarioFile, source: str, objects: list[NamedBox]) -> Scenario:
+def _resolve(raw: ScenarioFile, source: str, objects: list[NamedBox], fly: FlySettings) -> Scenario:
     """The checked file as a `Scenario`: vehicles with the main one first, a name."""
     start = _start(raw)
     grid = Grid.from_bounds(raw.discretization_factor, _origin(raw), _upper(raw))
@@ -649,7 +719,7 @@ def _resolve(raw: ScenarioFile, source: str, objects: list[NamedBox]) -> Scenari
         sim=raw.sim,
         vehicles=vehicles,
         events=tuple(raw.events),
-        fly=raw.fly,
+        fly=fly,
         battery=raw.battery,
         cost_areas=tuple(raw.cost_areas),
         other_drones=tuple(raw.other_drones),
