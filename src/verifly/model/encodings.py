@@ -37,7 +37,7 @@ from verifly.model.parts import (
 )
 from verifly.model.prism_model import PrismModel
 from verifly.model.program import Part, Program, assemble
-from verifly.model.regions import IndexBox, coalesce
+from verifly.model.regions import IndexBox, coalesce, mask_boxes
 from verifly.moves import MOVE_ACTIONS, move_between
 from verifly.triples import index3
 from verifly.world import Index3, World
@@ -65,8 +65,16 @@ def object_boxes(world: World) -> list[tuple[int, IndexBox]]:
     return [(obj_id, IndexBox(lo, hi)) for obj_id, lo, hi in world.inflated_ranges()]
 
 
+# `coalesce` compares every pair of boxes, again after each merge: cubic in the worst
+# case. A mesh's world has thousands of boxes (the bundled city's 938 took six minutes),
+# so past this many the blocked mask itself is cut into boxes, in time linear in the grid.
+COALESCE_LIMIT = 64
+
+
 def blocked_boxes(world: World) -> list[IndexBox]:
     """Few boxes whose union is exactly `world.blocked`."""
+    if world.object_count > COALESCE_LIMIT:
+        return mask_boxes(world.blocked)
     return coalesce(b for _, b in object_boxes(world))
 
 

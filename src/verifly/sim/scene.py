@@ -243,8 +243,9 @@ class ObjectStore:
         self._lo = np.zeros((0, 3))
         self._hi = np.zeros((0, 3))
         self._names: list[str] = []
-        for b in boxes:
-            self.put(b)
+        for b in boxes:  # one rebuild for them all: a city from a mesh has thousands
+            self._add(b)
+        self._rebuild()
 
     def __contains__(self, name: str) -> bool:
         return name in self._boxes
@@ -263,11 +264,14 @@ class ObjectStore:
 
     def put(self, box: SceneBox) -> None:
         """Add or replace a box."""
+        self._add(box)
+        self._rebuild()
+
+    def _add(self, box: SceneBox) -> None:
         if box.name not in self._ids:
             self._ids[box.name] = self._next_id
             self._next_id += 1
         self._boxes[box.name] = box
-        self._rebuild()
 
     def remove(self, name: str) -> bool:
         if self._boxes.pop(name, None) is None:
