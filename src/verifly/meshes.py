@@ -259,7 +259,8 @@ def cell_boxes(solid: trimesh.Trimesh | np.ndarray, grid: Grid, pad: float = 0.0
     boundary is left out; a solid is the closure of its interior, so the cells whose
     interiors it enters still cover it (the difference has measure zero). A point lies in
     the cell ``floor((p - origin) / alpha)``. The cells are merged by
-    `verifly.model.regions.mask_boxes` into disjoint boxes, sorted.
+    `verifly.model.regions.mask_boxes` into boxes, disjoint and sorted within each group
+    of connected parts (`_parts`); boxes of two groups may overlap.
 
     By the box rule (`verifly.world`) such a box blocks exactly the corners of its cells
     (its faces lie on grid points). Those are exactly the points `blocked_by_mesh` blocks
@@ -279,36 +280,106 @@ def cell_boxes(solid: trimesh.Trimesh | np.ndarray, grid: Grid, pad: float = 0.0
     o = np.asarray(grid.origin, dtype=np.float64)
     n = np.asarray(grid.shape, dtype=np.int64)
     reach = 2 + int(np.ceil(max(pad, 0.0) / alpha))
+
+    def cells(bounds: np.ndarray) -> tuple[np.ndarray, tuple[int, int, int]] | None:
+        """First cell and shape of the cells that may meet `bounds`, within reach."""
+        lo = np.floor((bounds[0] - o) / alpha).astype(np.int64) - 1
+        hi = np.floor((bounds[1] - o) / alpha).astype(np.int64) + 1
+        lo, hi = np.maximum(lo, -reach), np.minimum(hi, n - 2 + reach)
+        if (lo > hi).any():
+            return None
+        size = hi - lo + 1
+        return lo, (int(size[0]), int(size[1]), int(size[2]))
+
+    masks: list[tuple[np.ndarray, np.ndarray]] = []  # (first cell, mask of cells)
     if isinstance(solid, trimesh.Trimesh):
-        if len(solid.faces) == 0:
-            return []
-        bounds = np.asarray(solid.bounds, dtype=np.float64)
+        for part in _parts(solid, alpha):
+            found = cells(np.asarray(part.bounds, dtype=np.float64))
+            if found is not None:
+                lo, shape = found
+                centres = Grid(alpha, _vec3(o + (lo + 0.5) * alpha), shape)
+                masks.append((lo, blocked_by_mesh(part, centres, -alpha / 2.0)))
     else:
         points = np.asarray(solid, dtype=np.float64).reshape(-1, 3)
-        if len(points) == 0:
-            return []
-        bounds = np.stack([points.min(axis=0), points.max(axis=0)])
-    # cells that may meet the solid's bounding box, clipped to the reach of the grid
-    lo = np.floor((bounds[0] - o) / alpha).astype(np.int64) - 1
-    hi = np.floor((bounds[1] - o) / alpha).astype(np.int64) + 1
-    lo, hi = np.maximum(lo, -reach), np.minimum(hi, n - 2 + reach)
-    if (lo > hi).any():
-        return []
-    shape = tuple(int(v) for v in hi - lo + 1)
-    if isinstance(solid, trimesh.Trimesh):
-        centres = Grid(alpha, _vec3(o + (lo + 0.5) * alpha), (shape[0], shape[1], shape[2]))
-        mask = blocked_by_mesh(solid, centres, -alpha / 2.0)
-    else:
-        mask = np.zeros(shape, dtype=bool)
-        cell = np.floor((points - o) / alpha).astype(np.int64) - lo
-        inside = ((cell >= 0) & (cell < np.asarray(shape))).all(axis=1)
-        mask[tuple(cell[inside].T)] = True
+        found = cells(np.stack([points.min(axis=0), points.max(axis=0)])) if len(points) else None
+        if found is not None:
+            lo, shape = found
+            mask = np.zeros(shape, dtype=bool)
+            cell = np.floor((points - o) / alpha).astype(np.int64) - lo
+            inside = ((cell >= 0) & (cell < np.asarray(shape))).all(axis=1)
+            mask[tuple(cell[inside].T)] = True
+            masks.append((lo, mask))
     out = []
-    for b in mask_boxes(mask):
-        first = lo + np.asarray(b.lo)
-        last = lo + np.asarray(b.hi) + 1
-        out.append(Box(_vec3(o + first * alpha), _vec3(o + last * alpha)))
+    for lo, mask in masks:
+        for b in mask_boxes(mask):
+            first = lo + np.asarray(b.lo)
+            last = lo + np.asarray(b.hi) + 1
+            out.append(Box(_vec3(o + first * alpha), _vec3(o + last * alpha)))
     return out
+
+
+def _parts(mesh: trimesh.Trimesh, alpha: float) -> list[trimesh.Trimesh]:
+    """The mesh cut into groups of its connected parts, each group voxelised on its own.
+
+    A city is mostly air: each building on its own bounding box of cells costs its
+    volume, not the town's. A cell meets the union iff it meets one part, so the parts'
+    cells together are the mesh's. Parts joined by an edge stay together (every part of a
+    closed surface is closed; a cavity's inner shell, alone, fills the cavity, which no
+    flight can reach anyway: conservative). Neighbouring small parts are grouped while their joint
+    bounding box stays within four times their own volumes (or 2^20 cells), so a scan of
+    ten thousand pebbles is a few calls, not ten thousand.
+    """
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    faces = np.asarray(mesh.faces, dtype=np.int64)
+    if len(faces) == 0:
+        return []
+    t = len(faces)
+    a, b = faces.reshape(-1), faces[:, [1, 2, 0]].reshape(-1)
+    key = np.minimum(a, b) * max(len(mesh.vertices), 1) + np.maximum(a, b)
+    _, edge = np.unique(key, return_inverse=True)
+    size = t + int(edge.max()) + 1
+    graph = coo_matrix((np.ones(3 * t), (np.repeat(np.arange(t), 3), t + edge.reshape(-1))),
+                       shape=(size, size))  # fmt: skip
+    _, labels = connected_components(graph, directed=False)
+    labels = labels[:t]
+    order = np.argsort(labels, kind="stable")
+    starts = np.flatnonzero(np.r_[True, labels[order][1:] != labels[order][:-1]])
+    groups = np.split(order, starts[1:])
+    tri = np.asarray(mesh.vertices, dtype=np.float64)[faces]
+    boxes = [(tri[g].min(axis=(0, 1)), tri[g].max(axis=(0, 1))) for g in groups]
+    order_parts = sorted(range(len(groups)), key=lambda k: tuple(boxes[k][0]))
+
+    def volume(lo: np.ndarray, hi: np.ndarray) -> float:
+        return float(np.prod((hi - lo) / alpha + 3))
+
+    out: list[trimesh.Trimesh] = []
+    members: list[int] = []
+    lo = hi = np.zeros(3)
+    own = 0.0
+    for k in order_parts:
+        k_lo, k_hi = boxes[k]
+        if members:
+            j_lo, j_hi = np.minimum(lo, k_lo), np.maximum(hi, k_hi)
+            joint_own = own + volume(k_lo, k_hi)
+            if volume(j_lo, j_hi) <= max(4 * joint_own, float(1 << 20)):
+                members.append(k)
+                lo, hi, own = j_lo, j_hi, joint_own
+                continue
+            out.append(_submesh(mesh, faces, [groups[m] for m in members]))
+        members, lo, hi, own = [k], k_lo, k_hi, volume(k_lo, k_hi)
+    if members:
+        out.append(_submesh(mesh, faces, [groups[m] for m in members]))
+    return out
+
+
+def _submesh(mesh: trimesh.Trimesh, faces: np.ndarray, groups: list[np.ndarray]) -> trimesh.Trimesh:
+    """The faces of `groups` as a mesh of their own (vertices renumbered)."""
+    picked = faces[np.concatenate(groups)]
+    used, inverse = np.unique(picked.reshape(-1), return_inverse=True)
+    vertices = np.asarray(mesh.vertices, dtype=np.float64)[used]
+    return trimesh.Trimesh(vertices, inverse.reshape(-1, 3), process=False)
 
 
 def _vec3(v: np.ndarray) -> Vec3:
