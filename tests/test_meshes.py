@@ -388,3 +388,21 @@ def test_blocked_by_mesh_refuses_an_open_mesh() -> None:
     open_box = trimesh.Trimesh(box.vertices, box.faces[:-2])
     with pytest.raises(ValueError, match="open edges"):
         blocked_by_mesh(open_box, Grid(1.0, (0.0, 0.0, 0.0), (3, 3, 3)))
+
+
+@pytest.mark.parametrize("margin", [-0.5, -0.25, -0.9])
+def test_a_negative_margin_shrinks_the_reach_below_a_step(margin: float) -> None:
+    """Points closer than alpha + margin (< alpha) are blocked: `cell_boxes` asks -alpha/2."""
+    grid = Grid(1.0, (0.0, 0.0, 0.0), (8, 8, 8))
+    lo, hi = np.array([2.3, 1.7, 3.0]), np.array([4.6, 5.2, 4.5])
+    got = blocked_by_mesh(box_mesh(lo, hi), grid, margin)
+    idx = np.indices(grid.shape).reshape(3, -1).T.astype(float)
+    dist = np.maximum(np.maximum(lo - idx, idx - hi), 0).max(axis=1)  # L-inf to the box
+    assert np.array_equal(got.reshape(-1), dist < 1.0 + margin)
+
+
+def test_a_margin_of_minus_a_step_is_refused() -> None:
+    with pytest.raises(ValueError, match="margin must be finite and > -alpha"):
+        blocked_by_mesh(
+            box_mesh(np.zeros(3), np.ones(3)), Grid(1.0, (0.0, 0.0, 0.0), (3, 3, 3)), -1.0
+        )
