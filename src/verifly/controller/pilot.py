@@ -27,6 +27,7 @@ from verifly.trust import verify_path
 from verifly.world import Index3, Vec3
 
 SETTLE_SPEED = 0.05  # m/s: at rest enough to turn (see Pilot.settle)
+SETTLE_HOLD_S = 0.06  # simulated s the drone stays that slow
 SETTLE_POLL_S = 0.02  # simulated s between readings while settling
 SETTLE_LIMIT_S = 2.0  # simulated s at most
 
@@ -275,7 +276,17 @@ class Pilot(Loop):
         s = self.state
         s.record_telemetry(tel)
         until = tel.stamp_ns + to_ns(SETTLE_LIMIT_S)
-        while math.hypot(*tel.velocity) > SETTLE_SPEED and tel.stamp_ns < until and not s.stopped:
+        # At rest over SETTLE_HOLD_S of simulated time, not on one reading: one slow
+        # reading can be the turning point of an overshoot (the next move then started
+        # 10 cm off its line), and on a loaded host two readings can carry one stamp.
+        slow_since: int | None = None
+        while tel.stamp_ns < until and not s.stopped:
+            if math.hypot(*tel.velocity) > SETTLE_SPEED:
+                slow_since = None
+            elif slow_since is None:
+                slow_since = tel.stamp_ns
+            elif tel.stamp_ns - slow_since >= to_ns(SETTLE_HOLD_S):
+                break
             with s.cond:
                 s.cond.wait(self.ctx.wall(SETTLE_POLL_S))
             tel = self.client.telemetry()
