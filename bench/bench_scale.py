@@ -54,9 +54,9 @@ def process(cmd: list[str], cwd: Path) -> tuple[float, float]:
 
 def city_rows(repeat: int, cwd: Path) -> list[dict[str, Any]]:
     """`verifly plan city` as a whole process, and a million triangles into grid boxes."""
-    from verifly.scenarios import bundled_names
+    from verifly.scenarios import large_names
 
-    if "city" not in bundled_names():
+    if "city" not in large_names():
         return [{"case": "verifly plan city", "got": "no bundled city", "target": "<= 8 s",
                  "met": False}]  # fmt: skip
     runs = [process([VERIFLY, "plan", "city", "--out", str(cwd / f"city{i}")], cwd)
